@@ -1,0 +1,1 @@
+"""Dynamic gesture recognition (paper 2): motion images, multi-channel CNN, online recognizer."""

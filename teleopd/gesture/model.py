@@ -1,0 +1,186 @@
+"""Multi-channel CNN of paper 2 (§II-B, Table I): motion image, Sobel-x, Sobel-y, one CNN each."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from teleopd.gesture.motion import SIZE
+
+CLASSES = ("circle", "point_left", "point_right", "stop", "turn_around", "stand")
+SHIPPED = Path(__file__).parent / "weights" / "mccnn.safetensors"
+ARCH_NAME = "teleopd.gesture.MCCNN"
+ARCH_VERSION = "1"
+
+# Sobel kernels of eq. 2, fixed (not learned): they encode the prior on motion-shape edges.
+SOBEL_X = ((-1.0, 0.0, 1.0), (-2.0, 0.0, 2.0), (-1.0, 0.0, 1.0))
+SOBEL_Y = ((1.0, 2.0, 1.0), (0.0, 0.0, 0.0), (-1.0, -2.0, -1.0))
+
+
+class ArchitectureError(ValueError):
+    """A weights file does not hold the architecture this code builds; the message says what differs."""
+
+
+def _channel(depth: int, filters: tuple[int, int], kernels: tuple[int, int], pool: int) -> nn.Sequential:
+    # Paper 2's cubic kernel is 5×5×R over a stack of R motion images. A 3-D kernel whose depth
+    # equals the stack depth, without padding in z, is exactly a 2-D convolution with R input
+    # channels; with the default single motion image per channel (R = 1) it reduces to 5×5.
+    return nn.Sequential(
+        nn.Conv2d(depth, filters[0], kernels[0]),  # 100 → 96
+        nn.MaxPool2d(pool),  # 96 → 19
+        nn.Tanh(),
+        nn.Conv2d(filters[0], filters[1], kernels[1]),  # 19 → 16
+        nn.MaxPool2d(pool),  # 16 → 3
+        nn.Tanh(),
+    )
+
+
+class MCCNN(nn.Module):
+    """Three-channel CNN (image, Sobel-x, Sobel-y) → hidden tanh layer → logistic regression."""
+
+    def __init__(
+        self,
+        classes: tuple[str, ...] = CLASSES,
+        depth: int = 1,
+        filters: tuple[int, int] = (20, 50),
+        kernels: tuple[int, int] = (5, 4),
+        pool: int = 5,
+        hidden: int = 500,
+        size: int = SIZE,
+    ):
+        super().__init__()
+        self.classes = tuple(classes)
+        self.depth = depth
+        self.filters = tuple(filters)
+        self.kernels = tuple(kernels)
+        self.pool = pool
+        self.hidden_units = hidden
+        self.size = size
+        sobel = torch.tensor([SOBEL_X, SOBEL_Y], dtype=torch.float32).unsqueeze(1)  # (2, 1, 3, 3)
+        self.register_buffer("sobel", sobel, persistent=False)
+        self.channels = nn.ModuleList(_channel(depth, self.filters, self.kernels, pool) for _ in range(3))
+        self.side = self.feature_side(size, kernels, pool)
+        self.hidden = nn.Linear(3 * self.filters[1] * self.side**2, hidden)
+        self.output = nn.Linear(hidden, len(self.classes))
+
+    @staticmethod
+    def feature_side(size: int, kernels: tuple[int, int], pool: int) -> int:
+        """Side of each final feature map (100 → 96 → 19 → 16 → 3 with Table I)."""
+        s = size
+        for k in kernels:
+            s = (s - k + 1) // pool
+        return s
+
+    def channel_inputs(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The three channel inputs: the motion image(s) and their Sobel-x and Sobel-y (same size)."""
+        b, r, h, w = x.shape
+        # Replicate padding so the Sobel channels stay size×size and a crop border is not an edge;
+        # ÷4 brings the Sobel response (|·| ≤ 4) to the image's range for the tanh units.
+        edges = F.conv2d(F.pad(x.reshape(b * r, 1, h, w), (1, 1, 1, 1), mode="replicate"), self.sobel) / 4.0
+        edges = edges.reshape(b, r, 2, h, w)
+        return [x, edges[:, :, 0], edges[:, :, 1]]
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """Concatenated 3×3 feature maps of the three channels (Fig. 2), flattened."""
+        return torch.cat([c(xi).flatten(1) for c, xi in zip(self.channels, self.channel_inputs(x), strict=True)], 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits (B, classes) for motion images x (B, depth, size, size) scaled to [0, 1]."""
+        return self.output(torch.tanh(self.hidden(self.features(x))))
+
+    def architecture(self) -> dict[str, str]:
+        """What a weights file must say to be loaded into this model."""
+        return {
+            "architecture": ARCH_NAME,
+            "version": ARCH_VERSION,
+            "classes": ",".join(self.classes),
+            "depth": str(self.depth),
+            "filters": ",".join(map(str, self.filters)),
+            "kernels": ",".join(map(str, self.kernels)),
+            "pool": str(self.pool),
+            "hidden": str(self.hidden_units),
+            "size": str(self.size),
+        }
+
+
+def to_input(images: np.ndarray) -> torch.Tensor:
+    """uint8 motion images (B, H, W) or (B, R, H, W) → float tensor (B, R, H, W) in [0, 1]."""
+    a = np.asarray(images)
+    if a.ndim == 3:
+        a = a[:, None]
+    return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32) / np.float32(255.0))
+
+
+@torch.inference_mode()
+def predict_proba(model: MCCNN, images: np.ndarray) -> np.ndarray:
+    """Class probabilities (B, classes) for uint8 motion images."""
+    model.eval()
+    return torch.softmax(model(to_input(images)), dim=1).numpy()
+
+
+def save(model: MCCNN, path: str | Path, card: dict[str, Any] | None = None) -> None:
+    """Write weights + architecture (+ optional training facts) as .safetensors."""
+    from safetensors.torch import save_file
+
+    meta = model.architecture()
+    if card:
+        meta["card"] = json.dumps(card, sort_keys=True)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(path), metadata=meta)
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    return tuple(int(v) for v in text.split(","))
+
+
+def load(path: str | Path = "") -> MCCNN:
+    """Load a model from .safetensors ("" = the shipped one), refusing a file of another architecture."""
+    from safetensors import safe_open
+
+    path = Path(path) if path else SHIPPED
+    if not path.is_file():
+        raise FileNotFoundError(f"gesture model {path}: no such file")
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata() or {}
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    if meta.get("architecture") != ARCH_NAME or meta.get("version") != ARCH_VERSION:
+        raise ArchitectureError(
+            f"{path}: holds architecture {meta.get('architecture')!r} v{meta.get('version')!r}, "
+            f"this code loads {ARCH_NAME!r} v{ARCH_VERSION}"
+        )
+    try:
+        model = MCCNN(
+            classes=tuple(meta["classes"].split(",")),
+            depth=int(meta["depth"]),
+            filters=_ints(meta["filters"]),  # type: ignore[arg-type]
+            kernels=_ints(meta["kernels"]),  # type: ignore[arg-type]
+            pool=int(meta["pool"]),
+            hidden=int(meta["hidden"]),
+            size=int(meta["size"]),
+        )
+    except (KeyError, ValueError) as e:
+        raise ArchitectureError(f"{path}: architecture metadata incomplete or malformed ({e})") from e
+    expected = model.state_dict()
+    shapes = {k: tuple(v.shape) for k, v in expected.items()}
+    got = {k: tuple(v.shape) for k, v in tensors.items()}
+    if shapes != got:
+        diff = sorted(set(shapes.items()) ^ set(got.items()))
+        raise ArchitectureError(f"{path}: tensors do not match the declared architecture: {diff[:4]}")
+    model.load_state_dict(tensors)
+    model.eval()
+    return model
+
+
+def card(path: str | Path = "") -> dict[str, Any]:
+    """Training facts stored with a weights file (empty when none)."""
+    from safetensors import safe_open
+
+    with safe_open(str(Path(path) if path else SHIPPED), framework="pt") as f:
+        text = (f.metadata() or {}).get("card", "")
+    return json.loads(text) if text else {}
