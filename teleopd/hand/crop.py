@@ -1,0 +1,135 @@
+"""Hand crop of paper 1 §3.1: project the hand joint, cut a 2L×2L window, segment, binarize, 50×50.
+
+Scale. The paper writes L = K / d with K = 62 and d in millimetres, which would give windows of a
+few hundredths of a pixel; d must be in metres. Then L = 62 / 2.0 = 31 px at 2 m, a 62 px window,
+and in metric terms the half-window is K / f ≈ 62 / 580 ≈ 0.107 m at the Kinect v1 focal length:
+a 21 cm square, just over a spread adult hand (palm 7–10 cm + fingers), as the paper's "smallest K
+covering the whole hand" rule intends. K is therefore tied to the sensor's focal length (~580 px);
+for another sensor scale it by f / 580.
+
+Segmentation. The hand is taken to be the nearest surface in the window: pixels within
+[D_min, D_min + T] are foreground. T = 150 mm keeps a fist or a hand pointing at the sensor
+(finger tips to wrist ≈ 15–19 cm, the tips being D_min) and drops the body and background behind.
+A 0 depth means "no reading" (shadow, dropout, out of range) and is background, as is any padding
+where the window leaves the image.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import cv2
+import numpy as np
+
+from teleopd.config import HandConfig
+
+SIDE = 50  # CNN input side, paper 1 §3.3
+
+
+@dataclass(frozen=True)
+class HandCrop:
+    """The CNN input, or why there is none; plus where it came from."""
+
+    image: np.ndarray | None  # (50, 50) float32 in [0, 1], None when the state is unknown
+    reason: str  # "" when image is set, else e.g. "no_depth", "too_far", "outside_image"
+    box: tuple[int, int, int, int] | None  # x0, y0, x1, y1 (exclusive) in the depth image, may exceed it
+    depth_m: float  # d used for L = K / d (0 when unknown before it was measured)
+    pixel: tuple[int, int] | None = None  # projected hand pixel (u, v)
+
+    @property
+    def ok(self) -> bool:
+        """True when there is an image to classify."""
+        return self.image is not None
+
+    def mono8(self) -> np.ndarray | None:
+        """The 50×50 crop as uint8 for debug publishing (HandCrop message)."""
+        return None if self.image is None else (self.image * 255.0 + 0.5).astype(np.uint8)
+
+
+def project(joint: Sequence[float], intrinsics: Mapping[str, float]) -> tuple[float, float] | None:
+    """Pinhole projection of a camera-optical-frame point (x right, y down, z forward, metres)."""
+    x, y, z = (float(c) for c in joint)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) or z <= 1e-6:
+        return None
+    return intrinsics["fx"] * x / z + intrinsics["cx"], intrinsics["fy"] * y / z + intrinsics["cy"]
+
+
+def hand_depth_mm(depth: np.ndarray, u: int, v: int, radius: int) -> int:
+    """Depth at the hand pixel; with no reading there, the nearest reading within `radius` (0: none)."""
+    d = int(depth[v, u])
+    if d:
+        return d
+    h, w = depth.shape
+    patch = depth[max(0, v - radius): v + radius + 1, max(0, u - radius): u + radius + 1]
+    valid = patch[patch > 0]
+    # The nearest, not the median: the hand is the closest surface, and a missing reading at the
+    # joint is usually an edge hole or shadow between the hand and what is behind it.
+    return int(valid.min()) if valid.size else 0
+
+
+def cut_window(depth: np.ndarray, x0: int, y0: int, size: int) -> np.ndarray:
+    """depth[y0:y0+size, x0:x0+size], zero-padded where the window leaves the image."""
+    h, w = depth.shape
+    if x0 >= 0 and y0 >= 0 and x0 + size <= w and y0 + size <= h:
+        return depth[y0: y0 + size, x0: x0 + size]
+    out = np.zeros((size, size), dtype=depth.dtype)
+    sx0, sy0 = max(0, x0), max(0, y0)
+    sx1, sy1 = min(w, x0 + size), min(h, y0 + size)
+    if sx1 > sx0 and sy1 > sy0:
+        out[sy0 - y0: sy1 - y0, sx0 - x0: sx1 - x0] = depth[sy0:sy1, sx0:sx1]
+    return out
+
+
+def represent(window: np.ndarray, threshold_mm: float, representation: str) -> np.ndarray | None:
+    """Segment a uint16 window by D_min + T and return the 50×50 binarized or segmented image."""
+    valid = window > 0
+    if not valid.any():
+        return None
+    w32 = window.astype(np.float32)
+    d_min = float(window[valid].min())
+    fg = valid & (w32 <= d_min + threshold_mm)
+    if representation == "binarized":
+        img = fg.astype(np.float32)
+    else:
+        # Segmented: relative depth inside the slab, 1 at D_min down to 0.1 at D_min + T, 0 outside.
+        # Relative, not raw millimetres, so the image does not depend on the user's distance.
+        img = np.where(fg, 1.0 - 0.9 * (w32 - d_min) / threshold_mm, 0.0).astype(np.float32)
+    interp = cv2.INTER_AREA if img.shape[0] > SIDE else cv2.INTER_LINEAR
+    return cv2.resize(img, (SIDE, SIDE), interpolation=interp)
+
+
+def crop_hand(
+    depth: np.ndarray,
+    intrinsics: Mapping[str, float],
+    joint: Sequence[float] | None,
+    cfg: HandConfig = HandConfig(),
+) -> HandCrop:
+    """The 50×50 CNN input for the hand at `joint`, or the reason its state is unknown."""
+    if joint is None:
+        return HandCrop(None, "no_body", None, 0.0)
+    uv = project(joint, intrinsics)
+    if uv is None:
+        return HandCrop(None, "behind_sensor", None, 0.0)
+    h, w = depth.shape
+    u, v = int(round(uv[0])), int(round(uv[1]))
+    if not (0 <= u < w and 0 <= v < h):
+        return HandCrop(None, "outside_image", None, 0.0, (u, v))
+    # Search a quarter of the expected half-window for a reading when the hand pixel has none.
+    radius = max(2, int(cfg.crop_k / max(float(joint[2]), 0.3) / 4))
+    d_mm = hand_depth_mm(depth, u, v, radius)
+    if d_mm == 0:
+        return HandCrop(None, "no_depth", None, 0.0, (u, v))
+    d = d_mm / 1000.0
+    if d < cfg.min_depth_m:
+        return HandCrop(None, "too_near", None, d, (u, v))
+    if d > cfg.max_depth_m:
+        return HandCrop(None, "too_far", None, d, (u, v))
+    half = max(2, int(round(cfg.crop_k / d)))  # L = K / d pixels
+    x0, y0 = u - half, v - half
+    box = (x0, y0, x0 + 2 * half, y0 + 2 * half)
+    image = represent(cut_window(depth, x0, y0, 2 * half), cfg.threshold_mm, cfg.representation)
+    if image is None:
+        return HandCrop(None, "empty_crop", box, d, (u, v))
+    return HandCrop(image, "", box, d, (u, v))

@@ -1,0 +1,93 @@
+"""Hand crop geometry (paper 1 §3.1) on constructed depth images."""
+
+import numpy as np
+import pytest
+
+from teleopd.config import HandConfig
+from teleopd.hand.crop import SIDE, crop_hand, project
+
+K = {"fx": 580.0, "fy": 580.0, "cx": 319.5, "cy": 239.5}
+
+
+def scene(hand_uv=(400, 200), hand_mm=2000, half=20, wall_mm=3500):
+    """A wall with a square "hand" patch of half-size `half` px at `hand_uv`."""
+    d = np.full((480, 640), wall_mm, np.uint16)
+    u, v = hand_uv
+    d[max(0, v - half): v + half, max(0, u - half): u + half] = hand_mm
+    return d
+
+
+def joint_at(u, v, z):
+    return ((u - K["cx"]) * z / K["fx"], (v - K["cy"]) * z / K["fy"], z)
+
+
+def test_projection_and_window_size_follow_k_over_d():
+    crop = crop_hand(scene(), K, joint_at(400, 200, 2.0))
+    assert crop.ok and crop.reason == ""
+    assert crop.pixel == (400, 200)
+    assert crop.depth_m == pytest.approx(2.0)
+    half = round(62.0 / 2.0)  # L = K / d with d in metres
+    assert crop.box == (400 - half, 200 - half, 400 + half, 200 + half)
+    assert crop.image.shape == (SIDE, SIDE) and crop.image.dtype == np.float32
+
+
+def test_nearer_hand_gets_a_larger_window():
+    near = crop_hand(scene(hand_mm=1000), K, joint_at(400, 200, 1.0))
+    far = crop_hand(scene(hand_mm=3000, wall_mm=4000), K, joint_at(400, 200, 3.0))
+    assert near.box[2] - near.box[0] == 2 * 62 and far.box[2] - far.box[0] == 2 * 21
+
+
+def test_binarized_keeps_only_the_nearest_slab():
+    crop = crop_hand(scene(half=15), K, joint_at(400, 200, 2.0))  # patch 30 px inside a 62 px window
+    img = crop.image
+    assert set(np.unique(img[[0, -1], :])) == {0.0}  # wall is background
+    assert img[SIDE // 2, SIDE // 2] == 1.0
+    assert img.mean() == pytest.approx((30 / 62) ** 2, abs=0.03)
+
+
+def test_segmented_encodes_relative_depth():
+    d = scene(half=15)
+    d[200:215, 385:415] = 2100  # lower half of the hand 10 cm further
+    crop = crop_hand(d, K, joint_at(400, 195, 2.0), HandConfig(representation="segmented"))
+    img = crop.image
+    assert img.max() == pytest.approx(1.0)
+    assert 0.3 < img[SIDE // 2 + 8, SIDE // 2] < 0.6 and img[0, 0] == 0.0
+
+
+def test_border_hand_is_zero_padded():
+    crop = crop_hand(scene(hand_uv=(5, 3)), K, joint_at(5, 3, 2.0))
+    assert crop.ok and crop.box[0] < 0 and crop.box[1] < 0
+    assert crop.image[:10, :10].max() == 0.0  # padding outside the image is background
+    assert crop.image[SIDE // 2, SIDE // 2] == 1.0
+
+
+def test_missing_depth_at_hand_pixel_uses_the_neighbourhood():
+    d = scene()
+    d[198:203, 398:403] = 0  # a hole under the joint
+    crop = crop_hand(d, K, joint_at(400, 200, 2.0))
+    assert crop.ok and crop.depth_m == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize(
+    "depth_mm,joint,reason",
+    [
+        (np.zeros((480, 640), np.uint16), joint_at(400, 200, 2.0), "no_depth"),
+        (scene(hand_mm=300), joint_at(400, 200, 0.3), "too_near"),
+        (scene(hand_mm=5000, wall_mm=6000), joint_at(400, 200, 5.0), "too_far"),
+        (scene(), joint_at(700, 200, 2.0), "outside_image"),
+        (scene(), (0.1, 0.0, -1.0), "behind_sensor"),
+        (scene(), None, "no_body"),
+    ],
+)
+def test_unknown_reasons(depth_mm, joint, reason):
+    crop = crop_hand(depth_mm, K, joint)
+    assert not crop.ok and crop.reason == reason and crop.mono8() is None
+
+
+def test_mono8_for_debug_publishing():
+    m = crop_hand(scene(), K, joint_at(400, 200, 2.0)).mono8()
+    assert m.dtype == np.uint8 and m.shape == (SIDE, SIDE) and m.max() == 255
+
+
+def test_project_matches_pinhole():
+    assert project((0.0, 0.0, 1.0), K) == (K["cx"], K["cy"])
