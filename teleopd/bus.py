@@ -1,0 +1,164 @@
+"""Zenoh at the edge: sessions from config, decoded latest-value inputs, and message publishers."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import json
+import logging
+import threading
+import time
+from collections import Counter
+from typing import Any, Callable
+
+import zenoh
+
+from . import messages
+from .config import ZenohConfig
+
+log = logging.getLogger("teleopd.bus")
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
+    """The connection options of Zenoh's own tools."""
+    parser.add_argument("-m", "--mode", choices=["peer", "client", "router"], help="Zenoh session mode")
+    parser.add_argument("-l", "--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (repeatable)")
+    parser.add_argument("-e", "--connect", action="append", metavar="ENDPOINT", help="endpoint to connect to (repeatable)")
+    parser.add_argument("--zenoh-config", metavar="FILE", help="native Zenoh JSON5 config (TLS, auth, ACL)")
+    parser.add_argument("--multicast-scouting", action="store_true", default=None, help="enable multicast scouting")
+    parser.add_argument("--prefix", help="key prefix (default: teleop)")
+
+
+def apply_zenoh_args(cfg: ZenohConfig, args: argparse.Namespace) -> ZenohConfig:
+    """Command-line options override the config file's [zenoh] table."""
+    changes: dict[str, Any] = {}
+    for name, attr in (("mode", "mode"), ("listen", "listen"), ("connect", "connect"),
+                       ("config_file", "zenoh_config"), ("multicast_scouting", "multicast_scouting"),
+                       ("prefix", "prefix")):
+        value = getattr(args, attr, None)
+        if value is not None:
+            changes[name] = value
+    return dataclasses.replace(cfg, **changes)
+
+
+def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
+    """Native Zenoh config: the optional file first, then our keys on top."""
+    conf = zenoh.Config.from_file(cfg.config_file) if cfg.config_file else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(cfg.mode))
+    if cfg.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(cfg.listen))
+    if cfg.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(cfg.connect))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
+    return conf
+
+
+def open_session(cfg: ZenohConfig) -> zenoh.Session:
+    """Open a session; the caller must close it (unclosed callback subscribers hang exit)."""
+    return zenoh.open(zenoh_config(cfg))
+
+
+class DecodeCounters:
+    """Thread-safe count of rejected payloads by kind, with a rate-limited log line."""
+
+    def __init__(self, log_every_s: float = 5.0):
+        self._lock = threading.Lock()
+        self.by_kind: Counter[str] = Counter()
+        self._last_log = 0.0
+        self._log_every_s = log_every_s
+        self._suppressed = 0
+
+    def count(self, key: str, error: messages.MessageError) -> None:
+        with self._lock:
+            self.by_kind[error.kind] += 1
+            now = time.monotonic()
+            if now - self._last_log < self._log_every_s:
+                self._suppressed += 1
+                return
+            suppressed, self._suppressed, self._last_log = self._suppressed, 0, now
+        more = f" ({suppressed} more since last report)" if suppressed else ""
+        log.warning("rejected message on %s: %s [kind=%s]%s", key, error, error.kind, more)
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.by_kind)
+
+
+class LatestSlot:
+    """Newest decoded message of one input; older unconsumed ones are overwritten and counted."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop):
+        self._loop = loop
+        self._lock = threading.Lock()
+        self._value: tuple[dict, int] | None = None
+        self._event = asyncio.Event()
+        self.received = 0
+        self.overwritten = 0
+
+    def offer(self, msg: dict, recv_ns: int) -> None:
+        """Called from Zenoh's thread."""
+        with self._lock:
+            self.received += 1
+            if self._value is not None:
+                self.overwritten += 1
+            self._value = (msg, recv_ns)
+        self._loop.call_soon_threadsafe(self._event.set)
+
+    def take(self) -> tuple[dict, int] | None:
+        """Consume the newest value, if any (loop thread)."""
+        with self._lock:
+            value, self._value = self._value, None
+            self._event.clear()
+        return value
+
+    async def wait(self) -> None:
+        await self._event.wait()
+
+
+def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: DecodeCounters,
+                      deliver: Callable[[dict, int], None]) -> zenoh.Subscriber:
+    """Subscribe to `key`; every payload is validated in Zenoh's thread, bad ones counted, good ones delivered."""
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        recv_ns = time.monotonic_ns()
+        try:
+            msg = messages.decode(sample.payload.to_bytes(), expect=schema)
+        except messages.MessageError as e:
+            counters.count(str(sample.key_expr), e)
+            return
+        deliver(msg, recv_ns)
+
+    return session.declare_subscriber(key, on_sample)
+
+
+class Publisher:
+    """Publishes one message type on one key with its encoding; commands go reliable, high priority."""
+
+    def __init__(self, session: zenoh.Session, key: str, schema: str, command: bool = False):
+        self.key = key
+        self.schema = schema
+        self._pub = session.declare_publisher(
+            key,
+            encoding=zenoh.Encoding(messages.encoding(schema)),
+            priority=zenoh.Priority.REAL_TIME if command else zenoh.Priority.DATA,
+            # Commands must not be dropped by congestion; debug/telemetry streams may be.
+            congestion_control=zenoh.CongestionControl.BLOCK if command else zenoh.CongestionControl.DROP,
+            reliability=zenoh.Reliability.RELIABLE,
+            express=command,
+        )
+
+    def put(self, msg: dict) -> None:
+        self._pub.put(messages.encode(msg))
+
+    def has_subscribers(self) -> bool:
+        """Whether anyone listens (used to publish debug images only on demand)."""
+        return self._pub.matching_status.matching
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+def reply_msg(query: zenoh.Query, msg: dict) -> None:
+    """Answer a query with one teleop message."""
+    query.reply(query.key_expr, messages.encode(msg), encoding=zenoh.Encoding(messages.encoding(msg["schema"])))

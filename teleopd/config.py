@@ -1,0 +1,274 @@
+"""Typed configuration: the one place every setting lives, loaded from TOML."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or of the wrong type; the message names the key."""
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """How the daemon joins the Zenoh network."""
+
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    multicast_scouting: bool = False  # off: neighbouring cells on one LAN must not cross-talk
+    prefix: str = "teleop"
+    # Path of a native Zenoh JSON5 config applied first (TLS, auth, ACL); the keys above override it.
+    config_file: str = ""
+
+
+@dataclass(frozen=True)
+class PairingConfig:
+    """How depth and skeleton frames of one sensor are paired."""
+
+    tolerance_ms: float = 20.0  # nearest stamp_ns within this, when seq differs
+    wait_depth_ms: float = 10.0  # how long a skeleton waits for its depth frame before flowing alone
+
+
+@dataclass(frozen=True)
+class HandConfig:
+    """Hand-state stage (paper 1 §3.1, §3.3, §3.4)."""
+
+    enabled: bool = True
+    side: Literal["right", "left"] = "right"
+    crop_k: float = 62.0  # L = K / d pixels, d in metres
+    threshold_mm: float = 150.0  # T of the segmentation D_min + T
+    min_depth_m: float = 0.5  # hand nearer than this (or no depth reading): state "unknown"
+    max_depth_m: float = 4.5  # hand further than this: "unknown" (Kinect v1 reads 0.8-4.0 m)
+    representation: Literal["binarized", "segmented"] = "binarized"
+    model: str = ""  # path to .safetensors; "" = the shipped model
+    filter: Literal["consecutive", "llr"] = "llr"
+    consecutive_q: int = 15  # paper 1's Q
+    llr_threshold: float = 4.0  # |cumulative log-likelihood ratio| needed to switch
+    llr_clip: float = 2.0  # per-frame evidence cap, bounds the effect of one confident error
+    publish_crop: Literal["auto", "always", "never"] = "auto"  # auto: only while someone subscribes
+
+
+@dataclass(frozen=True)
+class GestureConfig:
+    """Dynamic-gesture stage (paper 2)."""
+
+    enabled: bool = True
+    model: str = ""  # path to .safetensors; "" = the shipped model
+    window_frames: int = 45  # sliding window (memory size t) at 30 fps
+    stride_frames: int = 3  # classify every this many frames
+    threshold: float = 0.9  # minimum class probability to emit a GestureEvent
+    consecutive: int = 2  # agreeing windows needed before emitting
+    refractory_s: float = 1.5  # no new event for this long after one
+    # gesture label -> action ("pause", "resume", "toggle_mode", "none")
+    bindings: dict[str, str] = field(default_factory=lambda: {"stop": "pause", "circle": "resume"})
+
+
+@dataclass(frozen=True)
+class MappingConfig:
+    """Invariant hand-to-robot mapping (paper 1 §3.2, eq. 1)."""
+
+    mode: Literal["direct", "mirror"] = "mirror"
+    omega_x: float = 0.35  # metres per unit of normalized hand coordinate
+    omega_y: float = 0.35
+    omega_z: float = 0.35
+    delta_z: float = 0.35  # operating height offset, metres
+    offset_x: float = 0.0  # extra base-frame offset of P_G (0 = the paper's equation)
+    offset_y: float = 0.0
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Arm model."""
+
+    urdf: str = ""  # "" = the shipped VP-6242-like arm
+    ee_frame: str = "tool0"
+    # Joint names to command; [] = every actuated joint on the chain to ee_frame.
+    joints: list[str] = field(default_factory=list)
+    neutral: list[float] = field(default_factory=list)  # comfortable posture; [] = mid-range
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Inverse kinematics solver."""
+
+    orientation: Literal["none", "down"] = "none"
+    orientation_weight: float = 0.3
+    tolerance_m: float = 0.0005
+    max_iterations: int = 50
+    damping: float = 1e-3
+    posture_weight: float = 1e-2
+    cold_restarts: int = 16
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Motion limits and stale-input handling."""
+
+    velocity_scale: float = 1.0  # fraction of URDF velocity limits
+    max_velocity: dict[str, float] = field(default_factory=dict)  # joint -> rad/s override
+    max_acceleration: float = 10.0  # rad/s^2 for joints without an override
+    acceleration: dict[str, float] = field(default_factory=dict)  # joint -> rad/s^2 override
+    max_hand_jump_m: float = 0.25  # a hand jumping further in one frame is held, not followed
+    hold_after_ms: float = 200.0  # input stale for longer: hold
+    publish_rate_hz: float = 30.0  # rate of held commands while input is stale
+
+
+@dataclass(frozen=True)
+class BindingConfig:
+    """One sensor driving one robot, with its own pipeline."""
+
+    sensor_id: str = "kinect0"
+    robot_id: str = "arm0"
+    hand: HandConfig = field(default_factory=HandConfig)
+    gesture: GestureConfig = field(default_factory=GestureConfig)
+    mapping: MappingConfig = field(default_factory=MappingConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    ik: IKConfig = field(default_factory=IKConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+
+@dataclass(frozen=True)
+class Config:
+    """Whole daemon configuration."""
+
+    daemon_id: str = "teleopd0"
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+    status_period_s: float = 1.0
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    pairing: PairingConfig = field(default_factory=PairingConfig)
+    bindings: list[BindingConfig] = field(default_factory=lambda: [BindingConfig()])
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    """Build dataclass `cls` from a TOML table, checking every key and type."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path or '<root>'}: expected a table, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{_join(path, unknown[0])}: unknown key (known: {', '.join(sorted(fields))})")
+    kwargs = {name: _coerce(hints[name], value, _join(path, name)) for name, value in data.items()}
+    return cls(**kwargs)
+
+
+def _coerce(hint: Any, value: Any, path: str) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if dataclasses.is_dataclass(hint):
+        return _build(hint, value, path)
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{path}: {value!r} is not one of {', '.join(map(repr, args))}")
+        return value
+    if origin is list:
+        if not isinstance(value, list):
+            raise ConfigError(f"{path}: expected a list, got {type(value).__name__}")
+        return [_coerce(args[0], v, f"{path}[{i}]") for i, v in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: expected a table, got {type(value).__name__}")
+        return {str(k): _coerce(args[1], v, _join(path, k)) for k, v in value.items()}
+    if origin in (typing.Union, types.UnionType):
+        raise ConfigError(f"{path}: union types are not supported in config")  # pragma: no cover
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path}: expected a number, got {type(value).__name__}")
+        value = float(value)
+        if value != value or value in (float("inf"), float("-inf")):
+            raise ConfigError(f"{path}: must be finite")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}: expected an integer, got {type(value).__name__}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected true or false, got {type(value).__name__}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: expected a string, got {type(value).__name__}")
+        return value
+    raise ConfigError(f"{path}: unsupported type {hint}")  # pragma: no cover
+
+
+def _join(path: str, key: Any) -> str:
+    return f"{path}.{key}" if path else str(key)
+
+
+def _check(config: Config) -> Config:
+    """Cross-field checks that types alone cannot express."""
+    if not config.bindings:
+        raise ConfigError("bindings: at least one sensor→robot binding is required")
+    seen_sensors: set[str] = set()
+    seen_robots: set[str] = set()
+    for i, b in enumerate(config.bindings):
+        where = f"bindings[{i}]"
+        for name, value in (("sensor_id", b.sensor_id), ("robot_id", b.robot_id)):
+            if not value or any(c in value for c in "/*$?# "):
+                raise ConfigError(f"{where}.{name}: {value!r} must be a non-empty key chunk (no / * $ ? # or spaces)")
+        if b.sensor_id in seen_sensors:
+            raise ConfigError(f"{where}.sensor_id: {b.sensor_id!r} is bound twice")
+        if b.robot_id in seen_robots:
+            raise ConfigError(f"{where}.robot_id: {b.robot_id!r} is bound twice")
+        seen_sensors.add(b.sensor_id)
+        seen_robots.add(b.robot_id)
+        positive = {
+            "hand.crop_k": b.hand.crop_k,
+            "hand.threshold_mm": b.hand.threshold_mm,
+            "hand.consecutive_q": b.hand.consecutive_q,
+            "hand.llr_threshold": b.hand.llr_threshold,
+            "gesture.window_frames": b.gesture.window_frames,
+            "gesture.stride_frames": b.gesture.stride_frames,
+            "safety.velocity_scale": b.safety.velocity_scale,
+            "safety.max_acceleration": b.safety.max_acceleration,
+            "safety.max_hand_jump_m": b.safety.max_hand_jump_m,
+            "safety.hold_after_ms": b.safety.hold_after_ms,
+            "safety.publish_rate_hz": b.safety.publish_rate_hz,
+            "ik.max_iterations": b.ik.max_iterations,
+        }
+        for key, value in positive.items():
+            if value <= 0:
+                raise ConfigError(f"{where}.{key}: must be > 0, got {value}")
+        if not 0.0 < b.gesture.threshold <= 1.0:
+            raise ConfigError(f"{where}.gesture.threshold: must be in (0, 1], got {b.gesture.threshold}")
+        for label, action in b.gesture.bindings.items():
+            if action not in ("pause", "resume", "toggle_mode", "none"):
+                raise ConfigError(
+                    f"{where}.gesture.bindings.{label}: {action!r} is not one of pause, resume, toggle_mode, none"
+                )
+    if config.status_period_s <= 0:
+        raise ConfigError(f"status_period_s: must be > 0, got {config.status_period_s}")
+    if not config.zenoh.prefix or "*" in config.zenoh.prefix:
+        raise ConfigError(f"zenoh.prefix: {config.zenoh.prefix!r} must be a non-empty key expression without wildcards")
+    return config
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """Build and check a Config from a plain dict (a parsed TOML document)."""
+    return _check(_build(Config, data, ""))
+
+
+def load(path: str | Path) -> Config:
+    """Load and check a TOML config file."""
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read ({e.strerror})") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML ({e})") from e
+    return from_dict(data)
+
+
+def to_dict(config: Any) -> Any:
+    """The effective config as plain data (served on the config queryable)."""
+    return dataclasses.asdict(config)

@@ -1,0 +1,215 @@
+"""The daemon runtime: Zenoh inputs to per-binding pipelines to published commands, with Status."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import signal
+import time
+from typing import Callable
+
+import zenoh
+
+from . import keys, messages
+from .bus import DecodeCounters, LatestSlot, Publisher, open_session, reply_msg, subscribe_decoded
+from .config import BindingConfig, Config, to_dict
+from .metrics import LatencyWindow
+from .pairing import Pairer
+from .pipeline import Frame, Pipeline, bodies_from_skeleton
+from .stages import build_stages
+
+log = logging.getLogger("teleopd")
+
+# Output name (as stages emit it) -> (key function, schema, is a robot command).
+OUTPUTS = {
+    "hand": (keys.hand, "teleop.HandState", False),
+    "hand_crop": (keys.hand_crop, "teleop.HandCrop", False),
+    "gesture": (keys.gesture, "teleop.GestureEvent", False),
+    "joints": (keys.joints, "teleop.JointCommand", True),
+    "gripper": (keys.gripper, "teleop.GripperCommand", True),
+}
+
+
+class BindingRuntime:
+    """One sensor → robot binding: its inputs, pairing, pipeline and publishers."""
+
+    def __init__(self, session: zenoh.Session, config: Config, binding: BindingConfig,
+                 counters: DecodeCounters, loop: asyncio.AbstractEventLoop):
+        self.cfg = binding
+        prefix = config.zenoh.prefix
+        self.skeletons = LatestSlot(loop)
+        self.pairer = Pairer(int(config.pairing.tolerance_ms * 1e6))
+        self.wait_depth_s = config.pairing.wait_depth_ms / 1e3
+        self._depth_arrived = asyncio.Event()
+        self.depth_received = 0
+        self.processed = 0
+        self.last_seq: int | None = None
+        self.last_recv_ns: int | None = None
+        self.e2e = LatencyWindow()
+        self.pipeline = Pipeline(build_stages(binding, prefix))
+        self.publishers: dict[str, Publisher] = {}
+        for name, (key_of, schema, command) in OUTPUTS.items():
+            ident = binding.robot_id if key_of in (keys.joints, keys.gripper) else binding.sensor_id
+            self.publishers[name] = Publisher(session, key_of(prefix, ident), schema, command=command)
+        self.pipeline_context = {"publishers": self.publishers}
+        self._subs = [
+            subscribe_decoded(session, keys.skeleton(prefix, binding.sensor_id), "teleop.SkeletonFrame",
+                              counters, self.skeletons.offer),
+            subscribe_decoded(session, keys.depth(prefix, binding.sensor_id), "teleop.DepthFrame", counters,
+                              lambda msg, recv_ns: loop.call_soon_threadsafe(self._on_depth, msg)),
+        ]
+        self._queryables = []
+        for stage in self.pipeline.stages:
+            for key_suffix, handler in getattr(stage, "queryables", lambda: [])():
+                self._queryables.append(session.declare_queryable(f"{prefix}/{key_suffix}", handler))
+
+    def _on_depth(self, msg: dict) -> None:
+        if msg["sensor_id"] != self.cfg.sensor_id:
+            return
+        self.depth_received += 1
+        self.pairer.add_depth(msg)
+        self._depth_arrived.set()
+
+    async def run(self, idle_period_s: float) -> None:
+        """Process the newest skeleton (+ depth) as it arrives; tick stages when input is quiet."""
+        while True:
+            try:
+                await asyncio.wait_for(self.skeletons.wait(), timeout=idle_period_s)
+            except TimeoutError:
+                pass
+            item = self.skeletons.take()
+            if item is None:
+                self._idle()
+                continue
+            skeleton, recv_ns = item
+            depth = self.pairer.match(skeleton)
+            deadline = time.monotonic() + self.wait_depth_s
+            while depth is None and time.monotonic() < deadline:
+                # The depth frame of the same seq usually lands within a few ms of its skeleton.
+                self._depth_arrived.clear()
+                try:
+                    await asyncio.wait_for(self._depth_arrived.wait(), timeout=deadline - time.monotonic())
+                except TimeoutError:
+                    break
+                depth = self.pairer.match(skeleton)
+            self._process(skeleton, depth, recv_ns)
+
+    def _process(self, skeleton: dict, depth: dict | None, recv_ns: int) -> None:
+        frame = Frame(
+            sensor_id=self.cfg.sensor_id, seq=skeleton["seq"], stamp_ns=skeleton["stamp_ns"], recv_ns=recv_ns,
+            now_s=time.monotonic(), bodies=bodies_from_skeleton(skeleton),
+            depth=depth["depth"] if depth else None, intrinsics=depth["intrinsics"] if depth else None,
+        )
+        self.pipeline.run(frame)
+        self._publish(frame.outputs)
+        self.processed += 1
+        self.last_seq, self.last_recv_ns = frame.seq, recv_ns
+        self.e2e.add((time.monotonic_ns() - recv_ns) / 1e6)
+
+    def _idle(self) -> None:
+        now_s = time.monotonic()
+        for stage in self.pipeline.stages:
+            idle = getattr(stage, "idle", None)
+            if idle is not None:
+                self._publish(idle(now_s))
+
+    def _publish(self, outputs: list[tuple[str, dict]]) -> None:
+        for name, msg in outputs:
+            self.publishers[name].put(msg)
+
+    def status(self) -> dict:
+        state = {}
+        for stage in self.pipeline.stages:
+            state.update(getattr(stage, "status", lambda: {})())
+        age_ms = None if self.last_recv_ns is None else round((time.monotonic_ns() - self.last_recv_ns) / 1e6, 1)
+        return {
+            "sensor_id": self.cfg.sensor_id, "robot_id": self.cfg.robot_id,
+            "skeletons_in": self.skeletons.received, "depth_in": self.depth_received,
+            "frames_processed": self.processed, "frames_overwritten": self.skeletons.overwritten,
+            "depth_unpaired": self.pairer.unpaired_depth, "last_seq": self.last_seq, "input_age_ms": age_ms,
+            "latency_ms": {"e2e": self.e2e.summary(),
+                           **{f"stage.{k}": v.summary() for k, v in self.pipeline.latency.items()}},
+            **state,
+        }
+
+    def close(self) -> None:
+        for entity in self._subs + self._queryables:
+            entity.undeclare()
+        for pub in self.publishers.values():
+            pub.undeclare()
+
+
+class Daemon:
+    """The whole process: one Zenoh session, several bindings, Status and config on the bus."""
+
+    def __init__(self, config: Config):
+        self.config = config
+        self.counters = DecodeCounters()
+        self.started = time.monotonic()
+        self.stop_event = asyncio.Event()
+
+    def status(self) -> dict:
+        bindings = [b.status() for b in self.bindings]
+        decode_errors = self.counters.snapshot()
+        counters = {
+            "frames_in": sum(b["skeletons_in"] + b["depth_in"] for b in bindings),
+            "frames_processed": sum(b["frames_processed"] for b in bindings),
+            "frames_overwritten": sum(b["frames_overwritten"] for b in bindings),
+            "depth_unpaired": sum(b["depth_unpaired"] for b in bindings),
+            "decode_errors": decode_errors,
+            "decode_errors_total": sum(decode_errors.values()),
+        }
+        latency = {"e2e": bindings[0]["latency_ms"]["e2e"]} if len(bindings) == 1 else {}
+        return messages.make("teleop.Status", daemon_id=self.config.daemon_id, stamp_ns=time.time_ns(),
+                             uptime_s=round(time.monotonic() - self.started, 3), counters=counters,
+                             latency_ms=latency, bindings=bindings)
+
+    async def run(self, on_ready: Callable[[], None] | None = None) -> None:
+        loop = asyncio.get_running_loop()
+        cfg = self.config
+        prefix = cfg.zenoh.prefix
+        session = open_session(cfg.zenoh)
+        entities: list = []
+        self.bindings: list[BindingRuntime] = []
+        try:
+            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop) for b in cfg.bindings]
+            status_key = keys.status(prefix, cfg.daemon_id)
+            status_pub = Publisher(session, status_key, "teleop.Status")
+            entities.append(status_pub)
+            entities.append(session.declare_queryable(
+                status_key, lambda q: loop.call_soon_threadsafe(reply_msg, q, self.status())))
+            config_json = json.dumps(to_dict(cfg)).encode()
+            entities.append(session.declare_queryable(
+                keys.config(prefix, cfg.daemon_id),
+                lambda q: q.reply(q.key_expr, config_json, encoding=zenoh.Encoding.APPLICATION_JSON)))
+            token = session.liveliness().declare_token(keys.liveliness(prefix, cfg.daemon_id))
+            entities.append(token)
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                loop.add_signal_handler(sig, self.stop_event.set)
+            idle_period = min(1.0 / b.safety.publish_rate_hz for b in cfg.bindings)
+            tasks = [asyncio.create_task(b.run(idle_period), name=f"binding:{b.cfg.sensor_id}") for b in self.bindings]
+            tasks.append(asyncio.create_task(self._status_loop(status_pub), name="status"))
+            log.info("ready: daemon_id=%s bindings=%s prefix=%s mode=%s", cfg.daemon_id,
+                     ",".join(f"{b.sensor_id}->{b.robot_id}" for b in cfg.bindings), prefix, cfg.zenoh.mode)
+            if on_ready:
+                on_ready()
+            stop = asyncio.create_task(self.stop_event.wait())
+            done, _ = await asyncio.wait([stop, *tasks], return_when=asyncio.FIRST_COMPLETED)
+            for task in tasks:
+                task.cancel()
+            for task in done:
+                if task is not stop and task.exception():
+                    raise task.exception()
+            log.info("stopping")
+        finally:
+            for b in self.bindings:
+                b.close()
+            for entity in reversed(entities):
+                entity.undeclare()
+            session.close()
+
+    async def _status_loop(self, pub: Publisher) -> None:
+        while True:
+            await asyncio.sleep(self.config.status_period_s)
+            pub.put(self.status())

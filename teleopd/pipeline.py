@@ -1,0 +1,56 @@
+"""One binding's pipeline: a paired frame flows through timed stages and yields messages to publish."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from .metrics import LatencyWindow
+
+
+@dataclass
+class Frame:
+    """What one sensor frame carries through the stages; each stage adds its result."""
+
+    sensor_id: str
+    seq: int
+    stamp_ns: int
+    recv_ns: int  # monotonic time the skeleton arrived
+    now_s: float  # monotonic seconds at processing start
+    bodies: dict[int, dict[str, np.ndarray]]  # body_id -> joint -> xyz
+    depth: np.ndarray | None = None  # (H, W) uint16 mm
+    intrinsics: dict[str, float] | None = None
+    body_id: int | None = None  # the controlling user, chosen by the arm stage's rule
+    results: dict[str, Any] = field(default_factory=dict)  # stage name -> result
+    outputs: list[tuple[str, dict]] = field(default_factory=list)  # (output name, message)
+
+
+class Stage(Protocol):
+    """A pipeline stage: reads and extends a Frame; never raises for bad data (it was validated)."""
+
+    name: str
+
+    def run(self, frame: Frame) -> None: ...
+
+
+class Pipeline:
+    """Runs stages in order, timing each."""
+
+    def __init__(self, stages: list[Stage]):
+        self.stages = stages
+        self.latency = {s.name: LatencyWindow() for s in stages}
+
+    def run(self, frame: Frame) -> Frame:
+        for stage in self.stages:
+            t0 = time.perf_counter()
+            stage.run(frame)
+            self.latency[stage.name].add((time.perf_counter() - t0) * 1e3)
+        return frame
+
+
+def bodies_from_skeleton(skeleton: dict) -> dict[int, dict[str, np.ndarray]]:
+    """Decoded SkeletonFrame bodies as numpy joints."""
+    return {b["body_id"]: {name: np.asarray(xyz) for name, xyz in b["joints"].items()} for b in skeleton["bodies"]}
