@@ -1,0 +1,135 @@
+"""Shipped hand-state classifier: safe safetensors loading with an architecture check, lean inference."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+from safetensors import safe_open
+from safetensors.torch import save_file
+
+from teleopd.config import HandConfig
+from teleopd.hand.crop import SIDE, HandCrop, crop_hand
+from teleopd.hand.model import HandNet, HandNetConfig
+
+FORMAT = "teleopd.hand/1"
+CLASSES = ("open", "closed")  # softmax index 1 is p_closed
+DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "hand_default.safetensors"
+
+
+class HandModelError(ValueError):
+    """Weights that are missing, not ours, or do not fit the architecture they claim."""
+
+
+def save_weights(model: HandNet, path: str | Path, representation: str, crop_k: float,
+                 threshold_mm: float, extra: Mapping[str, Any] | None = None) -> None:
+    """Write a model as .safetensors; the architecture and preprocessing go in the metadata."""
+    if representation not in ("binarized", "segmented"):
+        raise ValueError(f"representation {representation!r}")
+    meta = {
+        "format": FORMAT,
+        "architecture": json.dumps(model.config.to_dict()),
+        "classes": json.dumps(list(CLASSES)),
+        "representation": representation,
+        "crop_k": repr(float(crop_k)),
+        "threshold_mm": repr(float(threshold_mm)),
+        "saved": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    meta.update({k: v if isinstance(v, str) else json.dumps(v) for k, v in (extra or {}).items()})
+    tensors = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    save_file(tensors, str(path), metadata=meta)
+
+
+class HandClassifier:
+    """A loaded HandNet plus the preprocessing it was trained with; predict() gives p_closed."""
+
+    def __init__(self, model: HandNet, representation: str, crop_k: float, threshold_mm: float,
+                 metadata: Mapping[str, str] | None = None, path: str = "") -> None:
+        self.model = model.eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        self.representation = representation
+        self.crop_k = crop_k
+        self.threshold_mm = threshold_mm
+        self.metadata = dict(metadata or {})
+        self.path = path
+        self._x = torch.zeros(1, 1, SIDE, SIDE)  # reused input buffer: no allocation per frame
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, threads: int | None = 1) -> "HandClassifier":
+        """Load weights ("" / None: the shipped model); raise HandModelError on any mismatch."""
+        path = Path(path) if path else DEFAULT_WEIGHTS
+        if threads:
+            torch.set_num_threads(threads)  # one small image per frame: threads only add overhead
+        if not path.is_file():
+            raise HandModelError(f"{path}: hand model weights not found")
+        try:
+            with safe_open(str(path), framework="pt") as f:
+                meta = f.metadata() or {}
+                tensors = {k: f.get_tensor(k) for k in f.keys()}
+        except Exception as e:  # safetensors raises its own error types for non-safetensors files
+            raise HandModelError(f"{path}: not a safetensors file ({e})") from None
+        if meta.get("format") != FORMAT:
+            raise HandModelError(f"{path}: metadata format is {meta.get('format')!r}, expected {FORMAT!r}")
+        try:
+            config = HandNetConfig.from_dict(json.loads(meta["architecture"]))
+            representation = meta["representation"]
+            crop_k, threshold_mm = float(meta["crop_k"]), float(meta["threshold_mm"])
+        except (KeyError, ValueError, TypeError) as e:
+            raise HandModelError(f"{path}: bad or missing architecture metadata ({e})") from None
+        if json.loads(meta.get("classes", "[]")) != list(CLASSES):
+            raise HandModelError(f"{path}: classes {meta.get('classes')} are not {list(CLASSES)}")
+        model = HandNet(config)
+        expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+        found = {k: tuple(v.shape) for k, v in tensors.items()}
+        if expected != found:
+            missing = sorted(set(expected) - set(found))
+            extra = sorted(set(found) - set(expected))
+            wrong = [f"{k} {found[k]} != {expected[k]}" for k in sorted(set(expected) & set(found))
+                     if found[k] != expected[k]]
+            raise HandModelError(
+                f"{path}: tensors do not fit architecture {config.label()} "
+                f"(missing {missing[:3]}, unexpected {extra[:3]}, wrong shape {wrong[:3]})")
+        model.load_state_dict(tensors, strict=True)
+        return cls(model, representation, crop_k, threshold_mm, meta, str(path))
+
+    @property
+    def config(self) -> HandNetConfig:
+        """The architecture."""
+        return self.model.config
+
+    def check(self, cfg: HandConfig) -> None:
+        """Raise HandModelError when the stage config preprocesses differently from training."""
+        if cfg.representation != self.representation:
+            raise HandModelError(f"{self.path}: model was trained on {self.representation} crops, "
+                                 f"hand.representation is {cfg.representation!r}")
+
+    @torch.inference_mode()
+    def predict(self, image: np.ndarray) -> float:
+        """p_closed of one (50, 50) float32 crop."""
+        self._x[0, 0].copy_(torch.from_numpy(np.ascontiguousarray(image, dtype=np.float32)))
+        logits = self.model(self._x)[0]
+        return float(torch.softmax(logits, 0)[1])
+
+    @torch.inference_mode()
+    def predict_batch(self, images: np.ndarray, batch: int = 512) -> np.ndarray:
+        """p_closed of (B, 50, 50) crops."""
+        x = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32)).reshape(-1, 1, SIDE, SIDE)
+        out = [torch.softmax(self.model(x[i: i + batch]), 1)[:, 1] for i in range(0, len(x), batch)]
+        return torch.cat(out).numpy() if out else np.zeros(0, np.float32)
+
+
+def classify_hand(
+    classifier: HandClassifier,
+    depth: np.ndarray,
+    intrinsics: Mapping[str, float],
+    joint: Sequence[float] | None,
+    cfg: HandConfig = HandConfig(),
+) -> tuple[HandCrop, float | None]:
+    """Crop + CNN for one frame: (crop, p_closed), p_closed None when the state is unknown."""
+    crop = crop_hand(depth, intrinsics, joint, cfg)
+    return crop, (classifier.predict(crop.image) if crop.ok else None)

@@ -1,0 +1,54 @@
+"""Hand classifier loading: the architecture check and clear failures; shipped weights load."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import save_file
+
+from teleopd.config import HandConfig
+from teleopd.hand.classifier import DEFAULT_WEIGHTS, HandClassifier, HandModelError, save_weights
+from teleopd.hand.model import HandNet, HandNetConfig
+
+SMALL = HandNetConfig(c=1, f=(5,), s=8, u=1, n=(80,))
+
+
+def test_round_trip_predicts_the_same(tmp_path):
+    torch.manual_seed(0)
+    model = HandNet(SMALL).eval()
+    save_weights(model, tmp_path / "m.safetensors", "binarized", 62.0, 150.0, {"note": "test"})
+    clf = HandClassifier.load(tmp_path / "m.safetensors")
+    assert clf.config == SMALL and clf.representation == "binarized" and clf.metadata["note"] == "test"
+    img = np.random.default_rng(0).random((50, 50), dtype=np.float32)
+    with torch.no_grad():
+        want = float(model.probabilities(torch.from_numpy(img)[None, None])[0, 1])
+    assert clf.predict(img) == pytest.approx(want, abs=1e-6)
+    assert clf.predict_batch(np.stack([img, img])) == pytest.approx([want, want], abs=1e-6)
+
+
+def test_architecture_mismatch_fails_clearly(tmp_path):
+    model = HandNet(SMALL)
+    save_weights(model, tmp_path / "m.safetensors", "binarized", 62.0, 150.0,
+                 {"architecture": json.dumps(HandNetConfig(c=1, f=(3,), s=8, u=1, n=(80,)).to_dict())})
+    with pytest.raises(HandModelError, match="do not fit architecture 1/\\(3\\)/8/1/\\(80\\)"):
+        HandClassifier.load(tmp_path / "m.safetensors")
+
+
+def test_foreign_and_missing_files_fail_clearly(tmp_path):
+    save_file({"w": torch.zeros(2)}, str(tmp_path / "plain.safetensors"))
+    with pytest.raises(HandModelError, match="format"):
+        HandClassifier.load(tmp_path / "plain.safetensors")
+    (tmp_path / "junk.safetensors").write_bytes(b"\x80\x04pickle?")
+    with pytest.raises(HandModelError, match="not a safetensors"):
+        HandClassifier.load(tmp_path / "junk.safetensors")
+    with pytest.raises(HandModelError, match="not found"):
+        HandClassifier.load(tmp_path / "none.safetensors")
+
+
+def test_representation_must_match_the_config(tmp_path):
+    save_weights(HandNet(SMALL), tmp_path / "m.safetensors", "segmented", 62.0, 150.0)
+    clf = HandClassifier.load(tmp_path / "m.safetensors")
+    clf.check(HandConfig(representation="segmented"))
+    with pytest.raises(HandModelError, match="segmented"):
+        clf.check(HandConfig(representation="binarized"))
