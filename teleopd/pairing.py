@@ -21,7 +21,7 @@ class Pairer:
     def match(self, skeleton: dict) -> dict | None:
         """The depth frame for this skeleton, or None (the skeleton then flows alone)."""
         best, best_dt = None, None
-        for frame in self._depth:
+        for frame in reversed(self._depth):  # newest first: a repeated seq pairs with its latest frame
             if frame["seq"] == skeleton["seq"]:
                 best = frame
                 break
