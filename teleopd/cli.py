@@ -24,19 +24,24 @@ def _zenoh_from(args: argparse.Namespace, base: ZenohConfig | None = None) -> Ze
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .daemon import Daemon
+    from . import logs, service
+
+    def configure() -> Config:  # also what SIGHUP re-runs, so CLI overrides survive a reload
+        config = load(args.config) if args.config else Config()
+        config = dataclasses.replace(config, zenoh=_zenoh_from(args, config.zenoh))
+        if args.daemon_id:
+            config = dataclasses.replace(config, daemon_id=args.daemon_id)
+        if args.log_level:
+            config = dataclasses.replace(config, log_level=args.log_level)
+        return config
 
     try:
-        config = load(args.config) if args.config else Config()
+        config = configure()
     except ConfigError as e:
         print(f"teleopd: bad config: {e}", file=sys.stderr)
         return 2
-    config = dataclasses.replace(config, zenoh=_zenoh_from(args, config.zenoh))
-    if args.daemon_id:
-        config = dataclasses.replace(config, daemon_id=args.daemon_id)
-    _setup_logging(args.log_level or config.log_level)
-    asyncio.run(Daemon(config).run())
-    return 0
+    logs.setup(config.log_level)
+    return asyncio.run(service.serve(config, configure if args.config else None))
 
 
 def cmd_check_config(args: argparse.Namespace) -> int:

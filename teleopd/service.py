@@ -1,0 +1,201 @@
+"""Running as a systemd service: the notify protocol, the watchdog, and SIGHUP reloads."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import signal
+import socket
+import time
+from typing import Callable
+
+from .config import Config, ConfigError, to_dict
+
+log = logging.getLogger("teleopd.service")
+
+# How often the STATUS= line (what `systemctl status` shows) is refreshed from the daemon's Status.
+STATUS_EVERY_S = 5.0
+
+
+class Notifier:
+    """systemd's notify protocol: datagrams to $NOTIFY_SOCKET; without that variable it does nothing."""
+
+    def __init__(self, env: dict[str, str] | None = None):
+        env = os.environ if env is None else env
+        address = env.get("NOTIFY_SOCKET", "")
+        self._sock: socket.socket | None = None
+        self._address: str | bytes = ""
+        if address.startswith("@"):  # Linux abstract namespace socket
+            self._address = b"\0" + address[1:].encode()
+        elif address.startswith("/"):
+            self._address = address
+        if self._address:
+            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+        self.watchdog_s = _watchdog_seconds(env)
+
+    @property
+    def enabled(self) -> bool:
+        return self._sock is not None
+
+    def send(self, *fields: str) -> bool:
+        """Send `KEY=value` fields in one datagram; False when not under systemd or the socket is gone."""
+        if self._sock is None:
+            return False
+        try:
+            self._sock.sendto("\n".join(fields).encode(), self._address)
+        except OSError as e:  # systemd restarted or the socket vanished: never take the daemon down for it
+            log.debug("notify failed: %s", e)
+            return False
+        return True
+
+    def ready(self, status: str = "") -> bool:
+        return self.send("READY=1", *([f"STATUS={status}"] if status else []))
+
+    def reloading(self) -> bool:
+        # MONOTONIC_USEC lets systemd (>= 253) tell this reload from an earlier one.
+        return self.send("RELOADING=1", f"MONOTONIC_USEC={time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000}")
+
+    def stopping(self) -> bool:
+        return self.send("STOPPING=1")
+
+    def status(self, text: str) -> bool:
+        return self.send(f"STATUS={text}")
+
+    def watchdog(self) -> bool:
+        return self.send("WATCHDOG=1")
+
+    async def keepalive(self, describe: Callable[[], str] | None = None) -> None:
+        """From the event loop: WATCHDOG=1 at half of WATCHDOG_USEC, so a stalled loop gets restarted."""
+        interval = self.watchdog_s / 2 if self.watchdog_s else STATUS_EVERY_S
+        last_status = time.monotonic()
+        while True:
+            if self.watchdog_s:
+                self.watchdog()
+            if describe is not None and time.monotonic() - last_status >= STATUS_EVERY_S:
+                self.status(describe())
+                last_status = time.monotonic()
+            await asyncio.sleep(min(interval, STATUS_EVERY_S))
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+def _watchdog_seconds(env: dict[str, str]) -> float:
+    """WATCHDOG_USEC in seconds, 0 when unset or meant for another process (WATCHDOG_PID)."""
+    try:
+        usec = int(env.get("WATCHDOG_USEC", "0"))
+        pid = int(env.get("WATCHDOG_PID", "0"))
+    except ValueError:
+        return 0.0
+    if usec <= 0 or (pid and pid != os.getpid()):
+        return 0.0
+    return usec / 1e6
+
+
+def describe(status: dict) -> str:
+    """One STATUS= line from a Status message: what `systemctl status teleopd` shows."""
+    c = status["counters"]
+    states = ", ".join(f"{b['robot_id']}:{b.get('state', '-')}" for b in status["bindings"])
+    return (f"serving {len(status['bindings'])} binding(s) [{states}]; frames processed={c['frames_processed']} "
+            f"overwritten={c['frames_overwritten']} decode errors={c['decode_errors_total']}")
+
+
+def config_changes(old: Config, new: Config) -> list[str]:
+    """Dotted keys whose value differs between two configs (what a reload would change)."""
+    changes: list[str] = []
+
+    def walk(a, b, path: str) -> None:
+        if isinstance(a, dict) and isinstance(b, dict):
+            for key in sorted(set(a) | set(b)):
+                walk(a.get(key), b.get(key), f"{path}.{key}" if path else str(key))
+        elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b) and a and isinstance(a[0], dict):
+            for i, (x, y) in enumerate(zip(a, b)):
+                walk(x, y, f"{path}[{i}]")
+        elif a != b:
+            changes.append(path)
+
+    walk(to_dict(old), to_dict(new), "")
+    return changes
+
+
+async def serve(config: Config, reload_config: Callable[[], Config] | None = None,
+                notifier: Notifier | None = None) -> int:
+    """Run the daemon under the notify protocol; SIGHUP re-reads the config and restarts the runtime in-process.
+
+    A reload validates the new file first: a bad file is logged and the running config is kept, so a typo
+    never takes a working cell down. A good one with changes closes the Zenoh session and opens it again
+    with the new config (sessions, models and URDFs are reloaded; pipeline state such as the hand filter
+    restarts; the arm sees a short gap in commands, which a driver treats like any stale input).
+    """
+    from .daemon import Daemon
+
+    notifier = notifier or Notifier()
+    loop = asyncio.get_running_loop()
+    reload_requested = False
+    daemon = Daemon(config)
+
+    def on_hup() -> None:
+        nonlocal config, reload_requested
+        if reload_config is None:
+            log.warning("SIGHUP ignored: the daemon was started without a config file")
+            return
+        try:
+            new = reload_config()
+        except ConfigError as e:
+            log.error("reload rejected, keeping the running config: %s", e)
+            return
+        changes = config_changes(config, new)
+        if not changes:
+            log.info("reload: config unchanged")
+            return
+        log.info("reload: %d change(s): %s", len(changes), ", ".join(changes[:12]) + (" ..." if len(changes) > 12 else ""))
+        config, reload_requested = new, True
+        logging.getLogger().setLevel(new.log_level.upper())
+        notifier.reloading()
+        daemon.stop_event.set()
+
+    def on_term() -> None:  # a stop before Daemon.run installed its own handlers (e.g. while models load)
+        daemon.stop_event.set()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, on_term)
+    loop.add_signal_handler(signal.SIGHUP, on_hup)
+    keepalive: asyncio.Task | None = None
+
+    def on_ready() -> None:
+        nonlocal keepalive
+        c = daemon.config
+        notifier.ready(f"ready: {len(c.bindings)} binding(s) "
+                       + ", ".join(f"{b.sensor_id}->{b.robot_id}" for b in c.bindings)
+                       + f", prefix {c.zenoh.prefix}, mode {c.zenoh.mode}")
+        if keepalive is None:
+            keepalive = loop.create_task(notifier.keepalive(lambda: describe(daemon.status())), name="watchdog")
+
+    async def announce_stop(d: Daemon) -> None:
+        await d.stop_event.wait()
+        if not reload_requested:
+            notifier.stopping()  # before the sessions close, so `systemctl status` shows "deactivating"
+
+    try:
+        while True:
+            reload_requested = False
+            announcer = loop.create_task(announce_stop(daemon), name="announce-stop")
+            try:
+                await daemon.run(on_ready=on_ready)
+            finally:
+                announcer.cancel()
+            if not reload_requested:
+                break
+            daemon = Daemon(config)
+            # Daemon.run replaces these handlers; until it does, a SIGTERM must still reach the new daemon.
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                loop.add_signal_handler(sig, on_term)
+    finally:
+        if keepalive is not None:
+            keepalive.cancel()
+        loop.remove_signal_handler(signal.SIGHUP)
+        notifier.close()
+    return 0
