@@ -1,0 +1,102 @@
+"""Online gesture recognition: sliding motion window, confidence threshold, agreement, refractory period."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from teleopd.config import GestureConfig
+from teleopd.gesture import model as gm
+from teleopd.gesture.motion import MotionImager
+
+IDLE = "stand"  # the reference class: confident "stand" is no gesture
+
+
+@dataclass(frozen=True)
+class GestureResult:
+    """One recognized gesture: the label, its probability, every class's probability, the frame's stamp."""
+
+    label: str
+    confidence: float
+    scores: dict[str, float] = field(default_factory=dict)
+    stamp_s: float = 0.0
+
+
+class GestureRecognizer:
+    """Turns a live depth + skeleton stream into one GestureResult per performed gesture."""
+
+    def __init__(self, model: gm.MCCNN | None = None, cfg: GestureConfig | None = None):
+        self.model = model if model is not None else gm.load((cfg or GestureConfig()).model)
+        self.model.eval()
+        self.cfg = cfg or GestureConfig()
+        if self.model.depth != 1:
+            raise ValueError(f"recognizer feeds one motion image per channel; model has depth {self.model.depth}")
+        self.imager = MotionImager(self.cfg.window_frames, self.model.size)
+        # A window must hold most of a gesture before it is judged: a half-filled one looks like
+        # the start of several gestures.
+        self.min_fill = max(1, int(0.8 * self.cfg.window_frames))
+        self.scores: dict[str, float] = {}  # the last window's class probabilities (for status/debug)
+        self._frames = 0
+        self._streak_label: str | None = None
+        self._streak = 0
+        self._last_event_s = -np.inf
+        self._armed = True  # cleared by an event, set again by a window that no longer shows it
+
+    def reset(self) -> None:
+        """Forget the stream (user lost or changed)."""
+        self.imager.reset()
+        self._frames = 0
+        self._streak_label, self._streak = None, 0
+        self._armed = True
+        self.scores = {}
+
+    def push(
+        self,
+        depth: np.ndarray,
+        intrinsics: Any,
+        joints: Mapping[str, Sequence[float]] | None,
+        stamp_s: float,
+    ) -> GestureResult | None:
+        """Add one frame; a GestureResult when a gesture has just been recognized, else None."""
+        if not self.imager.push(depth, intrinsics, joints):
+            self._streak_label, self._streak = None, 0
+            return None
+        self._frames += 1
+        if self.imager.filled < self.min_fill or self._frames % self.cfg.stride_frames:
+            return None
+        probs = self.classify()
+        return self._decide(probs, stamp_s)
+
+    def classify(self) -> np.ndarray:
+        """Class probabilities of the current window."""
+        x = torch.from_numpy(self.imager.image().astype(np.float32) / np.float32(255.0))[None, None]
+        with torch.inference_mode():
+            probs = torch.softmax(self.model(x), dim=1)[0].numpy()
+        self.scores = {c: float(p) for c, p in zip(self.model.classes, probs, strict=True)}
+        return probs
+
+    def _decide(self, probs: np.ndarray, stamp_s: float) -> GestureResult | None:
+        best = int(np.argmax(probs))
+        label, conf = self.model.classes[best], float(probs[best])
+        if label == IDLE or conf < self.cfg.threshold:
+            self._streak_label, self._streak = None, 0
+            self._armed = True
+            return None
+        if label == self._streak_label:
+            self._streak += 1
+        else:
+            self._streak_label, self._streak = label, 1
+            self._armed = True  # a different confident gesture is a new one (the refractory still applies)
+        if not self._armed or self._streak < self.cfg.consecutive:
+            return None
+        if stamp_s - self._last_event_s < self.cfg.refractory_s:
+            return None
+        # The same gesture stays in the window for up to t frames after it ends: one event, then
+        # wait for the window to stop showing it.
+        self._armed = False
+        self._last_event_s = stamp_s
+        return GestureResult(label, conf, dict(self.scores), stamp_s)

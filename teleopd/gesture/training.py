@@ -1,0 +1,86 @@
+"""Training and offline scoring of the MCCNN on motion-image windows (used by tools/, not the daemon)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from teleopd.gesture import model as gm
+
+
+@dataclass
+class TrainResult:
+    """A trained model and what it cost."""
+
+    model: gm.MCCNN
+    seconds: float
+    losses: list[float]
+
+
+def train(
+    images: np.ndarray,
+    labels: np.ndarray,
+    *,
+    epochs: int = 20,
+    lr: float = 0.01,
+    momentum: float = 0.9,
+    batch: int = 16,
+    seed: int = 0,
+    progress: bool = True,
+) -> TrainResult:
+    """SGD on cross-entropy of the logistic-regression output (paper 2: learning rate 0.01)."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = gm.MCCNN()
+    opt = torch.optim.SGD(model.parameters(), lr=lr, momentum=momentum)
+    x = gm.to_input(images)
+    y = torch.from_numpy(np.asarray(labels, dtype=np.int64))
+    losses: list[float] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=epochs * len(x), unit="win", desc=f"train seed {seed}", leave=False)
+    t0 = time.perf_counter()
+    model.train()
+    for _ in range(epochs):
+        order = rng.permutation(len(x))
+        total = 0.0
+        for i in range(0, len(x), batch):
+            idx = torch.from_numpy(order[i:i + batch])
+            loss = F.cross_entropy(model(x[idx]), y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss) * len(idx)
+            if bar is not None:
+                bar.update(len(idx))
+        losses.append(total / len(x))
+        if bar is not None:
+            bar.set_postfix(loss=f"{losses[-1]:.3f}")
+    if bar is not None:
+        bar.close()
+    model.eval()
+    return TrainResult(model, time.perf_counter() - t0, losses)
+
+
+def confusion(model: gm.MCCNN, images: np.ndarray, labels: np.ndarray, batch: int = 64) -> np.ndarray:
+    """Confusion matrix (true × predicted) counts."""
+    n = len(model.classes)
+    cm = np.zeros((n, n), dtype=np.int64)
+    for i in range(0, len(images), batch):
+        pred = gm.predict_proba(model, images[i:i + batch]).argmax(1)
+        np.add.at(cm, (np.asarray(labels[i:i + batch]), pred), 1)
+    return cm
+
+
+def f_scores(cm: np.ndarray) -> np.ndarray:
+    """Per-class F1 from a confusion matrix (0 where a class is never true nor predicted)."""
+    tp = np.diag(cm).astype(np.float64)
+    precision = tp / np.maximum(cm.sum(0), 1)
+    recall = tp / np.maximum(cm.sum(1), 1)
+    return np.where(precision + recall > 0, 2 * precision * recall / np.maximum(precision + recall, 1e-12), 0.0)

@@ -1,0 +1,20 @@
+"""Online scoring: Levenshtein accuracy, idle false triggers, delay."""
+
+from teleopd.gesture.scoring import Segment, edit_distance, levenshtein_accuracy, score_stream
+
+
+def test_edit_distance():
+    assert edit_distance("kitten", "sitting") == 3
+    assert edit_distance([], ["stop"]) == 1
+    assert levenshtein_accuracy(["stop", "circle"], ["stop", "circle"]) == 1.0
+    assert levenshtein_accuracy(["stop", "circle"], ["stop", "stop", "circle"]) == 0.5
+
+
+def test_score_stream_counts_idle_triggers_and_delays():
+    segs = [Segment("stop", 2.0, 3.0), Segment("circle", 10.0, 12.0)]
+    events = [("stop", 3.2), ("point_left", 6.0), ("circle", 12.5)]
+    s = score_stream(segs, events, duration_s=20.0, tail_s=1.0)
+    assert s.false_triggers == 1 and s.edit_distance == 1
+    assert s.idle_s == 20.0 - 2.0 - 3.0
+    assert [round(d, 3) for d in s.delays_s] == [0.2, 0.5]
+    assert (s + s).false_per_min == s.false_per_min
