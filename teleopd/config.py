@@ -98,13 +98,14 @@ class RobotConfig:
 class IKConfig:
     """Inverse kinematics solver."""
 
-    orientation: Literal["none", "down"] = "none"
-    orientation_weight: float = 0.3
-    tolerance_m: float = 0.0005
-    max_iterations: int = 50
-    damping: float = 1e-3
-    posture_weight: float = 1e-2
-    cold_restarts: int = 16
+    orientation: Literal["none", "down"] = "none"  # down: tool z axis along -Z of the base
+    orientation_weight: float = 0.3  # metres per radian: how much orientation counts against position
+    tolerance_m: float = 0.0005  # converged when the position error is below this...
+    tolerance_rad: float = 0.005  # ...and the orientation error below this (6D goals)
+    max_iterations: int = 15  # per descent (each cold-start seed has its own)
+    damping: float = 1e-4  # base damping of the least-squares step, m^2
+    posture_gain: float = 0.1  # fraction of the way back to the neutral posture per iteration (null space)
+    cold_restarts: int = 30  # random restarts when a cold start from the neutral posture fails
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,218 @@
+"""Warm-started damped least-squares IK with a null-space posture task and box-constrained joints."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from teleopd.config import IKConfig
+
+try:  # LAPACK's SPD solver without numpy.linalg's per-call overhead (~1 us instead of ~4 us)
+    from scipy.linalg.lapack import dposv as _dposv
+except ImportError:  # pragma: no cover - scipy is optional
+    _dposv = None
+from teleopd.ik.model import Robot
+
+# "down": tool z axis along -Z of the base (the gripper points at the table), tool x along +X.
+ROTATION_DOWN = np.diag([1.0, -1.0, -1.0])
+LIBRARY_SIZE = 8000  # random poses kept for seeding cold starts (~50 ms to build, 1 MB)
+NEAREST_SEEDS = 8  # library poses tried first on a cold start
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """A solution: joint positions (always within limits) and how close the end effector got."""
+
+    q: np.ndarray
+    reachable: bool
+    error_m: float  # position error of the returned q
+    error_rad: float  # orientation error of the returned q (0 for a position-only goal)
+    iterations: int
+
+
+def orientation_goal(cfg: IKConfig) -> np.ndarray | None:
+    """The configured orientation goal as a rotation matrix, or None for a position-only goal."""
+    return ROTATION_DOWN.copy() if cfg.orientation == "down" else None
+
+
+class Solver:
+    """IK for one robot: warm-started from the last solution, restarts on cold starts."""
+
+    def __init__(self, robot: Robot, cfg: IKConfig | None = None, seed: int = 0):
+        self.robot = robot
+        self.cfg = cfg or IKConfig()
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.frame_id = robot.frame_id
+        self.lower = robot.lower.copy()
+        self.upper = robot.upper.copy()
+        self.neutral = robot.neutral.copy()
+        self.default_rot = orientation_goal(self.cfg)
+        self._rng = np.random.default_rng(seed)
+        # Seeds for cold starts: built once here so that no solve pays for it.
+        self._library = _pose_library(robot, np.random.default_rng(seed + 1), LIBRARY_SIZE)
+        self._eye3 = np.eye(3)
+        self._eye6 = np.eye(6)
+        self._zeros = np.zeros(robot.nq)
+        # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
+        self._max_step2 = 1.0**2
+        self._lm = 0.1  # damping added per squared unit of task error
+        self._patience = 3  # iterations without improvement before a descent gives up
+
+    def solve(
+        self, target_pos: np.ndarray, q_warm: np.ndarray | None = None, target_rot: np.ndarray | None = None
+    ) -> IKResult:
+        """Solve for `target_pos` (and `target_rot`, default from config); q_warm=None is a cold start."""
+        target_pos = np.asarray(target_pos, dtype=float)
+        if target_rot is None:
+            target_rot = self.default_rot
+        if self.robot.position_only:
+            target_rot = None
+        if not np.all(np.isfinite(target_pos)) or (target_rot is not None and not np.all(np.isfinite(target_rot))):
+            raise ValueError("IK target is not finite")
+        if q_warm is not None:
+            q0 = np.minimum(np.maximum(np.asarray(q_warm, dtype=float), self.lower), self.upper)
+            return self._descend(q0, target_pos, target_rot, self.cfg.max_iterations)
+        return self._cold(target_pos, target_rot)
+
+    def _cold(self, p_goal: np.ndarray, r_goal: np.ndarray | None) -> IKResult:
+        """Descents from the neutral posture, the nearest library poses, then random seeds; best kept."""
+        best: IKResult | None = None
+        iterations = 0
+        for seed in self._cold_starts(p_goal, r_goal):
+            trial = self._descend(seed.copy(), p_goal, r_goal, self.cfg.max_iterations)
+            iterations += trial.iterations
+            if best is None or (trial.reachable, -trial.error_m) > (best.reachable, -best.error_m):
+                best = trial
+            if best.reachable:
+                break
+        return IKResult(best.q, best.reachable, best.error_m, best.error_rad, iterations)
+
+    def _cold_starts(self, p_goal: np.ndarray, r_goal: np.ndarray | None):
+        """Start postures of a cold solve, most promising first."""
+        # Position goals start from the neutral posture (comfortable, and nearly always converges);
+        # 6D goals first try library poses whose end effector already looks like the goal.
+        if r_goal is None:
+            yield self.neutral
+            yield from self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
+        else:
+            yield from self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
+            yield self.neutral
+        for _ in range(self.cfg.cold_restarts):
+            yield self._rng.uniform(self.lower, self.upper)
+
+    def _nearest_seeds(self, p_goal: np.ndarray, r_goal: np.ndarray | None, k: int) -> list[np.ndarray]:
+        """The k library poses whose end effector is closest to the goal (metres + weighted radians)."""
+        lib_q, lib_p, lib_r = self._library
+        d = lib_p - p_goal
+        cost = np.einsum("ij,ij->i", d, d)
+        if r_goal is not None:
+            # 3 - trace(R_goal^T R) grows monotonically with the angle between the two rotations.
+            cost = cost + self.cfg.orientation_weight**2 * (3.0 - lib_r @ r_goal.reshape(9))
+        idx = np.argpartition(cost, k)[:k]
+        return [lib_q[i] for i in idx[np.argsort(cost[idx])]]
+
+    def _descend(self, q: np.ndarray, p_goal: np.ndarray, r_goal: np.ndarray | None, max_iter: int) -> IKResult:
+        model, data, fid = self.model, self.data, self.frame_id
+        lower, upper, neutral = self.lower, self.upper, self.neutral
+        cfg = self.cfg
+        tol_m, tol_rad = cfg.tolerance_m, cfg.tolerance_rad
+        w_rot = cfg.orientation_weight
+        six_d = r_goal is not None
+        # No null space to use when the task has as many rows as the arm has joints.
+        gain = cfg.posture_gain if self.robot.nq > (6 if six_d else 3) else 0.0
+        prev_cost = math.inf
+        eye = self._eye6 if six_d else self._eye3
+        best_q, best_cost = q, math.inf
+        err_m = err_rad = math.inf
+        it = 0
+        while True:
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+            placement = data.oMf[fid]
+            e = p_goal - placement.translation
+            err_m = math.sqrt(e @ e)
+            if six_d:
+                e_rot = pin.log3(r_goal @ placement.rotation.T)  # world-frame rotation vector
+                err_rad = math.sqrt(e_rot @ e_rot)
+                cost = err_m + w_rot * err_rad
+            else:
+                err_rad = 0.0
+                cost = err_m
+            if cost < best_cost - 1e-9:
+                best_q, best_cost, best_it = q, cost, it
+            elif it - best_it >= self._patience:
+                break  # no progress for a while: the goal is out of reach, keep the closest pose
+            if err_m <= tol_m and err_rad <= tol_rad:
+                return IKResult(q, True, err_m, err_rad, it)
+            if it >= max_iter:
+                break
+            if cost > 0.5 * prev_cost:
+                # Why: damping leaks the posture step into the task (by ~damping/sigma^2); near a singularity
+                # that leak stalls convergence short of the tolerance, so the posture yields to the task.
+                gain = 0.0
+            prev_cost = cost
+            it += 1
+            if six_d:
+                J[3:] *= w_rot
+                e = np.concatenate((e, w_rot * e_rot))
+            else:
+                J = J[:3]
+            # Damping grows with the error (Levenberg-Marquardt style): large steps stay stable far from
+            # the goal and near singularities, and vanishes at convergence so the goal is met exactly.
+            damping = cfg.damping + self._lm * (e @ e)
+            posture = gain * (neutral - q) if gain else self._zeros
+            dq = self._step(J, e, posture, damping, eye)
+            q_new = q + dq
+            q_clip = np.minimum(np.maximum(q_new, lower), upper)
+            if (q_clip != q_new).any():
+                blocked = q_clip != q_new
+                # Box constraint: joints that would leave their range are frozen at the bound and the
+                # step is recomputed with the others, so the task keeps progressing (no stall at limits).
+                J = J * ~blocked
+                posture = posture * ~blocked
+                dq = self._step(J, e, posture, damping, eye) * ~blocked
+                dq += np.where(blocked, q_clip - q, 0.0)
+                q_clip = np.minimum(np.maximum(q + dq, lower), upper)
+            q = q_clip
+        q = best_q
+        pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        placement = data.oMf[fid]
+        e = p_goal - placement.translation
+        err_m = math.sqrt(e @ e)
+        err_rad = float(np.linalg.norm(pin.log3(r_goal @ placement.rotation.T))) if six_d else 0.0
+        return IKResult(q, err_m <= tol_m and err_rad <= tol_rad, err_m, err_rad, it)
+
+    def _step(self, J: np.ndarray, e: np.ndarray, posture: np.ndarray, damping: float, eye: np.ndarray) -> np.ndarray:
+        """Damped least-squares step on the task plus the posture step projected in the task null space."""
+        JT = J.T
+        JJt = J @ JT
+        JJt += damping * eye
+        # J+ e + (I - J+ J) p  ==  J+ (e - J p) + p: one small solve for task and null-space posture.
+        rhs = e - J @ posture
+        if _dposv is not None:
+            _, x, info = _dposv(JJt, rhs)
+            if info != 0:  # pragma: no cover - JJ^T + damping*I is positive definite
+                x = np.linalg.solve(JJt, rhs)
+        else:  # pragma: no cover
+            x = np.linalg.solve(JJt, rhs)
+        dq = JT @ x + posture
+        size2 = dq @ dq
+        if size2 > self._max_step2:
+            dq *= math.sqrt(self._max_step2 / size2)
+        return dq
+
+
+def _pose_library(robot: Robot, rng: np.random.Generator, size: int) -> tuple[np.ndarray, ...]:
+    """Random joint configurations with their end-effector positions and flattened rotations."""
+    qs = rng.uniform(robot.lower, robot.upper, size=(size, robot.nq))
+    model, data, fid = robot.model, robot.model.createData(), robot.frame_id
+    ps = np.empty((size, 3))
+    rs = np.empty((size, 9))
+    for i, q in enumerate(qs):
+        pin.framesForwardKinematics(model, data, q)
+        ps[i] = data.oMf[fid].translation
+        rs[i] = data.oMf[fid].rotation.reshape(9)
+    return qs, ps, rs
