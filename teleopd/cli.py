@@ -135,6 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     add_zenoh_args(sim)
     sim.set_defaults(func=cmd_sim)
+    from . import recording
+    recording.add_parser(sub)  # record, replay, info
     return parser
 
 

@@ -1,0 +1,336 @@
+"""MCAP record/replay/info over real Zenoh: stored schemas and timestamps, kill safety, replay, determinism."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import jsonschema
+import zenoh
+from mcap.reader import make_reader
+
+from teleopd import messages, recording
+
+from .conftest import ROOT, client_session, free_port, query_one
+from .frames import STANDING, depth, skeleton
+
+
+def listening_session(endpoint: str) -> zenoh.Session:
+    """A test peer others connect to."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+class ToolProcess:
+    """A `teleopd <tool>` subprocess whose stderr lines are collected as they come."""
+
+    def __init__(self, *args: str):
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen([sys.executable, "-m", "teleopd", *args], stderr=subprocess.PIPE, text=True,
+                                     env=env, cwd=ROOT)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_line(self, predicate, timeout: float = 60.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for line in list(self.lines):
+                if predicate(line):
+                    return line
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"no such line; stderr so far:\n" + "\n".join(self.lines))
+
+    def recorded(self) -> int:
+        """Messages the recorder reported so far (from its progress line)."""
+        counts = [int(line.split()[1]) for line in list(self.lines) if line.startswith("recorded ")]
+        return counts[-1] if counts else 0
+
+    def wait_recorded(self, n: int, timeout: float = 60.0) -> None:
+        self.wait_line(lambda _: self.recorded() >= n, timeout)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout=timeout)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+            self._reader.join(timeout=5)
+
+
+def wait_matching(publisher, timeout: float = 60.0) -> None:
+    """Until someone subscribes to what `publisher` puts (the tool under test is up)."""
+    deadline = time.monotonic() + timeout
+    while not publisher.matching_status.matching:
+        assert time.monotonic() < deadline, "no subscriber appeared"
+        time.sleep(0.02)
+
+
+def moving_skeleton(seq: int) -> dict:
+    """The standing user tracing a slow circle with the right hand (so every frame differs)."""
+    a = 2 * math.pi * seq / 60
+    joints = dict(STANDING)
+    x, y, z = STANDING["hand_right"]
+    joints["hand_right"] = (x + 0.1 * math.cos(a), y + 0.1 * math.sin(a), z)
+    joints["wrist_right"] = (x + 0.1 * math.cos(a), y + 0.1 * math.sin(a) - 0.02, z + 0.08)
+    return skeleton(seq, joints, stamp_ns=1_700_000_000_000_000_000 + seq * 33_333_333)
+
+
+def sensor_frames(n: int) -> list[tuple[str, dict]]:
+    out = []
+    for seq in range(1, n + 1):
+        out.append(("teleop/sensor/kinect0/depth", depth(seq, stamp_ns=1_700_000_000_000_000_000 + seq * 33_333_333)))
+        out.append(("teleop/sensor/kinect0/skeleton", moving_skeleton(seq)))
+    return out
+
+
+def publish_frames(session: zenoh.Session, frames: list[tuple[str, dict]], period_s: float = 1 / 30) -> None:
+    pubs = {key: session.declare_publisher(key, encoding=zenoh.Encoding(messages.encoding(msg["schema"])),
+                                           congestion_control=zenoh.CongestionControl.BLOCK)
+            for key, msg in frames}
+    for pub in pubs.values():
+        wait_matching(pub)
+    for i, (key, msg) in enumerate(frames):
+        pubs[key].put(messages.encode(msg))
+        if key.endswith("skeleton"):
+            time.sleep(period_s)
+    for pub in pubs.values():
+        pub.undeclare()
+
+
+def test_record_stores_schemas_channels_and_timestamps(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "session.mcap"
+    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1")
+    s = client_session(endpoint)
+    try:
+        frames = sensor_frames(20)
+        publish_frames(s, frames)
+        status = messages.make("teleop.Status", daemon_id="teleopd0", stamp_ns=time.time_ns(), uptime_s=1.0,
+                               counters={}, latency_ms={}, bindings=[])
+        s.put("teleop/daemon/teleopd0/status", messages.encode(status),
+              encoding=zenoh.Encoding(messages.encoding("teleop.Status")))
+        s.put("teleop/not/ours", b"\x00 not msgpack")
+        rec.wait_recorded(len(frames) + 2)
+        assert rec.stop(signal.SIGINT) == 0, rec.lines
+    finally:
+        s.close()
+    assert any(line.startswith("recorded 42 messages") for line in rec.lines), rec.lines
+
+    with open(out, "rb") as f:  # a complete file: the library's own seeking reader with its summary
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 42
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert set(topics) == {"teleop/sensor/kinect0/depth", "teleop/sensor/kinect0/skeleton",
+                               "teleop/daemon/teleopd0/status", "teleop/not/ours"}
+        for name, topic in (("DepthFrame", "teleop/sensor/kinect0/depth"),
+                            ("SkeletonFrame", "teleop/sensor/kinect0/skeleton")):
+            channel = topics[topic]
+            schema = summary.schemas[channel.schema_id]
+            assert channel.message_encoding == "msgpack"
+            assert schema.name == f"teleop.{name}" and schema.encoding == "jsonschema"
+            assert schema.data == (ROOT / "schemas" / f"{name}.schema.json").read_bytes()
+        assert topics["teleop/not/ours"].schema_id == 0
+        assert {ci.compression for ci in summary.chunk_indexes} == {"zstd"}
+        sent = {(key, msg["seq"]): messages.encode(msg) for key, msg in frames}
+        seen = 0
+        for schema, channel, message in reader.iter_messages():
+            if channel.topic not in ("teleop/sensor/kinect0/depth", "teleop/sensor/kinect0/skeleton"):
+                continue
+            decoded = messages.decode(message.data)
+            assert message.data == sent[(channel.topic, decoded["seq"])]  # bytes as published
+            assert message.publish_time == decoded["stamp_ns"]  # the message's own stamp
+            assert message.sequence == decoded["seq"]
+            # log_time is the receive time on the recorder's wall clock.
+            assert abs(message.log_time - time.time_ns()) < 600e9
+            seen += 1
+        assert seen == 40
+
+    info = subprocess.run([sys.executable, "-m", "teleopd", "info", str(out)], capture_output=True, text=True,
+                          cwd=ROOT, check=True).stdout
+    print(info)
+    assert "complete" in info and "messages:  42" in info
+    assert "teleop/sensor/kinect0/depth" in info and "teleop.DepthFrame" in info
+    summary = recording.summarize(out)
+    counts = {c["topic"]: c["messages"] for c in summary["channels"]}
+    assert counts["teleop/sensor/kinect0/skeleton"] == 20 and counts["teleop/sensor/kinect0/depth"] == 20
+    assert summary["duration_s"] > 0
+
+
+def test_killed_recorder_leaves_a_readable_file(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "killed.mcap"
+    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1", "--flush-s", "0.2")
+    s = client_session(endpoint)
+    try:
+        frames = sensor_frames(30)
+        publish_frames(s, frames)
+        rec.wait_recorded(len(frames))
+        # Let at least one timed flush pass after the last message, then kill without warning.
+        start = time.monotonic()
+        while len(list(recording.iter_messages(out))) < len(frames):
+            assert time.monotonic() - start < 60, "recorder never flushed"
+            time.sleep(0.1)
+        rec.stop(signal.SIGKILL)
+    finally:
+        s.close()
+    scan = recording.Scan()
+    got = list(recording.iter_messages(out, scan))
+    assert not scan.complete  # no footer: the process never finished the file
+    assert len(got) == len(frames)
+    by_key = {(m.topic, messages.decode(m.data)["seq"]): m.data for m in got}
+    assert by_key == {(key, msg["seq"]): messages.encode(msg) for key, msg in frames}
+    info = subprocess.run([sys.executable, "-m", "teleopd", "info", str(out)], capture_output=True, text=True,
+                          cwd=ROOT, check=True).stdout
+    assert "truncated" in info and f"messages:  {len(frames)}" in info
+
+
+def write_recording(path: Path, frames: list[tuple[str, dict]], period_ns: int) -> None:
+    """A file as the recorder writes it, with receive times spaced `period_ns` per frame pair."""
+    t0 = time.time_ns()
+    with open(path, "wb") as f:
+        rec = recording.Recorder(f)
+        for i, (key, msg) in enumerate(frames):
+            rec.offer(key, messages.encode(msg), messages.encoding(msg["schema"]), t0 + (i // 2) * period_ns)
+        rec.close()
+
+
+def test_replay_republishes_the_same_bytes_in_order_at_scaled_timing(tmp_path):
+    frames = sensor_frames(30)
+    path = tmp_path / "in.mcap"
+    write_recording(path, frames, period_ns=100_000_000)  # 29 intervals of 0.1 s = 2.9 s
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    s = listening_session(endpoint)
+    got: list[tuple[str, bytes, str, float]] = []
+    lock = threading.Lock()
+
+    def on_sample(sample):
+        with lock:
+            got.append((str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), time.monotonic()))
+
+    sub = s.declare_subscriber("teleop/**", on_sample)
+    try:
+        t0 = time.monotonic()
+        rep = ToolProcess("replay", str(path), "--rate", "2", "-e", endpoint)
+        assert rep.proc.wait(timeout=120) == 0, rep.lines
+        elapsed = time.monotonic() - t0
+    finally:
+        sub.undeclare()
+        s.close()
+    assert [(k, b) for k, b, _, _ in got] == [(k, messages.encode(m)) for k, m in frames]
+    assert {e for _, _, e, _ in got} == {messages.encoding("teleop.DepthFrame"),
+                                         messages.encoding("teleop.SkeletonFrame")}
+    # Waits only ever delay, so a replay at 2x can't finish faster than half the recorded span.
+    assert got[-1][3] - got[0][3] >= 2.9 / 2 * 0.99
+    print(f"replayed 2.9 s of recording at rate 2 in {got[-1][3] - got[0][3]:.2f} s (process {elapsed:.1f} s)")
+
+
+OUTPUT_KEYS = ("teleop/sensor/kinect0/hand", "teleop/sensor/kinect0/gesture", "teleop/robot/arm0/joints",
+               "teleop/robot/arm0/gripper")
+
+
+def run_replay_into_fresh_daemon(daemon_factory, path: Path) -> tuple[list, list]:
+    """Replay the sensor keys of `path` into a new daemon; return (inputs it was sent, its outputs)."""
+    d = daemon_factory()
+    s = client_session(d.endpoint)
+    inputs, outputs = [], []
+    lock = threading.Lock()
+
+    def keep(into):
+        def on_sample(sample):
+            with lock:
+                into.append((str(sample.key_expr), sample.payload.to_bytes()))
+        return on_sample
+
+    try:
+        d.wait_ready(s)
+        subs = [s.declare_subscriber("teleop/sensor/kinect0/depth", keep(inputs)),
+                s.declare_subscriber("teleop/sensor/kinect0/skeleton", keep(inputs))]
+        subs += [s.declare_subscriber(k, keep(outputs)) for k in OUTPUT_KEYS]
+        rep = ToolProcess("replay", str(path), "teleop/sensor/kinect0/depth", "teleop/sensor/kinect0/skeleton",
+                          "-e", d.endpoint)
+        assert rep.proc.wait(timeout=120) == 0, rep.lines
+        n_skeletons = sum(1 for k, _ in inputs if k.endswith("skeleton"))
+        deadline = time.monotonic() + 60
+        while True:  # until the daemon has taken in every replayed frame
+            status = query_one(s, "teleop/daemon/teleopd0/status")
+            b = status["bindings"][0]
+            if b["skeletons_in"] >= n_skeletons and b["frames_processed"] + b["frames_overwritten"] >= n_skeletons:
+                break
+            assert time.monotonic() < deadline, status
+            time.sleep(0.1)
+        # Outputs of the last frame may still be in flight; a status round trip orders after them.
+        query_one(s, "teleop/daemon/teleopd0/status")
+        for sub in subs:
+            sub.undeclare()
+        assert b["frames_overwritten"] == 0, "the daemon skipped frames; a determinism run needs every frame"
+        assert status["counters"]["decode_errors_total"] == 0
+    finally:
+        s.close()
+        d.stop()
+    return inputs, outputs
+
+
+def comparable(outputs: list[tuple[str, bytes]]) -> list[tuple[str, dict]]:
+    """Outputs without their own publication stamp (wall clock of the run); everything else must match."""
+    out = []
+    for key, payload in outputs:
+        msg = messages.decode(payload)
+        msg.pop("stamp_ns", None)
+        out.append((key, msg))
+    return out
+
+
+def test_replayed_sensor_session_reproduces_daemon_outputs(tmp_path, daemon):
+    # 1. A live session: frames into a daemon, everything recorded with `teleopd record`.
+    d = daemon()
+    s = client_session(d.endpoint)
+    path = tmp_path / "live.mcap"
+    try:
+        d.wait_ready(s)
+        rec = ToolProcess("record", str(path), "-e", d.endpoint, "--progress-s", "0.1")
+        frames = sensor_frames(45)
+        publish_frames(s, frames)
+        rec.wait_recorded(len(frames))
+        live_status = query_one(s, "teleop/daemon/teleopd0/status")
+        time.sleep(0.3)  # the daemon's last outputs reach the recorder (nothing asserts on this time)
+        assert rec.stop(signal.SIGTERM) == 0, rec.lines
+    finally:
+        s.close()
+        d.stop()
+    live = list(recording.iter_messages(path))
+    live_inputs = [(m.topic, m.data) for m in live if m.topic.endswith(("/depth", "/skeleton"))]
+    live_outputs = [(m.topic, m.data) for m in live if m.topic in OUTPUT_KEYS]
+    assert sorted(live_inputs) == sorted((k, messages.encode(m)) for k, m in frames)
+
+    # 2. Two replays of the recorded sensor stream into fresh daemons.
+    inputs_1, outputs_1 = run_replay_into_fresh_daemon(daemon, path)
+    inputs_2, outputs_2 = run_replay_into_fresh_daemon(daemon, path)
+    recorded_order = [(k, b) for k, b in live_inputs]
+    assert inputs_1 == recorded_order and inputs_2 == recorded_order  # same seq, same payload bytes, same order
+    assert comparable(outputs_1) == comparable(outputs_2)
+    # The live session's outputs are reproduced too, when the live daemon processed every frame.
+    if live_status["bindings"][0]["frames_overwritten"] == 0:
+        assert comparable(outputs_1) == comparable(live_outputs)
+    print(f"determinism: {len(inputs_1)} inputs replayed, {len(outputs_1)} outputs "
+          f"({', '.join(sorted({k.rsplit('/', 1)[1] for k, _ in outputs_1})) or 'no stage outputs yet'})")
