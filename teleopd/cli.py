@@ -137,6 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_sim)
     from . import recording
     recording.add_parser(sub)  # record, replay, info
+    from . import router
+    router.add_parser(sub)  # router
     return parser
 
 
