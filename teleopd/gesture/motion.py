@@ -96,7 +96,9 @@ def body_crop(depth: np.ndarray, intrinsics: Any, box: BodyBox, size: int = SIZE
     )
     rel = (box.z + FAR_M - crop) / (NEAR_M + FAR_M)  # 1 at NEAR_M in front of the body, 0 at FAR_M behind
     out = np.where((crop > 0) & (rel > 0), np.minimum(rel, 1.0), 0.0).astype(np.float32)
-    return out
+    # A 3×3 median removes single-pixel holes and edge jitter of the sensor, which would otherwise
+    # light up as motion in every difference image even when the user stands still.
+    return cv2.medianBlur(out, 3)
 
 
 def shadow_weights(t: int, n: int | None = None) -> np.ndarray:

@@ -84,3 +84,31 @@ def f_scores(cm: np.ndarray) -> np.ndarray:
     precision = tp / np.maximum(cm.sum(0), 1)
     recall = tp / np.maximum(cm.sum(1), 1)
     return np.where(precision + recall > 0, 2 * precision * recall / np.maximum(precision + recall, 1e-12), 0.0)
+
+
+def stream_windows(
+    depths, intrinsics, skeletons, t: int, every: int = 1, min_fill: float = 0.8,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Motion images of the sliding window after each frame of a stream, as the recognizer sees them.
+
+    Returns (images uint8 (K, 100, 100), index of the window's last frame (K,)); windows less than
+    min_fill full (stream start, after a body loss) are skipped like the recognizer skips them.
+    """
+    from teleopd.gesture.motion import MotionImager
+
+    imager = MotionImager(t)
+    images, ends = [], []
+    for i, (depth, joints) in enumerate(zip(depths, skeletons, strict=True)):
+        if imager.push(depth, intrinsics, joints) and imager.filled >= max(1, int(min_fill * t)) and i % every == 0:
+            images.append(imager.image())
+            ends.append(i)
+    if not images:
+        return np.zeros((0, 100, 100), np.uint8), np.zeros(0, np.int64)
+    return np.stack(images), np.asarray(ends, dtype=np.int64)
+
+
+def coverage(start: int, end: int, window_end: int, t: int) -> float:
+    """Fraction of the gesture's frames [start, end] inside the window of t differences ending at window_end."""
+    lo = window_end - t  # the window spans frames lo..window_end
+    inside = max(0, min(end, window_end) - max(start, lo) + 1)
+    return inside / max(1, end - start + 1)
