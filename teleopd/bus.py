@@ -127,6 +127,10 @@ def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: D
         except messages.MessageError as e:
             counters.count(str(sample.key_expr), e)
             return
+        except Exception as e:  # a decoder bug: still counted (kind "invalid"), never escapes into Zenoh's thread
+            counters.count(str(sample.key_expr),
+                           messages.MessageError("invalid", f"undecodable payload ({type(e).__name__}: {e})"))
+            return
         deliver(msg, recv_ns)
 
     return session.declare_subscriber(key, on_sample)

@@ -1,0 +1,126 @@
+"""Benchmark: end-to-end latency at 30 fps, one sensor: the sensor's put of a depth+skeleton pair to the
+JointCommand received by a subscriber in another process than the daemon (issue 9 goal: p50 <= 3 ms, p99 <= 10 ms).
+
+Beside it, in the same run and interleaved round by round, the bare Zenoh floor: the same payloads sent over
+the same kind of links to a trivial Python subscriber process that echoes each skeleton payload back with the
+daemon's command QoS. The difference is the daemon's own share. The per-stage breakdown is the daemon's
+Status `bindings[0].latency_ms` read at the end.
+
+Topology: this process holds the sensor session and the consumer session (separate Zenoh sessions, each
+connected to the daemon and to the echo process); the daemon and the echo process are subprocesses. The
+latency clock is CLOCK_MONOTONIC, shared by all processes on the machine.
+
+    .venv/bin/python tools/bench_e2e.py [--seconds 10] [--rounds 3] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import harness  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="streaming time per round and target")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved floor/daemon rounds")
+    parser.add_argument("--warmup", type=float, default=2.0, help="seconds streamed to each target first, not counted")
+    parser.add_argument("--config", help="extra TOML for the daemon's [[bindings]] table (e.g. disable a stage)")
+    parser.add_argument("--json", help="write the result here")
+    args = parser.parse_args(argv)
+
+    daemon = harness.Daemon(harness.binding_toml("kinect0", "arm0", args.config or ""))
+    echo = harness.Echo()
+    endpoints = [daemon.endpoint, echo.endpoint]
+    sensor_sess = harness.session(connect=endpoints)
+    consumer_sess = harness.session(connect=endpoints)
+    try:
+        daemon.wait_ready(consumer_sess)
+        echo.wait_ready(consumer_sess)
+        targets = {
+            "floor": (harness.Sensor(sensor_sess, [harness.Stream("kinect0", prefix=harness.FLOOR_PREFIX)]),
+                      harness.Consumer(consumer_sess, f"{harness.FLOOR_PREFIX}/robot/*/joints")),
+            "daemon": (harness.Sensor(sensor_sess, [harness.Stream("kinect0")]),
+                       harness.Consumer(consumer_sess, "teleop/robot/*/joints")),
+        }
+        seq = {"floor": 1, "daemon": 1}
+        for name, (sensor, _) in targets.items():  # warm up: links, caches, the IK's cold start
+            seq[name] = sensor.run(args.warmup, seq[name])
+        time.sleep(0.5)
+        counted: dict[str, list] = {"floor": [], "daemon": []}
+        missing = {"floor": 0, "daemon": 0}
+        for _ in range(args.rounds):
+            for name, (sensor, consumer) in targets.items():
+                sensor.sent.clear()
+                seq[name] = sensor.run(args.seconds, seq[name])
+                time.sleep(0.3)  # let the last commands land
+                ms, lost = harness.latencies_ms(sensor.sent, consumer.first)
+                counted[name].append(ms)
+                missing[name] += lost
+        status = daemon.status(consumer_sess)
+        cpu_daemon = harness.cpu_seconds(daemon.proc.pid)
+        rss = harness.rss_mb(daemon.proc.pid)
+        late = {name: s.late for name, (s, _) in targets.items()}
+        states = targets["daemon"][1].states
+        for sensor, consumer in targets.values():
+            sensor.close()
+            consumer.close()
+    finally:
+        sensor_sess.close()
+        consumer_sess.close()
+        echo.stop()
+        daemon.stop()
+
+    floor = np.concatenate(counted["floor"])
+    ours = np.concatenate(counted["daemon"])
+    b = status["bindings"][0]
+    result = {
+        "fps": 30, "seconds_per_round": args.seconds, "rounds": args.rounds,
+        "daemon_ms": harness.summary(ours), "floor_ms": harness.summary(floor),
+        "daemon_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["daemon"]],
+        "floor_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["floor"]],
+        "daemon_share_p50_ms": float(np.median(ours) - np.median(floor)) if ours.size and floor.size else None,
+        "ratio_p50": float(np.median(ours) / np.median(floor)) if ours.size and floor.size else None,
+        "frames_without_command": missing,
+        "sensor_late_frames": late,
+        "command_states": states,
+        "status_latency_ms": b["latency_ms"],
+        "status_frames": {k: b[k] for k in ("skeletons_in", "depth_in", "frames_processed", "frames_overwritten",
+                                            "depth_unpaired")},
+        "decode_errors": status["counters"]["decode_errors"],
+        "daemon_rss_mb": round(rss, 1), "daemon_cpu_s_total": round(cpu_daemon, 2),
+    }
+    print(report(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return result
+
+
+def report(r: dict) -> str:
+    d, f = r["daemon_ms"], r["floor_ms"]
+    lines = [
+        f"end to end, 1 sensor at 30 fps, {r['rounds']} rounds x {r['seconds_per_round']:.0f} s, "
+        f"{d['n']} frames (daemon) / {f['n']} (floor):",
+        f"  daemon: p50 {d['p50']:.2f} ms  p99 {d['p99']:.2f} ms  max {d['max']:.2f} ms   (goal p50 <= 3, p99 <= 10)",
+        f"  floor : p50 {f['p50']:.2f} ms  p99 {f['p99']:.2f} ms  max {f['max']:.2f} ms   (bare Zenoh echo, same payloads)",
+    ]
+    if r["ratio_p50"] is not None:
+        lines.append(f"  daemon share p50 {r['daemon_share_p50_ms']:.2f} ms; ratio daemon/floor p50 {r['ratio_p50']:.2f}x; "
+                     f"per-round p50 daemon {[round(x, 2) for x in r['daemon_round_p50_ms'] if x is not None]} "
+                     f"floor {[round(x, 2) for x in r['floor_round_p50_ms'] if x is not None]}")
+    lines.append(f"  frames without a command: {r['frames_without_command']}; command states {r['command_states']}")
+    lines.append("  daemon-internal (Status, ms): " + ", ".join(
+        f"{k} p50 {v['p50']:.3f} p99 {v['p99']:.3f}" for k, v in r["status_latency_ms"].items()))
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

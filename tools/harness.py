@@ -1,0 +1,354 @@
+"""Shared harness of the end-to-end tools: a daemon subprocess, paced sensor streams, a timing consumer, /proc stats.
+
+Every time in here is CLOCK_MONOTONIC (`time.monotonic_ns()`), which Linux shares across processes, so
+the sensor's put and the consumer's receipt are on one clock even when they live in different processes.
+
+    .venv/bin/python tools/harness.py echo --listen tcp/127.0.0.1:7450   # the bare-Zenoh floor process
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import zenoh
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from teleopd import messages  # noqa: E402
+from tests.frames import INTRINSICS, STANDING  # noqa: E402
+
+FLOOR_PREFIX = "floor"  # the echo process reads floor/sensor/<id>/{depth,skeleton}, answers floor/robot/<robot>/joints
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+PAGE = os.sysconf("SC_PAGE_SIZE")
+
+
+def free_port() -> int:
+    """A TCP port free right now on loopback."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def session(connect: list[str] | None = None, listen: list[str] | None = None, mode: str = "peer") -> zenoh.Session:
+    """A Zenoh session on explicit endpoints only (no multicast scouting)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+# --- what the sensor streams: a standing user whose right hand traces a slow circle ---
+
+
+def moving_joints(t: float, phase: float = 0.0, radius_m: float = 0.10, period_s: float = 4.0) -> dict:
+    """STANDING with the right forearm moved so the hand circles in the image plane (about 1 cm per frame)."""
+    a = 2 * np.pi * t / period_s + phase
+    offset = np.array([radius_m * np.cos(a), radius_m * np.sin(a), 0.0])
+    joints = {k: np.asarray(v, dtype=float) for k, v in STANDING.items()}
+    for name, weight in (("elbow_right", 0.4), ("wrist_right", 0.9), ("hand_right", 1.0)):
+        joints[name] = joints[name] + weight * offset
+    return joints
+
+
+def render_depth(joints: dict, width: int = 640, height: int = 480) -> np.ndarray:
+    """A cheap stick-figure depth image: a 3 m wall and a disc at each joint, at its depth (mm)."""
+    img = np.full((height, width), 3000, dtype=np.uint16)
+    fx, fy, cx, cy = (INTRINSICS[k] for k in ("fx", "fy", "cx", "cy"))
+    # Far joints first so nearer ones (the raised hand) paint over them.
+    for name, (x, y, z) in sorted(joints.items(), key=lambda kv: -kv[1][2]):
+        u, v = fx * x / z + cx, fy * y / z + cy
+        r = int(fx * (0.06 if name.startswith("hand") else 0.09) / z)
+        u0, u1, v0, v1 = max(int(u) - r, 0), min(int(u) + r + 1, width), max(int(v) - r, 0), min(int(v) + r + 1, height)
+        if u0 >= u1 or v0 >= v1:
+            continue
+        yy, xx = np.ogrid[v0:v1, u0:u1]
+        disc = (xx - u) ** 2 + (yy - v) ** 2 <= r * r
+        img[v0:v1, u0:u1][disc] = int(z * 1000)
+    return img
+
+
+@dataclass
+class Stream:
+    """One simulated sensor: its id, key prefix and a pre-rendered cycle of depth images."""
+
+    sensor_id: str
+    prefix: str = "teleop"
+    phase: float = 0.0
+    cycle: int = 60
+    fps: float = 30.0
+    _depth: list[bytes] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        # Pre-render one cycle so the sensor loop spends its time on put, not on drawing.
+        self._depth = [render_depth(moving_joints(i / self.fps, self.phase)).tobytes() for i in range(self.cycle)]
+
+    def payloads(self, seq: int, stamp_ns: int) -> tuple[bytes, bytes]:
+        """(depth, skeleton) payloads of frame `seq`."""
+        t = seq / self.fps
+        joints = moving_joints(t, self.phase)
+        depth = {"schema": "teleop.DepthFrame", "v": 1, "sensor_id": self.sensor_id, "seq": seq,
+                 "stamp_ns": stamp_ns, "width": 640, "height": 480, "encoding": "mono16",
+                 "data": self._depth[seq % self.cycle], "intrinsics": INTRINSICS}
+        skel = messages.skeleton_frame(self.sensor_id, seq, stamp_ns, {1: joints})
+        return messages.encode(depth), messages.encode(skel)
+
+
+class Sensor:
+    """Puts depth then skeleton of each stream at its frame rate, phases staggered; records the put times."""
+
+    def __init__(self, sess: zenoh.Session, streams: list[Stream]):
+        self.streams = streams
+        self.sent: dict[tuple[str, int], int] = {}  # (sensor_id, seq) -> monotonic ns just before the depth put
+        self._pubs = {}
+        for s in streams:
+            for kind in ("depth", "skeleton"):
+                self._pubs[(s.sensor_id, kind)] = sess.declare_publisher(
+                    f"{s.prefix}/sensor/{s.sensor_id}/{kind}",
+                    encoding=zenoh.Encoding(messages.encoding(f"teleop.{'DepthFrame' if kind == 'depth' else 'SkeletonFrame'}")),
+                    congestion_control=zenoh.CongestionControl.BLOCK,  # a lost input frame is then the daemon's doing
+                    reliability=zenoh.Reliability.RELIABLE)
+        self.late = 0  # frames put more than one period after their slot (the sensor itself could not keep up)
+
+    def run(self, seconds: float, first_seq: int = 1, stop: threading.Event | None = None) -> int:
+        """Stream for `seconds`; returns the next unused seq. Stream i is offset by i/N of a period."""
+        n = len(self.streams)
+        period_ns = int(1e9 / self.streams[0].fps)
+        frames = int(seconds * self.streams[0].fps)
+        start = time.monotonic_ns() + 50_000_000
+        for k in range(frames):
+            for i, s in enumerate(self.streams):
+                slot = start + k * period_ns + i * period_ns // n
+                now = time.monotonic_ns()
+                if slot > now:
+                    time.sleep((slot - now) / 1e9)
+                elif now - slot > period_ns:
+                    self.late += 1
+                seq = first_seq + k
+                depth, skel = s.payloads(seq, time.time_ns())
+                t0 = time.monotonic_ns()
+                self.sent[(s.sensor_id, seq)] = t0
+                self._pubs[(s.sensor_id, "depth")].put(depth)
+                self._pubs[(s.sensor_id, "skeleton")].put(skel)
+            if stop is not None and stop.is_set():
+                return first_seq + k + 1
+        return first_seq + frames
+
+    def close(self) -> None:
+        for p in self._pubs.values():
+            p.undeclare()
+
+
+class Consumer:
+    """A robot driver's view: every JointCommand, with its receipt time and its source frame."""
+
+    def __init__(self, sess: zenoh.Session, key: str = "teleop/robot/*/joints", keep_commands: bool = False):
+        self.first: dict[tuple[str, int], int] = {}  # (sensor_id, source seq) -> monotonic ns of the first command
+        self.commands: list[dict] = []  # decoded JointCommands, when keep_commands
+        self.count = 0
+        self.states: dict[str, int] = {}
+        self._keep = keep_commands
+        self._lock = threading.Lock()
+        self._sub = sess.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        t = time.monotonic_ns()
+        msg = msgpack.unpackb(sample.payload.to_bytes())
+        if msg.get("schema") == "teleop.SkeletonFrame":  # the echo floor answers with the skeleton itself
+            source = (msg["sensor_id"], msg["seq"])
+        else:
+            source = (msg["source"]["sensor_id"], msg["source"]["seq"])
+        with self._lock:
+            self.count += 1
+            self.first.setdefault(source, t)
+            state = msg.get("state", "echo")
+            self.states[state] = self.states.get(state, 0) + 1
+            if self._keep:
+                self.commands.append(msg)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def latencies_ms(sent: dict[tuple[str, int], int], received: dict[tuple[str, int], int],
+                 sensors: set[str] | None = None) -> tuple[np.ndarray, int]:
+    """Put-to-first-command latency of every sent frame that got a command, and how many got none."""
+    out, missing = [], 0
+    for key, t0 in sent.items():
+        if sensors is not None and key[0] not in sensors:
+            continue
+        t1 = received.get(key)
+        if t1 is None:
+            missing += 1
+        else:
+            out.append((t1 - t0) / 1e6)
+    return np.asarray(out), missing
+
+
+def summary(ms: np.ndarray) -> dict[str, float]:
+    if ms.size == 0:
+        return {"n": 0, "p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"n": int(ms.size), "p50": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+            "max": float(ms.max())}
+
+
+# --- the daemon under test ---
+
+
+def binding_toml(sensor_id: str, robot_id: str, extra: str = "") -> str:
+    return f'[[bindings]]\nsensor_id = "{sensor_id}"\nrobot_id = "{robot_id}"\n{extra}\n'
+
+
+class Daemon:
+    """`teleopd run` as a subprocess on a free loopback port, with CPU and RSS read from /proc."""
+
+    def __init__(self, config_text: str, workdir: Path | None = None, extra_args: list[str] | None = None,
+                 endpoint: str | None = None):
+        self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="teleopd-bench-")
+        workdir = Path(workdir or self._tmp.name)
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
+        self.config = workdir / "teleopd.toml"
+        self.config.write_text(config_text)
+        self.log = workdir / "daemon.log"
+        self._log = open(self.log, "w")
+        args = [sys.executable, "-m", "teleopd", "run", "--config", str(self.config), *(extra_args or [])]
+        if endpoint is None:
+            args += ["-l", self.endpoint]
+        self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT, cwd=ROOT,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"})
+
+    def wait_ready(self, sess: zenoh.Session, daemon_id: str = "teleopd0", timeout: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"daemon exited with {self.proc.returncode}:\n{self.log.read_text()}")
+            if any(r.ok is not None for r in sess.liveliness().get(f"teleop/daemon/{daemon_id}", timeout=1.0)):
+                return
+            time.sleep(0.1)
+        raise RuntimeError(f"daemon not ready after {timeout}s:\n{self.log.read_text()}")
+
+    def status(self, sess: zenoh.Session, daemon_id: str = "teleopd0") -> dict:
+        for reply in sess.get(f"teleop/daemon/{daemon_id}/status", timeout=5.0):
+            if reply.ok is not None:
+                return messages.decode(reply.ok.payload.to_bytes())
+        raise RuntimeError("no Status reply")
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+        return self.proc.returncode
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (all its threads)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def rss_mb(pid: int) -> float:
+    """Resident set size in MiB."""
+    return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * PAGE / 2**20
+
+
+# --- the bare-Zenoh floor: a trivial subscriber that echoes the skeleton payload back ---
+
+
+def run_echo(listen: str) -> None:
+    """Subscribe to floor/sensor/*/{depth,skeleton}; put every skeleton payload back on floor/robot/<id>/joints
+    with the daemon's command QoS. Runs until SIGTERM."""
+    sess = session(listen=[listen])
+    pubs: dict[str, zenoh.Publisher] = {}
+    lock = threading.Lock()
+
+    def on_skeleton(sample: zenoh.Sample) -> None:
+        sensor_id = str(sample.key_expr).split("/")[2]
+        with lock:
+            pub = pubs.get(sensor_id)
+            if pub is None:
+                robot_id = "arm" + sensor_id.removeprefix("kinect")
+                pub = pubs[sensor_id] = sess.declare_publisher(
+                    f"{FLOOR_PREFIX}/robot/{robot_id}/joints", priority=zenoh.Priority.REAL_TIME,
+                    congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
+                    express=True)
+        pub.put(sample.payload.to_bytes())
+
+    subs = [sess.declare_subscriber(f"{FLOOR_PREFIX}/sensor/*/skeleton", on_skeleton),
+            sess.declare_subscriber(f"{FLOOR_PREFIX}/sensor/*/depth", lambda s: s.payload.to_bytes())]
+    token = sess.liveliness().declare_token(f"{FLOOR_PREFIX}/echo")
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    print("echo ready", flush=True)
+    while not stop.wait(0.2):
+        pass
+    token.undeclare()
+    for s in subs:
+        s.undeclare()
+    for p in pubs.values():
+        p.undeclare()
+    sess.close()
+
+
+class Echo:
+    """The floor process (`harness.py echo`) as a subprocess."""
+
+    def __init__(self):
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.proc = subprocess.Popen([sys.executable, __file__, "echo", "--listen", self.endpoint], cwd=ROOT,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        line = self.proc.stdout.readline()
+        if "echo ready" not in line:
+            raise RuntimeError(f"echo process failed: {line}{self.proc.stdout.read()}")
+
+    def wait_ready(self, sess: zenoh.Session, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(r.ok is not None for r in sess.liveliness().get(f"{FLOOR_PREFIX}/echo", timeout=1.0)):
+                return
+            time.sleep(0.1)
+        raise RuntimeError("echo process not reachable")
+
+    def stop(self) -> None:
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    echo = sub.add_parser("echo", help="the bare-Zenoh floor: echo skeleton payloads back")
+    echo.add_argument("--listen", required=True)
+    args = parser.parse_args()
+    if args.command == "echo":
+        run_echo(args.listen)
+
+
+if __name__ == "__main__":
+    main()
