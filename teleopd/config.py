@@ -117,6 +117,7 @@ class SafetyConfig:
     max_acceleration: float = 10.0  # rad/s^2 for joints without an override
     acceleration: dict[str, float] = field(default_factory=dict)  # joint -> rad/s^2 override
     max_hand_jump_m: float = 0.25  # a hand jumping further in one frame is held, not followed
+    smoothing_frames: float = 1.0  # goal smoothing, as its lag in frames at steady speed (0 = none)
     hold_after_ms: float = 200.0  # input stale for longer: hold
     publish_rate_hz: float = 30.0  # rate of held commands while input is stale
 

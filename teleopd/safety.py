@@ -1,0 +1,200 @@
+"""Motion safety: velocity/acceleration-limited joint commands, glitch rejection, stale-input states.
+
+States (the JointCommand `state`):
+- tracking: a tracked user's goal is followed at once (no engagement step);
+- no_user: no tracked body; the arm brakes within its acceleration limits and keeps its position;
+- paused: by command (gestures); same as no_user;
+- hold: no usable goal for longer than `hold_after_ms`; brake, keep the last positions, zero velocity.
+Whatever the state, the output moves from where it is at bounded velocity and acceleration, so leaving
+hold, pause or no_user ramps smoothly from the held posture: it never jumps.
+
+Body selection (`select_body`): keep the engaged body while the sensor still tracks it; otherwise
+take the tracked body closest to the sensor (its shoulder_center nearest the camera origin), the lower
+body_id on a tie; none when nobody is tracked.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from teleopd.config import SafetyConfig
+from teleopd.ik.model import Robot
+
+STATES = ("no_user", "tracking", "paused", "hold")
+MAX_DT_S = 0.1  # a longer gap between steps (a stalled loop, a clock jump) is treated as this long
+GLITCH_CONFIRM_FRAMES = 3  # a jumped hand that stays put this many frames is a real move, not a glitch
+
+
+@dataclass(frozen=True)
+class MotionCommand:
+    """One limited command: positions within the joint limits, velocities within the velocity limits."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    state: str
+
+
+def select_body(bodies: Iterable[Mapping[str, Any]], engaged_id: int | None) -> int | None:
+    """The body to follow: the engaged one while tracked, else the tracked body closest to the sensor."""
+    best: tuple[float, int] | None = None
+    for body in bodies:
+        body_id = int(body["body_id"])
+        if body_id == engaged_id:
+            return body_id
+        center = np.asarray(body["joints"].get("shoulder_center", (math.nan,) * 3), dtype=float)
+        distance = float(np.linalg.norm(center)) if np.all(np.isfinite(center)) else math.inf
+        if best is None or (distance, body_id) < best:
+            best = (distance, body_id)
+    return None if best is None else best[1]
+
+
+class MotionLimiter:
+    """Turns IK goals into safe joint commands; call `step` on every frame and on every idle tick."""
+
+    def __init__(self, robot: Robot, cfg: SafetyConfig | None = None, q_start: np.ndarray | None = None):
+        cfg = cfg or SafetyConfig()
+        self.cfg = cfg
+        self.names = list(robot.joint_names)
+        unknown = sorted((set(cfg.max_velocity) | set(cfg.acceleration)) - set(self.names))
+        if unknown:
+            raise ValueError(f"safety: unknown joint {unknown[0]!r} (joints: {', '.join(self.names)})")
+        self.lower = robot.lower.copy()
+        self.upper = robot.upper.copy()
+        self.max_velocity = np.array(
+            [cfg.max_velocity.get(n, v * cfg.velocity_scale) for n, v in zip(self.names, robot.velocity)]
+        )
+        self.max_acceleration = np.array([cfg.acceleration.get(n, cfg.max_acceleration) for n in self.names])
+        if np.any(self.max_velocity <= 0) or np.any(self.max_acceleration <= 0):
+            raise ValueError("safety: velocity and acceleration limits must be > 0")
+        if cfg.smoothing_frames < 0:
+            raise ValueError("safety.smoothing_frames: must be >= 0")
+        # EMA goal filter with weight alpha lags a constant-speed goal by (1 - alpha)/alpha frames.
+        self.alpha = 1.0 / (1.0 + cfg.smoothing_frames)
+        q0 = robot.neutral if q_start is None else np.asarray(q_start, dtype=float)
+        self.q = self._clamp(np.nan_to_num(q0))
+        self.qd = np.zeros_like(self.q)
+        self.goal = self.q.copy()  # filtered goal being tracked
+        self.state = "no_user"
+        self._mode = "no_user"  # last state hint
+        self._last_step_s: float | None = None
+        self._last_goal_s = -math.inf
+        self._goal_velocity = np.zeros_like(self.q)
+        self._hand: np.ndarray | None = None  # last accepted hand position
+        self._jumped: np.ndarray | None = None  # where a rejected hand jumped to
+        self._jumped_frames = 0
+        self.glitches = 0  # rejected hand jumps, for the status counters
+
+    def reset(self, q: np.ndarray) -> None:
+        """Start again from measured positions `q` at rest (e.g. a robot driver's joint state)."""
+        self.q = self._clamp(np.nan_to_num(np.asarray(q, dtype=float)))
+        self.qd = np.zeros_like(self.q)
+        self.goal = self.q.copy()
+        self._goal_velocity[:] = 0.0
+        self._hand = None
+
+    def step(
+        self,
+        now_s: float,
+        q_goal: np.ndarray | None = None,
+        state_hint: str | None = None,
+        hand: np.ndarray | None = None,
+    ) -> MotionCommand:
+        """Advance to `now_s` (seconds, monotonic).
+
+        On a frame pass its state hint ("tracking" with the IK goal and the controlling hand's position,
+        "no_user" or "paused"); between frames pass nothing. Goals with NaN, and hands that jumped further
+        than max_hand_jump_m since the last frame, are ignored.
+        """
+        if state_hint is not None:
+            if state_hint not in ("tracking", "no_user", "paused"):
+                raise ValueError(f"state_hint must be tracking, no_user or paused, got {state_hint!r}")
+            if state_hint != "tracking":
+                self._hand = None  # the next user, or the same one later, starts afresh
+            self._mode = state_hint
+        dt = self._dt(now_s)
+        engaged = self.state == "tracking"
+        if self._mode == "tracking" and q_goal is not None and self._accept(q_goal, hand):
+            self._last_goal_s = now_s
+            self._update_goal(np.asarray(q_goal, dtype=float), dt, fresh=not engaged)
+        else:
+            self._goal_velocity[:] = 0.0
+        stale = (now_s - self._last_goal_s) * 1000.0 > self.cfg.hold_after_ms
+        if self._mode == "paused":
+            self.state = "paused"
+        elif self._mode == "tracking" and not stale:
+            self.state = "tracking"
+        elif self._mode == "tracking":
+            self.state = "hold"
+        else:
+            self.state = "no_user"
+        if self.state != "tracking" and engaged:
+            # Leaving tracking: brake towards where the arm can stop, then keep that posture.
+            self.goal = self._clamp(self.q + self.qd * np.abs(self.qd) / (2.0 * self.max_acceleration))
+        self._advance(dt)
+        return MotionCommand(self.q.copy(), self.qd.copy(), self.state)
+
+    def _dt(self, now_s: float) -> float:
+        last, self._last_step_s = self._last_step_s, now_s
+        if last is None:
+            return 0.0
+        return min(max(now_s - last, 0.0), MAX_DT_S)
+
+    def _accept(self, q_goal: np.ndarray, hand: np.ndarray | None) -> bool:
+        if not np.all(np.isfinite(q_goal)):
+            return False
+        if hand is None:
+            return True
+        hand = np.asarray(hand, dtype=float)
+        if not np.all(np.isfinite(hand)):
+            return False
+        if self._hand is None or np.linalg.norm(hand - self._hand) <= self.cfg.max_hand_jump_m:
+            self._hand, self._jumped, self._jumped_frames = hand, None, 0
+            return True
+        # A jump: hold unless the hand stays at its new place for a few frames (then it really moved).
+        self.glitches += 1
+        if self._jumped is not None and np.linalg.norm(hand - self._jumped) <= self.cfg.max_hand_jump_m:
+            self._jumped_frames += 1
+        else:
+            self._jumped_frames = 1
+        self._jumped = hand
+        if self._jumped_frames >= GLITCH_CONFIRM_FRAMES:
+            self._hand, self._jumped, self._jumped_frames = hand, None, 0
+            return True
+        return False
+
+    def _update_goal(self, q_goal: np.ndarray, dt: float, fresh: bool) -> None:
+        q_goal = self._clamp(q_goal)
+        if fresh:
+            # (Re-)engaging: no filter history, no goal velocity; the limiter ramps from rest.
+            self.goal = q_goal
+            self._goal_velocity[:] = 0.0
+            return
+        previous = self.goal
+        self.goal = previous + self.alpha * (q_goal - previous)
+        self._goal_velocity = (self.goal - previous) / dt if dt > 0 else np.zeros_like(previous)
+
+    def _advance(self, dt: float) -> None:
+        if dt <= 0:
+            return
+        a, vmax = self.max_acceleration, self.max_velocity
+        # Track the goal's own motion plus a closing speed that can still stop at the goal:
+        # no lag at constant goal speed, no overshoot when the goal stops.
+        error = self.goal - self.q - self._goal_velocity * dt
+        closing = np.sign(error) * np.minimum(np.abs(error) / dt, np.sqrt(2.0 * a * np.abs(error)))
+        v = np.clip(self._goal_velocity + closing, -vmax, vmax)
+        v = np.clip(v, self.qd - a * dt, self.qd + a * dt)
+        q = self._clamp(self.q + v * dt)
+        qd = (q - self.q) / dt
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):  # pragma: no cover - defensive
+            q, qd = self.q, np.zeros_like(self.q)
+        self.q, self.qd = q, qd
+        if self.state != "tracking" and np.all(np.abs(self.q - self.goal) < 1e-9) and np.all(np.abs(qd) < 1e-9):
+            self.qd = np.zeros_like(qd)
+
+    def _clamp(self, q: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(q, self.lower), self.upper)
