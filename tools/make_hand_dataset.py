@@ -1,0 +1,205 @@
+"""Open/closed hand depth crops from the synthetic Kinect, split by subject (cross-person).
+
+    .venv/bin/python tools/make_hand_dataset.py --out data/hand.npz            # 20 subjects × 8000 (paper scale)
+    .venv/bin/python tools/make_hand_dataset.py --subjects 20 --per-subject 1000 --out data/hand20k.npz
+    .venv/bin/python tools/make_hand_dataset.py --small --out /tmp/hand_small.npz  # 4 × 40, for tests
+
+Each sample is one full 640×480 synthetic frame (only the window below is rendered), with the
+skeleton's right-hand joint drawn from the tracker error model (jitter, 10% hand-joint errors), so
+the window is centred where the real pipeline would centre it, not on the true hand.
+
+Format (one compressed .npz; N samples; balanced open/closed within every subject):
+  crops          (N, S, S) uint16  raw depth in mm (0 = no reading), S = --size (96): the full-res
+                                   window [u0, u0+2h) × [v0, v0+2h) resized by nearest neighbour
+  label          (N,) uint8        0 = open, 1 = closed (label_names)
+  kind           (N,) uint8        hand pose, index into kind_names (open, fist, thumb_straight, half)
+  curl           (N,) float32      mean finger curl 0..1 (half poses: 0.25–0.4 open, 0.6–0.8 closed)
+  subject        (N,) int16        subject id (0..subjects-1)
+  split          (N,) uint8        0 = train, 1 = test (split_names); test = the last --test-subjects subjects
+  hand_uv        (N, 2) float32    projected SKELETON hand joint (u, v), full-frame px
+  hand_depth_m   (N,) float32      skeleton hand joint z (m) = the d of L = K/d
+  true_uv        (N, 2) float32    projected true hand centre; true_depth_m (N,) its z
+  origin         (N, 2) int32      (u0, v0) of the window in the full frame (may be < 0: zero padding)
+  half           (N,) int16        h = ceil(1.5 · K / d) px with K = 62 (window side 2h)
+  scale          (N,) float32      S / (2h): crop px per full-frame px
+  hand_error     (N,) bool         skeleton hand joint deliberately 3–8 cm off (tracker error)
+  orientation    (N,) uint8        orientation_names: palm_to_sensor, sideways, fingers_to_sensor, palm_down, random
+  fingers_view_deg, palm_view_deg (N,) float32  angle between the finger direction / palm normal and
+                                   the direction to the sensor (0 = pointing at / facing the sensor)
+  body_distance_m, yaw_deg (N,) float32  the user's floor distance and body yaw
+  visible_px     (N,) int32        right-hand pixels visible in the full-res window (before noise)
+  attrs: K, size, seed, sensor (json), kind_names, label_names, split_names, orientation_names
+
+To re-crop like the pipeline with L = K/d around the skeleton hand: in crop pixels the hand joint
+sits at ((u - u0) · scale, (v - v0) · scale) and L_crop = K / d · scale (= S / 3 when d is unchanged).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from teleopd.sim import Sensor, SkeletonModel, Subject, render_frame  # noqa: E402
+from teleopd.sim.alloc import tune_allocator  # noqa: E402
+from teleopd.sim.raycast import RIGHT_HAND, person_label  # noqa: E402
+from teleopd.sim.sampling import ORIENTATIONS, sample_hand_scene  # noqa: E402
+
+K = 62.0
+KINDS = ("open", "fist", "thumb_straight", "half")
+
+
+def subject_of(seed: int, i: int) -> Subject:
+    """Subject i of a dataset seed (independent of how many samples are drawn)."""
+    return Subject.sample(np.random.default_rng([seed, i, 0]), subject_id=i)
+
+
+def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor: Sensor, size: int):
+    """One (crop, metadata) pair, or None when the hand is out of view or hidden."""
+    scene, meta = sample_hand_scene(rng, subject, closed)
+    skel = SkeletonModel(rng)
+    true_joints = scene.people_in_camera(solids=False)[0][0]
+    reported, hand_error = skel.single(true_joints, scene.people[0].pose.yaw)
+    p = np.array(reported["hand_right"])
+    d = float(p[2])
+    if not sensor.min_range_m <= d <= sensor.max_range_m:
+        return None
+    u, v = sensor.project(p)
+    if not (0 <= u < sensor.width and 0 <= v < sensor.height):
+        return None
+    h = int(math.ceil(1.5 * K / d))
+    u0, v0 = int(round(u)) - h, int(round(v)) - h
+    frame = render_frame(scene, sensor, rng, roi=(u0, v0, u0 + 2 * h, v0 + 2 * h))
+    visible = int((frame.labels == person_label(0, RIGHT_HAND)).sum())
+    # Expected hand area if seen flat: palm + fingers ≈ 0.75 · width · length.
+    expect = 0.75 * subject.hand.palm_width * subject.hand.length * (sensor.fx / true_joints["hand_right"][2]) ** 2
+    if visible < 0.12 * expect:
+        return None  # hidden behind the body or clutter: the label would be meaningless
+    crop = cv2.resize(frame.depth, (size, size), interpolation=cv2.INTER_NEAREST)
+    shape = scene.people[0].pose.right.shape
+    tu, tv = sensor.project(true_joints["hand_right"])
+    return crop, {
+        "label": int(shape.label == "closed"), "kind": KINDS.index(shape.kind), "curl": float(np.mean(shape.curl)),
+        "hand_uv": (u, v), "hand_depth_m": d, "true_uv": (tu, tv), "true_depth_m": float(true_joints["hand_right"][2]),
+        "origin": (u0, v0), "half": h, "scale": size / (2 * h), "hand_error": hand_error,
+        "orientation": ORIENTATIONS.index(meta["orientation"]), "fingers_view_deg": meta["fingers_view_deg"],
+        "palm_view_deg": meta["palm_view_deg"], "body_distance_m": meta["body_distance"],
+        "yaw_deg": math.degrees(meta["yaw"]), "visible_px": visible,
+    }
+
+
+def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_subjects: int | None = None,
+             sensor: Sensor | None = None, progress: bool = True) -> dict[str, np.ndarray]:
+    """The dataset arrays (see the module docstring)."""
+    sensor = sensor or Sensor()
+    if test_subjects is None:
+        test_subjects = max(1, round(0.2 * subjects)) if subjects > 1 else 0
+    n = subjects * per_subject
+    crops = np.zeros((n, size, size), dtype=np.uint16)
+    rows: list[dict] = []
+    bar = tqdm(total=n, desc="hand crops", unit="img", disable=not progress, smoothing=0.05)
+    for i in range(subjects):
+        subject = subject_of(seed, i)
+        rng = np.random.default_rng([seed, i, 1])
+        for j in range(per_subject):
+            closed = j % 2 == 1  # balanced within every subject
+            while (s := hand_sample(rng, subject, closed, sensor, size)) is None:
+                pass
+            crops[len(rows)] = s[0]
+            s[1]["subject"] = i
+            s[1]["split"] = int(i >= subjects - test_subjects)
+            rows.append(s[1])
+            bar.update()
+    bar.close()
+    out: dict[str, np.ndarray] = {"crops": crops}
+    types = {"label": np.uint8, "kind": np.uint8, "curl": np.float32, "subject": np.int16, "split": np.uint8,
+             "hand_uv": np.float32, "hand_depth_m": np.float32, "true_uv": np.float32, "true_depth_m": np.float32,
+             "origin": np.int32, "half": np.int16, "scale": np.float32, "hand_error": bool,
+             "orientation": np.uint8, "fingers_view_deg": np.float32, "palm_view_deg": np.float32,
+             "body_distance_m": np.float32, "yaw_deg": np.float32, "visible_px": np.int32}
+    for k, t in types.items():
+        out[k] = np.array([r[k] for r in rows], dtype=t)
+    out["K"] = np.float32(K)
+    out["size"] = np.int32(size)
+    out["seed"] = np.int64(seed)
+    out["sensor"] = np.array(json.dumps(asdict(sensor)))
+    out["kind_names"] = np.array(KINDS)
+    out["label_names"] = np.array(["open", "closed"])
+    out["split_names"] = np.array(["train", "test"])
+    out["orientation_names"] = np.array(ORIENTATIONS)
+    return out
+
+
+def contact_sheet(data: dict[str, np.ndarray], path: str | Path, per_row: int = 12, threshold_mm: float = 150.0) -> None:
+    """PNG: per pose kind, a row of raw crops (depth relative to the nearest reading) over their
+    binarization at D_min + T inside the central 2L window (red box), as the hand stage sees them."""
+    crops, kinds = data["crops"], data["kind"]
+    S = crops.shape[1]
+    rows = []
+    for k, name in enumerate(KINDS):
+        tiles = []
+        for i in np.flatnonzero(kinds == k)[:per_row]:
+            c = crops[i].astype(np.float32)
+            scale = float(data["scale"][i])
+            cu, cv = (data["hand_uv"][i] - data["origin"][i]) * scale
+            L = K / float(data["hand_depth_m"][i]) * scale
+            x0, y0, x1, y1 = (int(round(cu - L)), int(round(cv - L)), int(round(cu + L)), int(round(cv + L)))
+            win = c[max(0, y0):y1, max(0, x0):x1]
+            dmin = win[win > 0].min() if (win > 0).any() else 0.0
+            raw = np.where(c > 0, 255 - (c - dmin) / 500 * 255, 0).clip(0, 255).astype(np.uint8)
+            b = np.zeros_like(raw)
+            sub = b[max(0, y0):y1, max(0, x0):x1]
+            sub[(win > 0) & (win <= dmin + threshold_mm)] = 255
+            t = cv2.cvtColor(np.vstack([raw, b]), cv2.COLOR_GRAY2BGR)
+            cv2.rectangle(t, (x0, y0), (x1, y1), (0, 0, 255), 1)
+            cv2.putText(t, f"{data['hand_depth_m'][i]:.1f}m {ORIENTATIONS[data['orientation'][i]][:6]}",
+                        (2, 10), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (0, 255, 255), 1)
+            tiles.append(t)
+        tiles += [np.zeros((2 * S, S, 3), np.uint8)] * (per_row - len(tiles))
+        row = np.hstack(tiles)
+        label = "closed" if name in ("fist", "thumb_straight") else "open" if name == "open" else "open/closed"
+        cv2.putText(row, f"{name} ({label})", (2, 2 * S - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 255, 0), 1)
+        rows.append(row)
+    cv2.imwrite(str(path), np.vstack(rows))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--subjects", type=int, default=20)
+    ap.add_argument("--per-subject", type=int, default=8000)
+    ap.add_argument("--test-subjects", type=int, default=None, help="held-out subjects (default: 20%%)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--size", type=int, default=96, help="stored crop side (px)")
+    ap.add_argument("--small", action="store_true", help="4 subjects × 40 (tests)")
+    ap.add_argument("--out", default="data/hand.npz")
+    ap.add_argument("--sheet", help="also write a contact-sheet PNG here")
+    args = ap.parse_args(argv)
+    if args.small:
+        args.subjects, args.per_subject = 4, 40
+    tune_allocator()
+    t0 = time.perf_counter()
+    data = generate(args.subjects, args.per_subject, args.seed, args.size, args.test_subjects)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, **data)
+    if args.sheet:
+        contact_sheet(data, args.sheet)
+    n = len(data["label"])
+    print(f"wrote {out}: {n} samples, {int((data['split'] == 1).sum())} test "
+          f"(subjects {sorted(set(data['subject'][data['split'] == 1].tolist()))}), "
+          f"{time.perf_counter() - t0:.1f} s, {out.stat().st_size / 1e6:.1f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
