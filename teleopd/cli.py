@@ -139,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     recording.add_parser(sub)  # record, replay, info
     from . import router
     router.add_parser(sub)  # router
+    from . import dashboard
+    dashboard.add_parser(sub)  # dashboard
     return parser
 
 
