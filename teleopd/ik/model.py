@@ -157,7 +157,7 @@ def comfortable_posture(model: pin.Model, frame_id: int, lower: np.ndarray, uppe
 
 def _conditioning(model: pin.Model, data: pin.Data, frame_id: int, q: np.ndarray) -> float:
     """Mean log singular value of the task Jacobian (angular rows scaled by 0.3 m): 0 at no singularity."""
-    J = pin.computeFrameJacobian(model, data, q, frame_id, pin.LOCAL_WORLD_ALIGNED)
+    J = pin.computeFrameJacobian(model, data, q, frame_id, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
     task = J[:3] if model.nv < 6 else np.vstack([J[:3], 0.3 * J[3:]])
     return float(np.mean(np.log(np.linalg.svd(task, compute_uv=False) + 1e-3)))
 

@@ -54,12 +54,14 @@ class Solver:
         self._rng = np.random.default_rng(seed)
         # Seeds for cold starts: built once here so that no solve pays for it.
         self._library = _pose_library(robot, np.random.default_rng(seed + 1), LIBRARY_SIZE)
+        self._query = np.zeros(12)
         self._eye3 = np.eye(3)
         self._eye6 = np.eye(6)
         self._zeros = np.zeros(robot.nq)
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
+        self._error_clamp = 0.2  # metres
         self._patience = 3  # iterations without improvement before a descent gives up
 
     def solve(
@@ -106,12 +108,17 @@ class Solver:
 
     def _nearest_seeds(self, p_goal: np.ndarray, r_goal: np.ndarray | None, k: int) -> list[np.ndarray]:
         """The k library poses whose end effector is closest to the goal (metres + weighted radians)."""
-        lib_q, lib_p, lib_r = self._library
-        d = lib_p - p_goal
-        cost = np.einsum("ij,ij->i", d, d)
-        if r_goal is not None:
-            # 3 - trace(R_goal^T R) grows monotonically with the angle between the two rotations.
-            cost = cost + self.cfg.orientation_weight**2 * (3.0 - lib_r @ r_goal.reshape(9))
+        lib_q, lib_features, lib_sq = self._library
+        # |p_i - p|^2 + w^2 (3 - tr(R_goal^T R_i)) == lib_sq_i + features_i . v + const: one mat-vec.
+        # (3 - trace grows monotonically with the angle between the two rotations.)
+        v = self._query
+        v[:3] = -2.0 * p_goal
+        if r_goal is None:
+            v[3:] = 0.0
+        else:
+            v[3:] = -(self.cfg.orientation_weight**2) * r_goal.reshape(9)
+        cost = lib_features @ v
+        cost += lib_sq
         idx = np.argpartition(cost, k)[:k]
         return [lib_q[i] for i in idx[np.argsort(cost[idx])]]
 
@@ -125,12 +132,16 @@ class Solver:
         # No null space to use when the task has as many rows as the arm has joints.
         gain = cfg.posture_gain if self.robot.nq > (6 if six_d else 3) else 0.0
         prev_cost = math.inf
+        one_dof = self.robot.nq == 1
+        clamp = self._error_clamp
         eye = self._eye6 if six_d else self._eye3
         best_q, best_cost = q, math.inf
         err_m = err_rad = math.inf
         it = 0
         while True:
             J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+            if one_dof:
+                J = J.reshape(6, 1)  # eigenpy hands a 6x1 matrix back as a vector
             placement = data.oMf[fid]
             e = p_goal - placement.translation
             err_m = math.sqrt(e @ e)
@@ -155,6 +166,10 @@ class Solver:
                 gain = 0.0
             prev_cost = cost
             it += 1
+            if err_m > clamp:
+                # Error clamping (Buss): far goals pull with a bounded error, so the damping below stays
+                # moderate and an out-of-reach goal is approached at full speed, not crawled towards.
+                e = e * (clamp / err_m)
             if six_d:
                 J[3:] *= w_rot
                 e = np.concatenate((e, w_rot * e_rot))
@@ -205,14 +220,13 @@ class Solver:
         return dq
 
 
-def _pose_library(robot: Robot, rng: np.random.Generator, size: int) -> tuple[np.ndarray, ...]:
-    """Random joint configurations with their end-effector positions and flattened rotations."""
+def _pose_library(robot: Robot, rng: np.random.Generator, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random configurations, their end-effector features [position, flattened rotation], |position|^2."""
     qs = rng.uniform(robot.lower, robot.upper, size=(size, robot.nq))
     model, data, fid = robot.model, robot.model.createData(), robot.frame_id
-    ps = np.empty((size, 3))
-    rs = np.empty((size, 9))
+    features = np.empty((size, 12))
     for i, q in enumerate(qs):
         pin.framesForwardKinematics(model, data, q)
-        ps[i] = data.oMf[fid].translation
-        rs[i] = data.oMf[fid].rotation.reshape(9)
-    return qs, ps, rs
+        features[i, :3] = data.oMf[fid].translation
+        features[i, 3:] = data.oMf[fid].rotation.reshape(9)
+    return qs, features, np.einsum("ij,ij->i", features[:, :3], features[:, :3])

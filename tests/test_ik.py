@@ -1,0 +1,222 @@
+"""Robot model loading and IK on real Pinocchio models: the shipped arm and example-robot-data arms."""
+
+import math
+import textwrap
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from teleopd.config import IKConfig
+from teleopd.ik import Robot, RobotModelError, Solver
+from teleopd.robots import example_robot
+
+ARMS = ["default", "ur5", "panda", "z1", "xarm7", "so100"]
+_cache: dict[str, tuple[Robot, Solver]] = {}
+
+
+def _load(name):
+    if name == "default":
+        return Robot.load(None, "tool0")
+    try:
+        path, ee = example_robot(name)
+    except FileNotFoundError as e:
+        pytest.skip(str(e))
+    return Robot.load(path, ee)
+
+
+def _arm(name, cfg=None):
+    if cfg is not None:
+        return _load(name), None
+    if name not in _cache:
+        robot = _load(name)
+        _cache[name] = (robot, Solver(robot))
+    return _cache[name]
+
+
+def _errors(robot, q, p, r=None):
+    pos, rot = robot.fk(q)
+    return np.linalg.norm(pos - p), (np.linalg.norm(pin.log3(r @ rot.T)) if r is not None else 0.0)
+
+
+def test_shipped_arm():
+    robot = Robot.load(None, "tool0")
+    assert robot.joint_names == [f"joint_{i}" for i in range(1, 7)]  # fingers are not on the chain
+    assert robot.nq == 6 and not robot.position_only
+    np.testing.assert_allclose(robot.lower[2:4], np.radians([19, -160]), atol=1e-6)
+    np.testing.assert_allclose(robot.upper[2:4], np.radians([160, 160]), atol=1e-6)
+    np.testing.assert_allclose(robot.velocity[0], math.radians(250), atol=1e-6)
+    assert "<robot" in robot.urdf_text and "gripper_finger_left_joint" in robot.urdf_text
+    assert np.all(robot.neutral > robot.lower) and np.all(robot.neutral < robot.upper)
+    pos, rot = robot.fk(np.zeros(6))
+    np.testing.assert_allclose(pos, [-0.075, 0, 0.85], atol=1e-12)  # straight up: 280+210+110+100+70+80 mm
+    np.testing.assert_allclose(rot, np.eye(3), atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "name, nq, position_only",
+    [("ur5", 6, False), ("panda", 7, False), ("z1", 6, False), ("xarm7", 7, False), ("so100", 5, True)],
+)
+def test_third_party_arms_load_unchanged(name, nq, position_only):
+    robot, _ = _arm(name)
+    assert robot.nq == nq and robot.position_only == position_only
+    assert len(robot.lower) == len(robot.upper) == len(robot.velocity) == len(robot.neutral) == nq
+    assert np.all(robot.velocity > 0) and np.all(robot.lower < robot.upper)
+    assert not any("finger" in n or n in ("jointGripper", "gripper") for n in robot.joint_names)
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "arm.urdf"
+    path.write_text(textwrap.dedent(text))
+    return str(path)
+
+
+TWO_LINK = """\
+    <robot name="two">
+      <link name="base"/><link name="a"/><link name="b"/>
+      <joint name="j1" type="{kind}"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/>
+        <limit lower="-1" upper="1" velocity="2" effort="1"/></joint>
+      <joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0.3 0 0"/>
+        <axis xyz="0 1 0"/><limit lower="-1" upper="1" velocity="0" effort="1"/></joint>
+    </robot>
+"""
+
+
+@pytest.mark.parametrize(
+    "text, ee, joints, message",
+    [
+        ("<robot><link name=", "b", None, "not valid XML"),
+        ("<model/>", "b", None, "root element is <model>"),
+        (TWO_LINK.format(kind="revolute"), "tool0", None, "no frame 'tool0'"),
+        (TWO_LINK.format(kind="revolute"), "base", None, "no movable joint"),
+        (TWO_LINK.format(kind="revolute"), "b", ["j3"], "joint 'j3' is not on the chain"),
+        (TWO_LINK.format(kind="floating"), "b", None, "not a 1-DOF"),
+        ('<robot name="x"><joint name="j" type="revolute"><parent link="nowhere"/></joint></robot>', "b", None,
+         "Pinocchio cannot build"),
+    ],
+)  # fmt: skip
+def test_unusable_urdfs_are_rejected_with_a_clear_message(tmp_path, text, ee, joints, message):
+    with pytest.raises(RobotModelError, match=message):
+        Robot.load(_write(tmp_path, text), ee, joints)
+
+
+def test_missing_file_and_bad_neutral_are_rejected(tmp_path):
+    with pytest.raises(RobotModelError, match="cannot read"):
+        Robot.load(str(tmp_path / "none.urdf"), "tool0")
+    path = _write(tmp_path, TWO_LINK.format(kind="revolute"))
+    with pytest.raises(RobotModelError, match="2 joints"):
+        Robot.load(path, "b", neutral=[0.0])
+    with pytest.raises(RobotModelError, match="outside the joint limits"):
+        Robot.load(path, "b", neutral=[0.0, 3.0])
+
+
+def test_continuous_joint_and_missing_velocity_are_usable(tmp_path):
+    robot = Robot.load(_write(tmp_path, TWO_LINK.format(kind="continuous")), "b")
+    assert robot.nq == 2 and robot.position_only
+    np.testing.assert_allclose([robot.lower[0], robot.upper[0]], [-2 * math.pi, 2 * math.pi])
+    assert robot.velocity[1] > 0  # velocity="0" in the URDF: a cautious fallback
+    assert Robot.load(_write(tmp_path, TWO_LINK.format(kind="revolute")), "b", ["j2"]).joint_names == ["j2"]
+
+
+def _random_targets(robot, n, seed):
+    rng = np.random.default_rng(seed)
+    return [robot.fk(q) for q in rng.uniform(robot.lower, robot.upper, size=(n, robot.nq))]
+
+
+@pytest.mark.parametrize("name", ARMS)
+@pytest.mark.parametrize("six_d", [False, True])
+def test_cold_start_reaches_reachable_targets(name, six_d):
+    robot, solver = _arm(name)
+    for p, r in _random_targets(robot, 40, seed=3):
+        res = solver.solve(p, None, r if six_d else None)
+        err_m, err_rad = _errors(robot, res.q, p, r if six_d and not robot.position_only else None)
+        assert res.reachable, (p, res)
+        assert err_m < 1e-3 and err_rad < math.radians(1)
+        assert res.error_m == pytest.approx(err_m, abs=1e-9)
+        assert np.all(res.q >= robot.lower) and np.all(res.q <= robot.upper)
+
+
+def _path(robot, frames, speed=0.8, dt=1 / 30):
+    a = np.minimum(0.6, 0.45 * (robot.upper - robot.lower))
+    c = np.clip(robot.neutral, robot.lower + a + 0.02, robot.upper - a - 0.02)
+    phase = np.random.default_rng(1).uniform(0, 2 * np.pi, robot.nq)
+    t = np.arange(frames)[:, None] * dt
+    return c + a * np.sin(speed / a * t + phase)
+
+
+@pytest.mark.parametrize("name", ["default", "ur5", "panda", "z1"])
+@pytest.mark.parametrize("six_d", [False, True])
+def test_warm_path_is_accurate_continuous_and_does_not_drift(name, six_d):
+    robot, solver = _arm(name)
+    path = _path(robot, 300)
+    q = path[0]
+    for q_ref in path:
+        p, r = robot.fk(q_ref)
+        res = solver.solve(p, q, r if six_d else None)
+        err_m, err_rad = _errors(robot, res.q, p, r if six_d else None)
+        assert res.reachable and err_m < 1e-3 and err_rad < math.radians(1)
+        assert np.all(np.abs(res.q - q) <= robot.velocity / 30)  # no jump beyond the velocity limit
+        q = res.q
+        # Redundant joints stay near the comfortable posture instead of drifting to their limits.
+        margin = np.minimum(q - robot.lower, robot.upper - q)
+        assert np.all(margin > 0.01)
+
+
+@pytest.mark.parametrize("name", ["default", "ur5", "so100"])
+def test_unreachable_target_gives_the_closest_pose(name):
+    robot, solver = _arm(name)
+    far = np.array([3.0, 1.0, 0.5])
+    for q_warm in (None, robot.neutral):
+        res = solver.solve(far, q_warm)
+        assert not res.reachable
+        err_m, _ = _errors(robot, res.q, far)
+        assert res.error_m == pytest.approx(err_m, abs=1e-9) and err_m > 2.0
+        # Closest: the arm stretches towards the target; no random pose is noticeably closer.
+        best_random = min(np.linalg.norm(robot.fk(q)[0] - far) for q in _random_targets_q(robot, 500))
+        assert err_m <= best_random + 1e-3
+
+
+def _random_targets_q(robot, n):
+    return np.random.default_rng(9).uniform(robot.lower, robot.upper, size=(n, robot.nq))
+
+
+def test_orientation_down_from_config_and_position_only_arms_ignore_rotation():
+    robot, _ = _arm("default")
+    solver = Solver(robot, IKConfig(orientation="down"))
+    res = solver.solve(np.array([0.3, 0.1, 0.15]), robot.neutral)
+    assert res.reachable
+    _, rot = robot.fk(res.q)
+    np.testing.assert_allclose(rot[:, 2], [0, 0, -1], atol=0.01)  # tool z axis points down
+    so100, so_solver = _arm("so100")
+    p, _ = so100.fk(so100.neutral + 0.1)
+    res = so_solver.solve(p, so100.neutral, np.eye(3))
+    assert res.reachable and res.error_rad == 0.0
+
+
+positions = st.tuples(*(st.floats(-2.0, 2.0),) * 3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.sampled_from(["default", "ur5", "panda", "z1", "so100"]),
+    positions,
+    st.one_of(st.none(), st.lists(st.floats(-10.0, 10.0), min_size=7, max_size=7)),
+    st.booleans(),
+)
+def test_solutions_never_leave_the_joint_limits(name, target, warm, six_d):
+    robot, solver = _arm(name)
+    q_warm = None if warm is None else np.array(warm[: robot.nq])
+    res = solver.solve(np.array(target), q_warm, np.diag([1.0, -1.0, -1.0]) if six_d else None)
+    assert np.all(np.isfinite(res.q))
+    assert np.all(res.q >= robot.lower) and np.all(res.q <= robot.upper)
+    err_m, _ = _errors(robot, res.q, np.array(target))
+    assert res.error_m == pytest.approx(err_m, abs=1e-9)
+    assert res.reachable == (res.error_m <= solver.cfg.tolerance_m and res.error_rad <= solver.cfg.tolerance_rad)
+
+
+def test_non_finite_target_is_refused():
+    _, solver = _arm("default")
+    with pytest.raises(ValueError, match="not finite"):
+        solver.solve(np.array([np.nan, 0, 0]))
