@@ -78,9 +78,12 @@ class MappingConfig:
     omega_x: float = 0.35  # metres per unit of normalized hand coordinate
     omega_y: float = 0.35
     omega_z: float = 0.35
-    delta_z: float = 0.35  # operating height offset, metres
-    offset_x: float = 0.0  # extra base-frame offset of P_G (0 = the paper's equation)
-    offset_y: float = 0.0
+    delta_z: float = 0.30  # operating height offset, metres
+    # Extra base-frame offset of P_G (0, 0 = the paper's equation). The defaults centre the mirror-mode
+    # workspace of the shipped arm: u1 in [0, 1] (hand at the shoulder .. arm stretched forward) maps
+    # to x in [0.15, 0.5] m in front of the base; in direct mode use offset_x of about -0.2 or less.
+    offset_x: float = 0.5
+    offset_y: float = -0.1
 
 
 @dataclass(frozen=True)

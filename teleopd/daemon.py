@@ -43,6 +43,7 @@ class BindingRuntime:
         self.wait_depth_s = config.pairing.wait_depth_ms / 1e3
         self._depth_arrived = asyncio.Event()
         self.depth_received = 0
+        self._last_depth_s: float | None = None
         self.processed = 0
         self.last_seq: int | None = None
         self.last_recv_ns: int | None = None
@@ -68,6 +69,7 @@ class BindingRuntime:
         if msg["sensor_id"] != self.cfg.sensor_id:
             return
         self.depth_received += 1
+        self._last_depth_s = time.monotonic()
         self.pairer.add_depth(msg)
         self._depth_arrived.set()
 
@@ -84,7 +86,9 @@ class BindingRuntime:
                 continue
             skeleton, recv_ns = item
             depth = self.pairer.match(skeleton)
-            deadline = time.monotonic() + self.wait_depth_s
+            # Wait for the partner only while the sensor is sending depth at all.
+            depth_live = self._last_depth_s is not None and time.monotonic() - self._last_depth_s < 1.0
+            deadline = time.monotonic() + (self.wait_depth_s if depth_live else 0.0)
             while depth is None and time.monotonic() < deadline:
                 # The depth frame of the same seq usually lands within a few ms of its skeleton.
                 self._depth_arrived.clear()
@@ -116,7 +120,10 @@ class BindingRuntime:
 
     def _publish(self, outputs: list[tuple[str, dict]]) -> None:
         for name, msg in outputs:
-            self.publishers[name].put(msg)
+            pub = self.publishers[name]
+            if name == "hand_crop" and self.cfg.hand.publish_crop == "auto" and not pub.has_subscribers():
+                continue  # debug images cost bandwidth: only while someone looks
+            pub.put(msg)
 
     def status(self) -> dict:
         state = {}

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from teleopd.config import MappingConfig
 from teleopd.mapping import DegenerateSkeleton, hand_coordinates, hand_goal, torso_basis
 
-CFG = MappingConfig(mode="direct", omega_x=0.4, omega_y=0.3, omega_z=0.5, delta_z=0.35)
+CFG = MappingConfig(mode="direct", omega_x=0.4, omega_y=0.3, omega_z=0.5, delta_z=0.35, offset_x=0.0, offset_y=0.0)
 NAMES = ("spine", "shoulder_center", "shoulder_left", "shoulder_right", "elbow_right", "hand_right",
          "elbow_left", "hand_left")  # fmt: skip
 
@@ -138,7 +138,7 @@ def test_signs_in_the_camera_optical_frame():
 
 def test_offsets_shift_the_goal():
     cfg = MappingConfig(mode="direct", offset_x=0.3, offset_y=-0.1)
-    base = hand_goal(_facing_camera([0.0, 0.6, 0.0]), MappingConfig(mode="direct"))
+    base = hand_goal(_facing_camera([0.0, 0.6, 0.0]), MappingConfig(mode="direct", offset_x=0.0, offset_y=0.0))
     np.testing.assert_allclose(hand_goal(_facing_camera([0.0, 0.6, 0.0]), cfg), base + [0.3, -0.1, 0.0])
 
 

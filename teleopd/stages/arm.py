@@ -1,0 +1,133 @@
+"""Arm stage: invariant mapping → IK → motion limits → JointCommand and GripperCommand."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+
+import numpy as np
+import zenoh
+
+from .. import messages
+from ..config import BindingConfig
+from ..ik.model import Robot
+from ..ik.solver import IKResult, Solver
+from ..mapping import DegenerateSkeleton, hand_goal
+from ..pipeline import Frame
+from ..safety import MotionLimiter
+
+
+class ArmStage:
+    """Follows the controlling hand with the arm; holds, pauses and resumes without a jump."""
+
+    name = "arm"
+
+    def __init__(self, binding: BindingConfig, prefix: str):
+        self.binding = binding
+        robot_cfg = binding.robot
+        self.robot = Robot.load(robot_cfg.urdf or None, robot_cfg.ee_frame, robot_cfg.joints or None,
+                                robot_cfg.neutral or None)
+        self.solver = Solver(self.robot, binding.ik)
+        self.limiter = MotionLimiter(self.robot, binding.safety)
+        self.side = binding.hand.side
+        self.mode = binding.mapping.mode
+        self.paused = False
+        self.seq = 0
+        self.source = {"sensor_id": binding.sensor_id, "seq": 0, "stamp_ns": 0}
+        self.target = self.robot.fk(self.limiter.q)[0]
+        self.ik: IKResult | None = None
+        self.engaged = False  # IK warm-starts from its own last solution only while tracking continuously
+        self.gripper = "open"
+        self.p_closed = 0.0
+        self.body_id = -1
+        self.rejected: Counter[str] = Counter()  # skeletons the mapping refused, by reason
+        self._min_period_s = 1.0 / binding.safety.publish_rate_hz
+        self._last_publish_s = -np.inf
+        self._prefix = prefix
+
+    def run(self, frame: Frame) -> None:
+        self._apply(frame.results.get("gesture_action"))
+        self.source = {"sensor_id": frame.sensor_id, "seq": frame.seq, "stamp_ns": frame.stamp_ns}
+        hand = frame.results.get("hand")
+        if hand is not None:
+            self.gripper, self.p_closed = hand.filtered, hand.p_closed
+        self.body_id = -1 if frame.body_id is None else frame.body_id
+        if frame.body_id is None:
+            self.engaged = False
+            cmd = self.limiter.step(frame.now_s, state_hint="no_user")
+        else:
+            joints = frame.bodies[frame.body_id]
+            try:
+                self.target = hand_goal(joints, self.binding.mapping, self.side, self.mode)
+            except DegenerateSkeleton as e:
+                # Nothing of this frame reaches IK; the limiter keeps braking/holding as on a missing frame.
+                self.rejected[e.reason] += 1
+                cmd = self.limiter.step(frame.now_s)
+            else:
+                if self.paused:
+                    self.engaged = False
+                    cmd = self.limiter.step(frame.now_s, state_hint="paused")
+                else:
+                    q_goal = self._solve()
+                    cmd = self.limiter.step(frame.now_s, q_goal, "tracking", hand=joints[f"hand_{self.side}"])
+                    self.engaged = cmd.state == "tracking"
+        frame.outputs.extend(self._commands(cmd, frame.now_s))
+
+    def idle(self, now_s: float) -> list[tuple[str, dict]]:
+        """Between frames: keep publishing at the frame rate so drivers see `hold`, not silence."""
+        if now_s - self._last_publish_s < self._min_period_s:
+            return []
+        cmd = self.limiter.step(now_s)
+        if cmd.state != "tracking":
+            self.engaged = False
+        return self._commands(cmd, now_s)
+
+    def _solve(self) -> np.ndarray:
+        # Warm from the last solution while tracking; on (re-)engaging, from where the arm is now, so
+        # the nearest solution is chosen; restarts only if that does not converge.
+        warm = self.ik.q if (self.engaged and self.ik is not None) else self.limiter.q
+        result = self.solver.solve(self.target, warm)
+        if not result.reachable and not self.engaged:
+            cold = self.solver.solve(self.target, None)
+            if cold.reachable:
+                result = cold
+        self.ik = result
+        return result.q
+
+    def _apply(self, action: str | None) -> None:
+        if action == "pause":
+            self.paused = True
+        elif action == "resume":
+            self.paused = False
+        elif action == "toggle_mode":
+            self.mode = "mirror" if self.mode == "direct" else "direct"
+
+    def _commands(self, cmd, now_s: float) -> list[tuple[str, dict]]:
+        self.seq += 1
+        self._last_publish_s = now_s
+        stamp_ns = time.time_ns()
+        robot_id = self.binding.robot_id
+        joints = messages.make(
+            "teleop.JointCommand", robot_id=robot_id, seq=self.seq, stamp_ns=stamp_ns, source=self.source,
+            names=self.robot.joint_names, positions=[float(x) for x in cmd.q], velocities=[float(x) for x in cmd.qd],
+            target=[float(x) for x in self.target], reachable=bool(self.ik.reachable) if self.ik else False,
+            ik_error_m=float(self.ik.error_m) if self.ik else 0.0, mode=self.mode, state=cmd.state,
+            body_id=self.body_id)
+        gripper = messages.make(
+            "teleop.GripperCommand", robot_id=robot_id, seq=self.seq, stamp_ns=stamp_ns, source=self.source,
+            command=self.gripper, p_closed=float(self.p_closed), state=cmd.state)
+        return [("joints", joints), ("gripper", gripper)]
+
+    def queryables(self) -> list[tuple[str, object]]:
+        """The URDF for dashboards: <prefix>/robot/<robot_id>/urdf."""
+        text = self.robot.urdf_text.encode()
+
+        def reply(query: zenoh.Query) -> None:
+            query.reply(query.key_expr, text, encoding=zenoh.Encoding.TEXT_XML)
+
+        return [(f"robot/{self.binding.robot_id}/urdf", reply)]
+
+    def status(self) -> dict:
+        return {"state": self.limiter.state, "mode": self.mode, "paused": self.paused,
+                "hand_glitches": self.limiter.glitches, "skeletons_rejected": dict(self.rejected),
+                "ik_reachable": bool(self.ik.reachable) if self.ik else None}
