@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -35,6 +36,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--warmup", type=float, default=2.0, help="seconds streamed to each target first, not counted")
     parser.add_argument("--config", help="extra TOML for the daemon's [[bindings]] table (e.g. disable a stage)")
     parser.add_argument("--json", help="write the result here")
+    parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
     args = parser.parse_args(argv)
 
     daemon = harness.Daemon(harness.binding_toml("kinect0", "arm0", args.config or ""))
@@ -101,7 +103,49 @@ def main(argv: list[str] | None = None) -> dict:
     print(report(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
+    if args.markdown:
+        shown = " ".join(["tools/bench_e2e.py", *(argv if argv is not None else sys.argv[1:])])
+        shown = re.sub(r" --markdown \S+", "", shown)
+        Path(args.markdown).write_text(markdown(result, shown))
     return result
+
+
+def _f(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
+
+
+def markdown(r: dict, command: str) -> str:
+    d, f = r["daemon_ms"], r["floor_ms"]
+    ok = d["p50"] <= 3.0 and d["p99"] <= 10.0
+    rows = [
+        f"| daemon (sensor put → JointCommand received) | {d['n']} | {d['p50']:.2f} | {d['p99']:.2f} | {d['max']:.2f} |",
+        f"| bare Zenoh floor (same payloads, trivial echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | {f['max']:.2f} |",
+    ]
+    stages = "\n".join(f"| {k} | {v['p50']:.3f} | {v['p99']:.3f} | {v['max']:.3f} | {v['count']} |"
+                       for k, v in r["status_latency_ms"].items())
+    return f"""Command: `.venv/bin/python {command}` — one sensor at 30 fps (640×480 mono16 depth + skeleton, a moving
+right hand), {r['rounds']} interleaved rounds of {r['seconds_per_round']:.0f} s per target after a warm-up. Latency is
+CLOCK_MONOTONIC from just before the sensor's depth put to the first JointCommand for that frame in a consumer
+session; daemon and echo are separate processes.
+
+| path | frames | p50 ms | p99 ms | max ms |
+|---|---|---|---|---|
+{chr(10).join(rows)}
+
+Daemon's own share at p50: **{_f(r['daemon_share_p50_ms'])} ms** (ratio daemon/floor {_f(r['ratio_p50'])}×); per-round p50 daemon
+{[round(x, 2) for x in r['daemon_round_p50_ms'] if x is not None]} ms, floor {[round(x, 2) for x in r['floor_round_p50_ms'] if x is not None]} ms.
+Goal p50 ≤ 3 ms, p99 ≤ 10 ms: **{'met' if ok else 'not met'}**. Frames without a command: {r['frames_without_command']['daemon']}
+(daemon), {r['frames_without_command']['floor']} (floor); command states seen: {r['command_states']}.
+
+Per stage, inside the daemon (Status `bindings[0].latency_ms`, ms, last ≤ 1024 frames; `e2e` is the skeleton's
+arrival in the daemon to its commands being put):
+
+| stage | p50 | p99 | max | count |
+|---|---|---|---|---|
+{stages}
+
+Daemon RSS at the end {r['daemon_rss_mb']} MiB.
+"""
 
 
 def report(r: dict) -> str:
