@@ -12,6 +12,15 @@ from teleopd import messages
 from .conftest import client_session, query_one
 from .frames import depth, skeleton
 
+# These tests are about the runtime, not the models: the hand and gesture stages stay off.
+RUNTIME_ONLY = """
+[[bindings]]
+[bindings.hand]
+enabled = false
+[bindings.gesture]
+enabled = false
+"""
+
 
 def wait_status(session, predicate, timeout=30.0):
     deadline = time.monotonic() + timeout
@@ -25,7 +34,7 @@ def wait_status(session, predicate, timeout=30.0):
 
 
 def test_ingest_status_config_and_clean_shutdown(daemon):
-    d = daemon()
+    d = daemon(RUNTIME_ONLY)
     s = client_session(d.endpoint)
     try:
         d.wait_ready(s)
@@ -73,7 +82,7 @@ BAD_PAYLOADS = {
 
 
 def test_malformed_input_is_counted_and_survived(daemon):
-    d = daemon()
+    d = daemon(RUNTIME_ONLY)
     s = client_session(d.endpoint)
     try:
         d.wait_ready(s)
