@@ -182,8 +182,9 @@ class Solver:
             dq = self._step(J, e, posture, damping, eye)
             q_new = q + dq
             q_clip = np.minimum(np.maximum(q_new, lower), upper)
-            if (q_clip != q_new).any():
-                blocked = q_clip != q_new
+            outside = q_new - q_clip
+            if outside @ outside > 0.0:  # (cheaper than (q_clip != q_new).any() on 6-7 joints)
+                blocked = outside != 0.0
                 # Box constraint: joints that would leave their range are frozen at the bound and the
                 # step is recomputed with the others, so the task keeps progressing (no stall at limits).
                 J = J * ~blocked
@@ -206,14 +207,16 @@ class Solver:
         JJt = J @ JT
         JJt += damping * eye
         # J+ e + (I - J+ J) p  ==  J+ (e - J p) + p: one small solve for task and null-space posture.
-        rhs = e - J @ posture
+        rhs = e - J @ posture if posture is not self._zeros else e
         if _dposv is not None:
             _, x, info = _dposv(JJt, rhs)
             if info != 0:  # pragma: no cover - JJ^T + damping*I is positive definite
                 x = np.linalg.solve(JJt, rhs)
         else:  # pragma: no cover
             x = np.linalg.solve(JJt, rhs)
-        dq = JT @ x + posture
+        dq = JT @ x
+        if posture is not self._zeros:
+            dq += posture
         size2 = dq @ dq
         if size2 > self._max_step2:
             dq *= math.sqrt(self._max_step2 / size2)
