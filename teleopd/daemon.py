@@ -48,12 +48,11 @@ class BindingRuntime:
         self.last_seq: int | None = None
         self.last_recv_ns: int | None = None
         self.e2e = LatencyWindow()
-        self.pipeline = Pipeline(build_stages(binding, prefix))
+        self.pipeline = Pipeline(build_stages(binding))
         self.publishers: dict[str, Publisher] = {}
         for name, (key_of, schema, command) in OUTPUTS.items():
             ident = binding.robot_id if key_of in (keys.joints, keys.gripper) else binding.sensor_id
             self.publishers[name] = Publisher(session, key_of(prefix, ident), schema, command=command)
-        self.pipeline_context = {"publishers": self.publishers}
         self._subs = [
             subscribe_decoded(session, keys.skeleton(prefix, binding.sensor_id), "teleop.SkeletonFrame",
                               counters, self.skeletons.offer),

@@ -6,7 +6,7 @@ from ..config import BindingConfig
 from ..pipeline import Stage
 
 
-def build_stages(binding: BindingConfig, prefix: str) -> list[Stage]:
+def build_stages(binding: BindingConfig) -> list[Stage]:
     """The stages of one binding; models and the URDF load here, so a bad one fails at start."""
     from .arm import ArmStage
     from .gesture import GestureStage
@@ -18,5 +18,5 @@ def build_stages(binding: BindingConfig, prefix: str) -> list[Stage]:
         stages.append(HandStage(binding))
     if binding.gesture.enabled:
         stages.append(GestureStage(binding))
-    stages.append(ArmStage(binding, prefix))
+    stages.append(ArmStage(binding))
     return stages

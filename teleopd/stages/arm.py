@@ -22,7 +22,7 @@ class ArmStage:
 
     name = "arm"
 
-    def __init__(self, binding: BindingConfig, prefix: str):
+    def __init__(self, binding: BindingConfig):
         self.binding = binding
         robot_cfg = binding.robot
         self.robot = Robot.load(robot_cfg.urdf or None, robot_cfg.ee_frame, robot_cfg.joints or None,
@@ -43,9 +43,23 @@ class ArmStage:
         self.rejected: Counter[str] = Counter()  # skeletons the mapping refused, by reason
         self._min_period_s = 1.0 / binding.safety.publish_rate_hz
         self._last_publish_s = -np.inf
-        self._prefix = prefix
+        self._stamp_s: float | None = None  # last frame's stamp, and the local time it was processed
+        self._stamp_local_s = 0.0
+
+    def _clock(self, frame: Frame | None, now_s: float) -> float:
+        """Motion time in seconds: the sensor's stamps on frames, extrapolated by the local clock between them.
+
+        Frame-to-frame dt then comes from the capture times, so a replayed recording yields the same
+        commands as the live session, and network jitter does not shake the velocity limiting.
+        """
+        if frame is not None:
+            self._stamp_s, self._stamp_local_s = frame.stamp_ns / 1e9, now_s
+        if self._stamp_s is None:
+            return now_s
+        return self._stamp_s + (now_s - self._stamp_local_s)
 
     def run(self, frame: Frame) -> None:
+        t = self._clock(frame, frame.now_s)
         self._apply(frame.results.get("gesture_action"))
         self.source = {"sensor_id": frame.sensor_id, "seq": frame.seq, "stamp_ns": frame.stamp_ns}
         hand = frame.results.get("hand")
@@ -54,7 +68,7 @@ class ArmStage:
         self.body_id = -1 if frame.body_id is None else frame.body_id
         if frame.body_id is None:
             self.engaged = False
-            cmd = self.limiter.step(frame.now_s, state_hint="no_user")
+            cmd = self.limiter.step(t, state_hint="no_user")
         else:
             joints = frame.bodies[frame.body_id]
             try:
@@ -62,14 +76,14 @@ class ArmStage:
             except DegenerateSkeleton as e:
                 # Nothing of this frame reaches IK; the limiter keeps braking/holding as on a missing frame.
                 self.rejected[e.reason] += 1
-                cmd = self.limiter.step(frame.now_s)
+                cmd = self.limiter.step(t)
             else:
                 if self.paused:
                     self.engaged = False
-                    cmd = self.limiter.step(frame.now_s, state_hint="paused")
+                    cmd = self.limiter.step(t, state_hint="paused")
                 else:
                     q_goal = self._solve()
-                    cmd = self.limiter.step(frame.now_s, q_goal, "tracking", hand=joints[f"hand_{self.side}"])
+                    cmd = self.limiter.step(t, q_goal, "tracking", hand=joints[f"hand_{self.side}"])
                     self.engaged = cmd.state == "tracking"
         frame.outputs.extend(self._commands(cmd, frame.now_s))
 
@@ -77,7 +91,7 @@ class ArmStage:
         """Between frames: keep publishing at the frame rate so drivers see `hold`, not silence."""
         if now_s - self._last_publish_s < self._min_period_s:
             return []
-        cmd = self.limiter.step(now_s)
+        cmd = self.limiter.step(self._clock(None, now_s))
         if cmd.state != "tracking":
             self.engaged = False
         return self._commands(cmd, now_s)
