@@ -220,3 +220,13 @@ def test_non_finite_target_is_refused():
     _, solver = _arm("default")
     with pytest.raises(ValueError, match="not finite"):
         solver.solve(np.array([np.nan, 0, 0]))
+
+
+def test_robot_from_config_section():
+    from teleopd.config import RobotConfig
+
+    robot = Robot.from_config(RobotConfig(joints=["joint_1", "joint_2", "joint_3"], neutral=[0.0, 0.3, 1.5]))
+    assert robot.joint_names == ["joint_1", "joint_2", "joint_3"] and robot.position_only
+    np.testing.assert_allclose(robot.neutral, [0.0, 0.3, 1.5])
+    res = Solver(robot).solve(robot.fk([0.2, 0.4, 1.2])[0], robot.neutral)
+    assert res.reachable  # the locked wrist stays at its reference posture

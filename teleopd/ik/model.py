@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from teleopd.config import RobotConfig
 from teleopd.robots import default_urdf_path
 
 # Used when a URDF gives no usable velocity limit (0, missing or infinite); a cautious arm speed.
@@ -62,6 +63,11 @@ class Robot:
         except OSError as e:
             raise RobotModelError(f"robot URDF {path}: cannot read ({e.strerror})") from e
         return cls.from_text(text, ee_frame, joints, neutral, source=path)
+
+    @classmethod
+    def from_config(cls, cfg: RobotConfig) -> Robot:
+        """Load the robot a [bindings.robot] config section describes."""
+        return cls.load(cfg.urdf or None, cfg.ee_frame, cfg.joints or None, cfg.neutral or None)
 
     @classmethod
     def from_text(
