@@ -21,6 +21,7 @@ from teleopd import messages
 
 from .conftest import DaemonProcess, client_session, query_one
 from .frames import depth, skeleton
+from .test_daemon import RUNTIME_ONLY
 
 DEPTH_KEY = "teleop/sensor/kinect0/depth"
 SKELETON_KEY = "teleop/sensor/kinect0/skeleton"
@@ -33,8 +34,8 @@ class Harness:
     """One daemon for the module, a client session, and the bookkeeping of what was sent."""
 
     def __init__(self, tmp_path):
-        # A small depth image keeps thousands of probe frames cheap; the decoder and pairing are the same.
-        self.daemon = DaemonProcess(tmp_path)
+        # Decoding happens before any stage: the recognition stages are off to keep each probe cheap.
+        self.daemon = DaemonProcess(tmp_path, RUNTIME_ONLY)
         self.session = client_session(self.daemon.endpoint)
         self.daemon.wait_ready(self.session)
         self.seq = 0
@@ -77,6 +78,18 @@ class Harness:
         delta = Counter(after["decode_errors"]) - Counter(before["decode_errors"])
         assert delta == (Counter({expected: 1}) if expected else Counter()), (key, payload[:200], expected, delta)
         assert after["frames_processed"] > before["frames_processed"]
+        self.wait_command(seq)
+
+    def wait_command(self, seq: int, timeout: float = 30.0) -> dict:
+        """The JointCommand answering frame `seq`: it arrives, finite, with the user tracked."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for cmd in reversed(self.commands[-50:]):
+                if cmd["source"]["seq"] == seq and cmd["state"] == "tracking":
+                    assert all(math.isfinite(x) for x in cmd["positions"] + cmd["velocities"])
+                    return cmd
+            time.sleep(0.005)
+        raise AssertionError(f"no tracking JointCommand for seq {seq}; last {self.commands[-1:]}")
 
     def close(self) -> None:
         self._sub.undeclare()
@@ -305,6 +318,7 @@ def test_burst_of_garbage_between_frames(fuzz):
     assert b1["skeletons_in"] - b0["skeletons_in"] == probes
     assert (b1["frames_processed"] - b0["frames_processed"]) + (b1["frames_overwritten"] - b0["frames_overwritten"]) \
         == probes
+    fuzz.wait_command(last)
     assert fuzz.daemon.proc.poll() is None
 
 

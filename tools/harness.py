@@ -114,7 +114,7 @@ class Stream:
 class Sensor:
     """Puts depth then skeleton of each stream at its frame rate, phases staggered; records the put times."""
 
-    def __init__(self, sess: zenoh.Session, streams: list[Stream]):
+    def __init__(self, sess: zenoh.Session, streams: list[Stream], block: bool = True):
         self.streams = streams
         self.sent: dict[tuple[str, int], int] = {}  # (sensor_id, seq) -> monotonic ns just before the depth put
         self._pubs = {}
@@ -123,7 +123,8 @@ class Sensor:
                 self._pubs[(s.sensor_id, kind)] = sess.declare_publisher(
                     f"{s.prefix}/sensor/{s.sensor_id}/{kind}",
                     encoding=zenoh.Encoding(messages.encoding(f"teleop.{'DepthFrame' if kind == 'depth' else 'SkeletonFrame'}")),
-                    congestion_control=zenoh.CongestionControl.BLOCK,  # a lost input frame is then the daemon's doing
+                    # BLOCK: a lost input frame is then the daemon's doing; DROP: what a sensor host would rather do
+                    congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
                     reliability=zenoh.Reliability.RELIABLE)
         self.late = 0  # frames put more than one period after their slot (the sensor itself could not keep up)
 
