@@ -85,6 +85,16 @@ def wait_matching(publisher, timeout: float = 60.0) -> None:
         time.sleep(0.02)
 
 
+def wait_recorder_hears(rec: ToolProcess, session: zenoh.Session, timeout: float = 60.0) -> int:
+    """Probe until the recorder records what `session` puts (its subscription has reached us)."""
+    deadline = time.monotonic() + timeout
+    while rec.recorded() == 0:
+        assert time.monotonic() < deadline and rec.proc.poll() is None, rec.lines
+        session.put("teleop/probe", b"probe")
+        time.sleep(0.1)
+    return rec.recorded()
+
+
 def moving_skeleton(seq: int) -> dict:
     """The standing user tracing a slow circle with the right hand (so every frame differs)."""
     a = 2 * math.pi * seq / 60
@@ -249,33 +259,32 @@ OUTPUT_KEYS = ("teleop/sensor/kinect0/hand", "teleop/sensor/kinect0/gesture", "t
                "teleop/robot/arm0/gripper")
 
 
-def run_replay_into_fresh_daemon(daemon_factory, path: Path) -> tuple[list, list]:
-    """Replay the sensor keys of `path` into a new daemon; return (inputs it was sent, its outputs)."""
-    d = daemon_factory()
+def run_replay_into_fresh_daemon(daemon_factory, path: Path, n_frames: int) -> tuple[dict, list]:
+    """Replay the sensor keys of `path` into a new daemon; return its binding status and its outputs.
+
+    (That a replay sends the recorded bytes is checked on its own above; here the daemon's own
+    counters say it took in every frame, since a third peer's view could join the mesh late.)
+    """
+    d = daemon_factory(daemon_config())
     s = client_session(d.endpoint)
-    inputs, outputs = [], []
+    outputs = []
     lock = threading.Lock()
 
-    def keep(into):
-        def on_sample(sample):
-            with lock:
-                into.append((str(sample.key_expr), sample.payload.to_bytes()))
-        return on_sample
+    def keep(sample):
+        with lock:
+            outputs.append((str(sample.key_expr), sample.payload.to_bytes()))
 
     try:
         d.wait_ready(s)
-        subs = [s.declare_subscriber("teleop/sensor/kinect0/depth", keep(inputs)),
-                s.declare_subscriber("teleop/sensor/kinect0/skeleton", keep(inputs))]
-        subs += [s.declare_subscriber(k, keep(outputs)) for k in OUTPUT_KEYS]
+        subs = [s.declare_subscriber(k, keep) for k in OUTPUT_KEYS]
         rep = ToolProcess("replay", str(path), "teleop/sensor/kinect0/depth", "teleop/sensor/kinect0/skeleton",
                           "-e", d.endpoint)
         assert rep.proc.wait(timeout=120) == 0, rep.lines
-        n_skeletons = sum(1 for k, _ in inputs if k.endswith("skeleton"))
         deadline = time.monotonic() + 60
-        while True:  # until the daemon has taken in every replayed frame
+        while True:  # until the daemon has taken in and handled every replayed frame
             status = query_one(s, "teleop/daemon/teleopd0/status")
             b = status["bindings"][0]
-            if b["skeletons_in"] >= n_skeletons and b["frames_processed"] + b["frames_overwritten"] >= n_skeletons:
+            if b["skeletons_in"] >= n_frames and b["frames_processed"] + b["frames_overwritten"] >= n_frames:
                 break
             assert time.monotonic() < deadline, status
             time.sleep(0.1)
@@ -283,35 +292,75 @@ def run_replay_into_fresh_daemon(daemon_factory, path: Path) -> tuple[list, list
         query_one(s, "teleop/daemon/teleopd0/status")
         for sub in subs:
             sub.undeclare()
+        assert (b["skeletons_in"], b["depth_in"], b["last_seq"]) == (n_frames, n_frames, n_frames), b
         assert b["frames_overwritten"] == 0, "the daemon skipped frames; a determinism run needs every frame"
         assert status["counters"]["decode_errors_total"] == 0
     finally:
         s.close()
         d.stop()
-    return inputs, outputs
+    return b, outputs
 
 
 def comparable(outputs: list[tuple[str, bytes]]) -> list[tuple[str, dict]]:
-    """Outputs without their own publication stamp (wall clock of the run); everything else must match."""
-    out = []
+    """The outputs that answer a sensor frame, without what depends on the run's clock.
+
+    Dropped: each message's own `stamp_ns` (publication time) and, for robot commands, their own `seq`
+    (a publication counter that also counts the held commands sent while input is quiet); held
+    repeats of an already answered frame are skipped (how many there are depends on timing).
+    """
+    out, answered = [], set()
     for key, payload in outputs:
         msg = messages.decode(payload)
         msg.pop("stamp_ns", None)
+        if "source" in msg:
+            if msg["source"]["seq"] == 0 or (key, msg["source"]["seq"]) in answered:
+                continue  # nothing received yet, or a held repeat
+            answered.add((key, msg["source"]["seq"]))
+            msg.pop("seq")
         out.append((key, msg))
     return out
 
 
+def assert_same_outputs(a: list[tuple[str, dict]], b: list[tuple[str, dict]]) -> None:
+    """Equal output streams; otherwise name the first differing message and fields of each key."""
+    problems = []
+    for key in sorted({k for k, _ in a + b}):
+        ka, kb = [m for k, m in a if k == key], [m for k, m in b if k == key]
+        if ka == kb:
+            continue
+        if len(ka) != len(kb):
+            problems.append(f"{key}: {len(ka)} vs {len(kb)} messages")
+            continue
+        i = next(i for i, (x, y) in enumerate(zip(ka, kb)) if x != y)
+        fields = sorted(f for f in set(ka[i]) | set(kb[i]) if ka[i].get(f) != kb[i].get(f))
+        problems.append(f"{key}: message {i} of {len(ka)} differs in {fields}: "
+                        + "; ".join(f"{f}: {ka[i].get(f)} vs {kb[i].get(f)}" for f in fields))
+    assert not problems, "outputs differ:\n" + "\n".join(problems)
+
+
+def daemon_config() -> str:
+    """All stages whose shipped weights exist (the hand and gesture models are trained separately)."""
+    text = '[[bindings]]\nsensor_id = "kinect0"\nrobot_id = "arm0"\n'
+    for stage in ("hand", "gesture"):
+        if not list((ROOT / "teleopd" / stage / "weights").glob("*.safetensors")):
+            print(f"note: no shipped {stage} weights yet; {stage} stage disabled for this test")
+            text += f"[bindings.{stage}]\nenabled = false\n"
+    return text
+
+
 def test_replayed_sensor_session_reproduces_daemon_outputs(tmp_path, daemon):
     # 1. A live session: frames into a daemon, everything recorded with `teleopd record`.
-    d = daemon()
+    d = daemon(daemon_config())
     s = client_session(d.endpoint)
     path = tmp_path / "live.mcap"
     try:
         d.wait_ready(s)
         rec = ToolProcess("record", str(path), "-e", d.endpoint, "--progress-s", "0.1")
+        wait_recorder_hears(rec, s)
         frames = sensor_frames(45)
         publish_frames(s, frames)
-        rec.wait_recorded(len(frames))
+        s.put("teleop/probe", b"end")  # after every frame on the same route: once it is on disk, so are they
+        rec.wait_line(lambda _: any(m.data == b"end" for m in recording.iter_messages(path)))
         live_status = query_one(s, "teleop/daemon/teleopd0/status")
         time.sleep(0.3)  # the daemon's last outputs reach the recorder (nothing asserts on this time)
         assert rec.stop(signal.SIGTERM) == 0, rec.lines
@@ -324,13 +373,13 @@ def test_replayed_sensor_session_reproduces_daemon_outputs(tmp_path, daemon):
     assert sorted(live_inputs) == sorted((k, messages.encode(m)) for k, m in frames)
 
     # 2. Two replays of the recorded sensor stream into fresh daemons.
-    inputs_1, outputs_1 = run_replay_into_fresh_daemon(daemon, path)
-    inputs_2, outputs_2 = run_replay_into_fresh_daemon(daemon, path)
-    recorded_order = [(k, b) for k, b in live_inputs]
-    assert inputs_1 == recorded_order and inputs_2 == recorded_order  # same seq, same payload bytes, same order
-    assert comparable(outputs_1) == comparable(outputs_2)
+    _, outputs_1 = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2)
+    _, outputs_2 = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2)
+    assert_same_outputs(comparable(outputs_1), comparable(outputs_2))
     # The live session's outputs are reproduced too, when the live daemon processed every frame.
     if live_status["bindings"][0]["frames_overwritten"] == 0:
-        assert comparable(outputs_1) == comparable(live_outputs)
-    print(f"determinism: {len(inputs_1)} inputs replayed, {len(outputs_1)} outputs "
-          f"({', '.join(sorted({k.rsplit('/', 1)[1] for k, _ in outputs_1})) or 'no stage outputs yet'})")
+        assert_same_outputs(comparable(outputs_1), comparable(live_outputs))
+    kinds = sorted({k.rsplit("/", 1)[1] for k, _ in comparable(outputs_1)})
+    print(f"determinism: {len(frames)} inputs replayed, {len(comparable(outputs_1))} frame outputs "
+          f"({', '.join(kinds) or 'no stage outputs yet'}) identical across replays")
+    assert "joints" in kinds and "gripper" in kinds
