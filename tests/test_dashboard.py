@@ -304,3 +304,72 @@ def test_stalled_browser_drops_frames_not_the_bus(dashboard):
     finally:
         stalled.close()
         s.close()
+
+
+def daemon_config() -> str:
+    """All stages whose shipped weights exist (the hand and gesture models are trained separately)."""
+    text = '[[bindings]]\nsensor_id = "kinect0"\nrobot_id = "arm0"\n'
+    for stage in ("hand", "gesture"):
+        if not list((ROOT / "teleopd" / stage / "weights").glob("*.safetensors")):
+            print(f"note: no shipped {stage} weights yet; {stage} stage disabled for this test")
+            text += f"[bindings.{stage}]\nenabled = false\n"
+    return text
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (make system-deps installs it)")
+def test_page_follows_the_real_daemon(dashboard, daemon, tmp_path):
+    """Status, liveliness, URDF, commands and hand crops from `teleopd run`, and the daemon going away."""
+    from playwright.sync_api import sync_playwright
+
+    d = daemon(daemon_config())
+    s = client_session(d.endpoint)
+    errors: list[str] = []
+    stop = threading.Event()
+    try:
+        d.wait_ready(s)
+        dash = dashboard("-e", d.endpoint)
+        depth_pub = s.declare_publisher("teleop/sensor/kinect0/depth")
+        skel_pub = s.declare_publisher("teleop/sensor/kinect0/skeleton")
+
+        def stream():
+            seq = 0
+            while not stop.is_set():
+                seq += 1
+                stamp = time.time_ns()
+                depth_pub.put(messages.encode(person_depth(seq, stamp)))
+                skel_pub.put(messages.encode(skeleton(seq, stamp_ns=stamp)))
+                time.sleep(1 / 30)
+
+        streamer = threading.Thread(target=stream, daemon=True)
+        streamer.start()
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.on("console", lambda m: errors.append(f"console.{m.type}: {m.text}") if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(f"pageerror: {e}"))
+            page.goto(dash.url)
+            hand_enabled = "[bindings.hand]" not in daemon_config()
+            page.wait_for_function(
+                "(hand) => teleop.model && teleop.alive.teleopd0 === true && (teleop.counts.status || 0) >= 2 "
+                "&& (teleop.counts.joints || 0) > 10 && teleop.last.joints.state === 'tracking' "
+                "&& (!hand || ((teleop.counts.hand || 0) > 5 && (teleop.counts.hand_crop || 0) > 5))",
+                arg=hand_enabled, timeout=90_000)
+            view = page.evaluate("() => ({status: document.getElementById('status').textContent, "
+                                 "arm: document.getElementById('arm-info').textContent, "
+                                 "alive: document.getElementById('alive').textContent, "
+                                 "raw: document.getElementById('hand-raw').textContent})")
+            assert "frames_processed" in view["status"] and "kinect0 → arm0" in view["status"]
+            assert "vp6242_like" in view["arm"] and view["alive"] == "daemon teleopd0: alive"
+            if hand_enabled:
+                assert view["raw"] in ("open", "closed", "unknown")
+            page.screenshot(path=str(tmp_path / "dashboard_daemon.png"), full_page=True)
+            stop.set()
+            streamer.join()
+            assert d.stop() < 10 and d.proc.returncode == 0
+            page.wait_for_function("() => teleop.alive.teleopd0 === false", timeout=30_000)
+            assert page.evaluate("() => document.getElementById('alive').textContent") == "daemon teleopd0: gone"
+            browser.close()
+        assert not errors, errors
+    finally:
+        stop.set()
+        s.close()
