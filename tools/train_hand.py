@@ -1,0 +1,91 @@
+"""Train one HandNet on a synthetic hand dataset with a cross-subject split; optionally save weights.
+
+    .venv/bin/python tools/train_hand.py --data data/hand40k.npz --arch "2/(3,5)/32/2/(160,160)" \
+        --epochs 6 --out teleopd/hand/weights/hand_default.safetensors
+
+The split is the dataset's own (`split`: the last 20% of subjects are test), so no person in the
+test set is ever seen in training. Seeds are fixed; torch runs on --threads CPU threads (default 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from teleopd.config import HandConfig  # noqa: E402
+from teleopd.hand import dataset  # noqa: E402
+from teleopd.hand.classifier import save_weights  # noqa: E402
+from teleopd.hand.model import HandNetConfig, count_weights  # noqa: E402
+from teleopd.hand.train import TrainBudget, accuracy, predict, train_model  # noqa: E402
+
+
+def parse_arch(text: str) -> HandNetConfig:
+    """'C/(F..)/S/U/(N..)' as in Table 1, e.g. '2/(3,5)/32/2/(160,160)'."""
+    m = re.fullmatch(r"\s*(\d)\s*/\s*\(([\d,\s]+)\)\s*/\s*(\d+)\s*/\s*(\d)\s*/\s*\(([\d,\s]+)\)\s*", text)
+    if not m:
+        raise SystemExit(f"--arch {text!r}: expected C/(F,..)/S/U/(N,..)")
+    ints = lambda s: tuple(int(x) for x in s.split(",") if x.strip())  # noqa: E731
+    return HandNetConfig(c=int(m[1]), f=ints(m[2]), s=int(m[3]), u=int(m[4]), n=ints(m[5]))
+
+
+def per_kind(p: np.ndarray, data: dict, mask: np.ndarray) -> dict[str, float]:
+    """Accuracy per hand-pose kind (open, fist, thumb_straight, half) on the masked samples."""
+    names = [str(k) for k in data["kind_names"]]
+    return {name: accuracy(p[data["kind"][mask] == i], data["label"][mask][data["kind"][mask] == i])
+            for i, name in enumerate(names) if (data["kind"][mask] == i).any()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--arch", default="2/(3,5)/32/2/(160,160)")
+    ap.add_argument("--representation", choices=("binarized", "segmented"), default="binarized")
+    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--max-train", type=int, default=0, help="subsample the training set (0 = all)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default="", help="write .safetensors here")
+    ap.add_argument("--json", default="", help="write the metrics here")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    cfg = HandConfig(representation=args.representation)
+    arch = parse_arch(args.arch)
+    t0 = time.perf_counter()
+    data = dataset.load(args.data, cfg, progress=True)
+    train = (data["split"] == 0) & data["ok"]
+    test = (data["split"] == 1) & data["ok"]
+    budget = TrainBudget(epochs=args.epochs, batch=args.batch, lr=args.lr, max_train=args.max_train, seed=args.seed)
+    model = train_model(arch, data["image"][train], data["label"][train], budget, desc=arch.label())
+    p = predict(model, data["image"][test])
+    metrics = {
+        "arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
+        "test_accuracy": accuracy(p, data["label"][test]), "test_samples": int(test.sum()),
+        "train_samples": int(min(train.sum(), args.max_train or train.sum())),
+        "test_subjects": sorted(int(s) for s in np.unique(data["subject"][test])),
+        "per_kind": per_kind(p, data, test), "unknown_crops": int((~data["ok"]).sum()),
+        "budget": dataclasses.asdict(budget), "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),
+    }
+    print(json.dumps(metrics, indent=1))
+    if args.out:
+        save_weights(model, args.out, args.representation, cfg.crop_k, cfg.threshold_mm,
+                     {"test_accuracy": f"{metrics['test_accuracy']:.5f}", "metrics": metrics})
+        print(f"wrote {args.out}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(metrics, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
