@@ -20,6 +20,9 @@ PERSON_BASE = 16  # person p: PERSON_BASE + 4p + {0 body, 1 right hand, 2 left h
 BODY, RIGHT_HAND, LEFT_HAND = 0, 1, 2
 
 
+_BATCH_ELEMENTS = 40000  # largest (pixels × capsules) evaluated as one batch
+
+
 def person_label(person: int, part: int) -> int:
     """Label code of a part of person `person` (0-based)."""
     return PERSON_BASE + 4 * person + part
@@ -139,38 +142,70 @@ def render(prims: Primitives, sensor: Sensor, roi: tuple[int, int, int, int] | N
             np.copyto(tnear, inf, where=~(tnear <= tfar))
             _commit(tnear, z[v0 - rv0:v1 - rv0, u0 - ru0:u1 - ru0], labels[v0 - rv0:v1 - rv0, u0 - ru0:u1 - ru0], lab)
 
-        for pa, pb, r, lab in prims.capsules:
-            box = _pixel_box(np.minimum(pa, pb) - r, np.maximum(pa, pb) + r, sensor, roi)
+        # Capsules: small ones of one label (a hand's phalanges) are batched over their common
+        # pixel box, which saves the per-call overhead that dominates for tiny solids.
+        caps = prims.capsules
+        boxes = [_pixel_box(np.minimum(pa, pb) - r, np.maximum(pa, pb) + r, sensor, roi) for pa, pb, r, _ in caps]
+        i = 0
+        while i < len(caps):
+            box = boxes[i]
             if box is None:
+                i += 1
                 continue
-            u0, v0, u1, v1 = box
+            lab = caps[i][3]
+            j, ub = i + 1, list(box)
+            while j < len(caps) and caps[j][3] == lab and boxes[j] is not None:
+                nb = boxes[j]
+                cand = [min(ub[0], nb[0]), min(ub[1], nb[1]), max(ub[2], nb[2]), max(ub[3], nb[3])]
+                if (cand[2] - cand[0]) * (cand[3] - cand[1]) * (j - i + 1) > _BATCH_ELEMENTS:
+                    break
+                ub = cand
+                j += 1
+            u0, v0, u1, v1 = ub if j > i + 1 else box
             X, Y, R2 = Xf[v0:v1, u0:u1], Yf[v0:v1, u0:u1], R2f[v0:v1, u0:u1]
-            t = _capsule(X, Y, R2, pa, pb, r)
+            if j > i + 1:
+                group = [c for c, b in zip(caps[i:j], boxes[i:j]) if b is not None]
+                pa = np.array([c[0] for c in group])
+                pb = np.array([c[1] for c in group])
+                r = np.array([c[2] for c in group])
+                t = np.fmin.reduce(_capsule(X, Y, R2, pa, pb, r), axis=0)
+            else:
+                t = _capsule(X, Y, R2, caps[i][0], caps[i][1], caps[i][2])
             _commit(t, z[v0 - rv0:v1 - rv0, u0 - ru0:u1 - ru0], labels[v0 - rv0:v1 - rv0, u0 - ru0:u1 - ru0], lab)
+            i = j
     return z, labels
 
 
 def _capsule(X, Y, R2, pa, pb, r):
-    """Ray parameter of the first hit of rays (X, Y, 1) from the origin with capsule [pa, pb], r (inf: miss)."""
+    """Ray parameter of the first hit of rays (X, Y, 1) from the origin with capsule [pa, pb], r
+    (NaN: miss). pa, pb (3,) and r scalar, or (k, 3) and (k,) for k capsules -> (k, h, w)."""
     f = np.float32
+    pa = np.asarray(pa, dtype=np.float32)
+    pb = np.asarray(pb, dtype=np.float32)
+    r = np.asarray(r, dtype=np.float32)
+    if pa.ndim == 2:  # batch: per-capsule scalars become (k, 1, 1)
+        pa, pb, r = pa[:, :, None, None], pb[:, :, None, None], r[:, None, None]
+        X, Y, R2 = X[None], Y[None], R2[None]
     ba = pb - pa
-    baba = f(ba @ ba)
-    baoa = f(-(ba @ pa))
-    oaoa = f(pa @ pa)
-    bard = f(ba[0]) * X + f(ba[1]) * Y + f(ba[2])
-    rdoa = -(f(pa[0]) * X + f(pa[1]) * Y + f(pa[2]))
+    baba = (ba * ba).sum(0 if pa.ndim == 1 else 1)
+    baoa = -(ba * pa).sum(0 if pa.ndim == 1 else 1)
+    oaoa = (pa * pa).sum(0 if pa.ndim == 1 else 1)
+    obob = (pb * pb).sum(0 if pa.ndim == 1 else 1)
+    ax = (lambda v, k: v[k]) if pa.ndim == 1 else (lambda v, k: v[:, k])
+    bard = ax(ba, 0) * X + ax(ba, 1) * Y + ax(ba, 2)
+    rdoa = -(ax(pa, 0) * X + ax(pa, 1) * Y + ax(pa, 2))
     A = baba * R2 - bard * bard
     B = baba * rdoa - baoa * bard
-    C = baba * oaoa - baoa * baoa - f(r * r) * baba
+    C = baba * oaoa - baoa * baoa - r * r * baba
     h = B * B - A * C
     t = (-B - np.sqrt(h)) / A
     y = baoa + t * bard
     side = (h >= 0) & (y > 0) & (y < baba)
     # Caps: the sphere at whichever end the infinite-cylinder hit fell beyond.
     at_a = y <= 0
-    rdoc = np.where(at_a, rdoa, -(f(pb[0]) * X + f(pb[1]) * Y + f(pb[2])))
-    ococ = np.where(at_a, oaoa, f(pb @ pb))
-    h2 = rdoc * rdoc - R2 * (ococ - f(r * r))
+    rdoc = np.where(at_a, rdoa, -(ax(pb, 0) * X + ax(pb, 1) * Y + ax(pb, 2)))
+    ococ = np.where(at_a, oaoa, obob)
+    h2 = rdoc * rdoc - R2 * (ococ - r * r)
     t2 = (-rdoc - np.sqrt(h2)) / R2
     # Misses are NaN (negative discriminant), which never wins the depth test.
-    return np.where(side, t, t2)
+    return np.where(side, t, t2).astype(f, copy=False)

@@ -1,0 +1,52 @@
+"""The sensor model's statistics match its stated parameters."""
+
+import numpy as np
+import pytest
+
+from teleopd.sim import Sensor
+from teleopd.sim.noise import apply_noise
+
+
+@pytest.mark.parametrize("z", [0.9, 1.5, 2.5, 3.5])
+def test_axial_noise_std_within_20_percent_of_model(z):
+    s = Sensor(edge_dropout_p=0.0, hole_p=0.0)
+    rng = np.random.default_rng(int(z * 100))
+    ideal = np.full((240, 320), z, dtype=np.float32)
+    err = []
+    for _ in range(4):
+        mm = apply_noise(ideal, s, rng).astype(np.float64)
+        err.append(mm[mm > 0] - 1000 * z)
+    err = np.concatenate(err)
+    model = 1000 * s.sigma_z(z)
+    assert abs(err.std() - model) <= 0.2 * model, (err.std(), model)
+    assert abs(err.mean()) <= 0.2 * model + 0.5  # unbiased (up to rounding to mm)
+
+
+def test_depth_is_quantized_in_eighth_pixel_disparity_steps():
+    s = Sensor(hole_p=0.0)
+    mm = apply_noise(np.full((60, 80), 3.0, np.float32), s, np.random.default_rng(0))
+    disp8 = 1000 * s.fb * s.subpixel / mm[mm > 0]
+    assert np.abs(disp8 - np.rint(disp8)).max() < 0.05  # only the mm rounding is left
+    assert len(np.unique(mm[mm > 0])) < 12  # a handful of levels ~ 26 mm apart at 3 m
+
+
+def test_range_limits_read_zero():
+    s = Sensor()
+    rng = np.random.default_rng(0)
+    assert (apply_noise(np.full((10, 10), 0.5, np.float32), s, rng) == 0).all()
+    assert (apply_noise(np.full((10, 10), 4.6, np.float32), s, rng) == 0).all()
+    assert (apply_noise(np.full((10, 10), np.inf, np.float32), s, rng) == 0).all()
+
+
+def test_edges_drop_out_at_about_the_configured_rate():
+    s = Sensor(edge_jitter_p=0.0, edge_dropout_p=0.3, hole_p=0.0, thin_px=0)
+    z = np.full((200, 200), 3.0, np.float32)
+    z[:, :100] = 2.0  # a vertical step: the foreground is on the left, so no shadow band
+    rng = np.random.default_rng(0)
+    drops = []
+    for _ in range(10):
+        mm = apply_noise(z, s, rng)
+        drops.append((mm[:, 99:101] == 0).mean())
+    assert abs(np.mean(drops) - 0.3) < 0.05
+    interior = apply_noise(z, s, rng)[:, 10:90]
+    assert (interior > 0).all()

@@ -1,0 +1,77 @@
+"""Benchmark: one 640×480 synthetic Kinect frame (body, hands, scene, noise, skeleton) on one core.
+
+    .venv/bin/python tools/bench_render.py [--frames 200] [--seed 0]
+
+Cases: 'full' renders everything (floor, walls, clutter, people) each frame; 'cached' reuses the
+static background render, as the scenario publisher does (the scene does not move); 'two_people'
+is 'cached' with a second person. Prints p50/p90/max per case (ms, process CPU time per frame).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from teleopd.sim import Background, Person, Scene, Sensor, SkeletonModel, Subject, render_frame  # noqa: E402
+from teleopd.sim.alloc import tune_allocator  # noqa: E402
+from teleopd.sim.sampling import random_pose, sample_hand_scene  # noqa: E402
+
+
+def scenes(rng: np.random.Generator, n: int, two: bool) -> list[Scene]:
+    out = []
+    for i in range(n):
+        scene, _ = sample_hand_scene(rng, Subject.sample(rng, i), bool(i % 2))
+        scene.people = scene.people[:1]
+        if two:
+            other = Subject.sample(rng, -1)
+            p = scene.people[0].pose
+            scene.people.append(Person(other, random_pose(rng, other, p.x + 1.0, p.z + 0.3, 0.3)))
+        out.append(scene)
+    return out
+
+
+def bench(name: str, rng: np.random.Generator, sensor: Sensor, frames: int, cached: bool, two: bool) -> None:
+    times = []
+    skel = SkeletonModel(rng)
+    for scene in scenes(rng, frames, two):
+        bg = None
+        if cached:
+            bg = Background.of(Scene(**{**scene.__dict__, "people": []}), sensor)
+        t = time.process_time()
+        render_frame(scene, sensor, rng, skel, background=bg)
+        times.append((time.process_time() - t) * 1e3)
+    t = np.array(times)
+    print(f"{name:11s} p50 {np.percentile(t, 50):6.2f} ms   p90 {np.percentile(t, 90):6.2f} ms   "
+          f"max {t.max():6.2f} ms   ({len(t)} frames)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    tune_allocator()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "?") \
+        if Path("/proc/cpuinfo").exists() else platform.processor()
+    print(f"{cpu}; Python {platform.python_version()}, numpy {np.__version__}")
+    sensor = Sensor()
+    rng = np.random.default_rng(args.seed)
+    render_frame(scenes(rng, 1, False)[0], sensor, rng)  # warm caches (rays, noise bank)
+    bench("full", rng, sensor, args.frames, cached=False, two=False)
+    bench("cached", rng, sensor, args.frames, cached=True, two=False)
+    bench("two_people", rng, sensor, args.frames, cached=True, two=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
