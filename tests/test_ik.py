@@ -202,7 +202,7 @@ positions = st.tuples(*(st.floats(-2.0, 2.0),) * 3)
 @given(
     st.sampled_from(["default", "ur5", "panda", "z1", "so100"]),
     positions,
-    st.one_of(st.none(), st.lists(st.floats(-10.0, 10.0), min_size=7, max_size=7)),
+    st.one_of(st.none(), st.lists(st.one_of(st.floats(-10.0, 10.0), st.just(math.nan)), min_size=7, max_size=7)),
     st.booleans(),
 )
 def test_solutions_never_leave_the_joint_limits(name, target, warm, six_d):

@@ -58,6 +58,10 @@ class Solver:
         self._eye3 = np.eye(3)
         self._eye6 = np.eye(6)
         self._zeros = np.zeros(robot.nq)
+        # The posture pull moves a joint by at most a quarter of its velocity limit over a 30 Hz frame per
+        # iteration: starting far from the neutral posture drifts back gently instead of jumping.
+        self._posture_cap = 0.25 * robot.velocity / 30.0
+        self._posture_cap_neg = -self._posture_cap
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
@@ -73,10 +77,15 @@ class Solver:
             target_rot = self.default_rot
         if self.robot.position_only:
             target_rot = None
-        if not np.all(np.isfinite(target_pos)) or (target_rot is not None and not np.all(np.isfinite(target_rot))):
+        # (x @ x is finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
+        if not math.isfinite(target_pos @ target_pos) or (
+            target_rot is not None and not math.isfinite(target_rot.reshape(9) @ target_rot.reshape(9))
+        ):
             raise ValueError("IK target is not finite")
         if q_warm is not None:
             q0 = np.minimum(np.maximum(np.asarray(q_warm, dtype=float), self.lower), self.upper)
+            if not math.isfinite(q0 @ q0):
+                q0 = np.where(np.isnan(q0), self.neutral, q0)  # NaN survives the clipping above
             return self._descend(q0, target_pos, target_rot, self.cfg.max_iterations)
         return self._cold(target_pos, target_rot)
 
@@ -178,7 +187,11 @@ class Solver:
             # Damping grows with the error (Levenberg-Marquardt style): large steps stay stable far from
             # the goal and near singularities, and vanishes at convergence so the goal is met exactly.
             damping = cfg.damping + self._lm * (e @ e)
-            posture = gain * (neutral - q) if gain else self._zeros
+            if gain:
+                posture = gain * (neutral - q)
+                np.clip(posture, self._posture_cap_neg, self._posture_cap, out=posture)
+            else:
+                posture = self._zeros
             dq = self._step(J, e, posture, damping, eye)
             q_new = q + dq
             q_clip = np.minimum(np.maximum(q_new, lower), upper)
