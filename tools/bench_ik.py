@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import re
 import subprocess
@@ -94,37 +95,40 @@ def errors(robot: Robot, q: np.ndarray, p: np.ndarray, r: np.ndarray | None) -> 
 
 def run_warm(robot, solve, path, six_d):
     q = path[0].copy()
-    times, ok, jump = [], 0, 0.0
+    times, cpu, ok, jump = [], [], 0, 0.0
     limit = robot.velocity * DT
     for q_ref in path:
         p, r = robot.fk(q_ref)
         r = r if six_d else None
-        t0 = time.perf_counter_ns()
+        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
         q_new = solve(p, q, r)
         times.append(time.perf_counter_ns() - t0)
+        cpu.append(time.thread_time_ns() - c0)
         err_m, err_rad = errors(robot, q_new, p, r)
         ok += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
         jump = max(jump, float(np.max(np.abs(q_new - q) / limit)))
         q = q_new
     at_limit = float(np.mean(np.minimum(q - robot.lower, robot.upper - q) < 1e-3))
-    return np.array(times) / 1e3, 100.0 * ok / len(path), jump, at_limit
+    return np.array(times) / 1e3, np.array(cpu) / 1e3, 100.0 * ok / len(path), jump, at_limit
 
 
 def run_cold(robot, solve, targets, six_d):
-    times, ok = [], 0
+    times, cpu, ok = [], [], 0
     for p, r in targets:
         r = r if six_d else None
-        t0 = time.perf_counter_ns()
+        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
         q = solve(p, None, r)
         times.append(time.perf_counter_ns() - t0)
+        cpu.append(time.thread_time_ns() - c0)
         err_m, err_rad = errors(robot, q, p, r)
         ok += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
-    return np.array(times) / 1e3, 100.0 * ok / len(targets)
+    return np.array(times) / 1e3, np.array(cpu) / 1e3, 100.0 * ok / len(targets)
 
 
 def machine() -> list[str]:
     lines = subprocess.run("lscpu | head -20", shell=True, capture_output=True, text=True).stdout.splitlines()
-    keep = [ln for ln in lines if ln.split(":")[0].strip() in ("Architecture", "CPU(s)", "Model name", "Thread(s) per core")]
+    wanted = ("Architecture", "CPU(s)", "Model name", "Thread(s) per core")
+    keep = [ln for ln in lines if ln.split(":")[0].strip() in wanted]
     import numpy
     import pink
     import scipy
@@ -132,7 +136,7 @@ def machine() -> list[str]:
     keep.append(
         f"Python {platform.python_version()}, pinocchio {pin.__version__}, numpy {numpy.__version__}, "
         f"scipy {scipy.__version__}, pin-pink {getattr(pink, '__version__', '?')}, load average "
-        f"{' '.join(f'{x:.2f}' for x in __import__('os').getloadavg())} at start"
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at start"
     )
     return keep
 
@@ -145,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=0.8, help="peak joint speed of the warm path, rad/s")
     ap.add_argument("--pink-cold-iterations", type=int, default=100)
     ap.add_argument("--out", help="also write the markdown table here")
-    ap.add_argument("--update-benchmarks", action="store_true", help="replace the '## IK' section of docs/BENCHMARKS.md")
+    ap.add_argument("--update-benchmarks", action="store_true", help="rewrite the block in docs/BENCHMARKS.md '## IK'")
     args = ap.parse_args(argv)
 
     cfg = IKConfig()
@@ -167,15 +171,16 @@ def main(argv: list[str] | None = None) -> int:
             }
             result = {}
             for label, (warm, cold) in solvers.items():
-                wt, wok, jump, at_limit = run_warm(robot, warm, path, six_d)
-                ct, cok = run_cold(robot, cold, targets, six_d)
-                result[label] = (wt, wok, jump, at_limit, ct, cok)
+                wt, wc, wok, jump, at_limit = run_warm(robot, warm, path, six_d)
+                ct, cc, cok = run_cold(robot, cold, targets, six_d)
+                result[label] = (wt, wc, wok, jump, at_limit, ct, cc, cok)
             ratio = np.median(result["pink"][0]) / np.median(result["teleopd"][0])
-            for label, (wt, wok, jump, at_limit, ct, cok) in result.items():
+            for label, (wt, wc, wok, jump, at_limit, ct, cc, cok) in result.items():
+                med, p99 = np.median, lambda x: np.percentile(x, 99)
                 rows.append(
-                    f"| {name} | {goal} | {label} | {wok:.2f} | {np.median(wt):.0f} | {np.percentile(wt, 99):.0f} "
-                    f"| {jump:.2f} | {100 * at_limit:.0f} | {cok:.1f} | {np.median(ct):.0f} | {np.percentile(ct, 99):.0f} "
-                    f"| {'1.0' if label == 'teleopd' else f'{ratio:.1f}'} |"
+                    f"| {name} | {goal} | {label} | {wok:.2f} | {med(wt):.0f} | {p99(wt):.0f} | {med(wc):.0f} "
+                    f"| {p99(wc):.0f} | {jump:.2f} | {100 * at_limit:.0f} | {cok:.1f} | {med(ct):.0f} | {p99(ct):.0f} "
+                    f"| {p99(cc):.0f} | {'1.0' if label == 'teleopd' else f'{ratio:.1f}'} |"
                 )
                 print(rows[-1], flush=True)
     command = "`.venv/bin/python tools/bench_ik.py " + " ".join(argv if argv is not None else sys.argv[1:]) + "`"
@@ -185,15 +190,18 @@ def main(argv: list[str] | None = None) -> int:
         "Machine:",
         "",
         *[f"    {ln}" for ln in head],
+        f"    load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end (2 cores shared by the team)",
         "",
         f"Warm: {args.frames} frames at 30 Hz, joints up to {args.speed} rad/s; cold: {args.cold} random reachable "
         "goals from the neutral posture. Success = within 1 mm (and 1 degree for 6D). Times in microseconds per "
-        "solve. max jump = largest per-frame joint change / (velocity limit x 1/30 s). at limit = % of joints "
+        "solve: wall clock (perf_counter), and CPU time of the solving thread (thread_time, which leaves out "
+        "the time other processes held the core). max jump = largest per-frame joint change / "
+        "(velocity limit x 1/30 s). at limit = % of joints "
         "within 1 mrad of a limit at the end of the warm path. pink ratio = pink warm median / teleopd warm median.",
         "",
-        "| robot | goal | solver | warm ok % | warm median | warm p99 | max jump | at limit % | cold ok % "
-        "| cold median | cold p99 | warm median ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| robot | goal | solver | warm ok % | warm median | warm p99 | warm median cpu | warm p99 cpu | max jump "
+        "| at limit % | cold ok % | cold median | cold p99 | cold p99 cpu | pink ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     text = "\n".join(table) + "\n"

@@ -97,12 +97,13 @@ class Robot:
         for j in chain:
             jm = full.joints[j]
             if jm.nq != 1 or jm.nv != 1:
+                name = renamed.get(full.names[j], full.names[j])
                 raise RobotModelError(
-                    f"robot URDF {source}: joint {renamed.get(full.names[j], full.names[j])!r} ({jm.shortname()}) is not a 1-DOF revolute or "
-                    "prismatic joint"
+                    f"robot URDF {source}: joint {name!r} ({jm.shortname()}) is not a 1-DOF revolute or prismatic joint"
                 )
         locked = [j for j in range(1, full.njoints) if j not in chain]
-        q_ref = np.clip(pin.neutral(full), _finite(full.lowerPositionLimit, -1.0), _finite(full.upperPositionLimit, 1.0))
+        lo, hi = _finite(full.lowerPositionLimit, -1.0), _finite(full.upperPositionLimit, 1.0)
+        q_ref = np.clip(pin.neutral(full), lo, hi)  # locked joints (fingers, ...) sit at zero or their bound
         model = pin.buildReducedModel(full, locked, q_ref) if locked else full
         lower, upper = _position_limits(model)
         velocity = np.array(model.velocityLimit, dtype=float)
