@@ -301,6 +301,10 @@ def test_stalled_browser_drops_frames_not_the_bus(dashboard):
         assert stats["received"]["skeleton"] == n  # ...while every bus sample was taken in
         depth_pub.undeclare()
         skel_pub.undeclare()
+        # Shutting down with the stalled browser still connected: prompt, clean exit.
+        t0 = time.monotonic()
+        assert dash.stop() == 0, "\n".join(dash.output)
+        print(f"dashboard stopped in {time.monotonic() - t0:.2f} s with a stalled client connected")
     finally:
         stalled.close()
         s.close()

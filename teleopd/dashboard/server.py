@@ -122,8 +122,10 @@ class Views:
 class Client:
     """One browser: latest-value slots per kind, short queues for log kinds, a task that sends."""
 
-    def __init__(self, ws: web.WebSocketResponse):
+    def __init__(self, ws: web.WebSocketResponse, transport: asyncio.BaseTransport | None = None):
         self.ws = ws
+        self.transport = transport
+        self.task: asyncio.Task | None = None
         self.latest: dict[str, str] = {}
         self.events: deque[str] = deque()
         self.wake = asyncio.Event()
@@ -141,6 +143,17 @@ class Client:
                 self.dropped[kind] += 1  # the browser had not taken the previous one yet
             self.latest[kind] = text
         self.wake.set()
+
+    async def close(self) -> None:
+        """Say goodbye if the browser is listening; a stalled one is cut off (shutdown never waits on it)."""
+        if self.task is not None:
+            self.task.cancel()
+        try:
+            await asyncio.wait_for(self.ws.close(code=1001, message=b"dashboard stopping"), timeout=1.0)
+        except (asyncio.TimeoutError, asyncio.CancelledError, ConnectionError, RuntimeError):
+            # (CancelledError: the drain it waited on was the cancelled pump's.)
+            if self.transport is not None:
+                self.transport.abort()
 
     async def pump(self) -> None:
         while not self.ws.closed:
@@ -309,12 +322,12 @@ class Dashboard:
     async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=20, max_msg_size=1 << 20)
         await ws.prepare(request)
-        client = Client(ws)
+        client = Client(ws, request.transport)
         await ws.send_str(json.dumps({"kind": "hello", **{k: getattr(self.target, k) for k in
                                                          ("sensor_id", "robot_id", "daemon_id", "prefix")}}))
         self.hub.clients.add(client)
         self.hub.greet(client)
-        pump = asyncio.create_task(client.pump())
+        pump = client.task = asyncio.create_task(client.pump())
         try:
             async for msg in ws:  # the page sends nothing that matters; this only notices the close
                 if msg.type == WSMsgType.ERROR:
@@ -344,7 +357,7 @@ async def serve(session_factory, target: Target, http: str) -> None:
     runner = None
     try:
         dashboard.start_zenoh()
-        runner = web.AppRunner(dashboard.app(), handle_signals=False)
+        runner = web.AppRunner(dashboard.app(), handle_signals=False, shutdown_timeout=1.0)
         await runner.setup()
         site = web.TCPSite(runner, host, port)
         await site.start()
@@ -356,6 +369,6 @@ async def serve(session_factory, target: Target, http: str) -> None:
         dashboard.close_zenoh()
         if runner is not None:
             for client in list(dashboard.hub.clients):
-                await client.ws.close()
+                await client.close()
             await runner.cleanup()
         session.close()
