@@ -55,6 +55,7 @@ class Solver:
         # Seeds for cold starts: built once here so that no solve pays for it.
         self._library = _pose_library(robot, np.random.default_rng(seed + 1), LIBRARY_SIZE)
         self._query = np.zeros(12)
+        self._far2 = (1.1**2) * float(self._library[2].max())  # squared distance from the base origin
         self._eye3 = np.eye(3)
         self._eye6 = np.eye(6)
         self._zeros = np.zeros(robot.nq)
@@ -66,6 +67,9 @@ class Solver:
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
         self._error_clamp = 0.2  # metres
+        # Iterations a cold start may spend over all its seeds: bounds the stall (~3 ms) on an
+        # out-of-reach goal, which otherwise tries every restart.
+        self.cold_budget = 150
         self._patience = 3  # iterations without improvement before a descent gives up
 
     def solve(
@@ -98,7 +102,7 @@ class Solver:
             iterations += trial.iterations
             if best is None or (trial.reachable, -trial.error_m) > (best.reachable, -best.error_m):
                 best = trial
-            if best.reachable:
+            if best.reachable or iterations >= self.cold_budget:
                 break
         return IKResult(best.q, best.reachable, best.error_m, best.error_rad, iterations)
 
@@ -112,6 +116,8 @@ class Solver:
         else:
             yield from self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
             yield self.neutral
+        if p_goal @ p_goal > self._far2:
+            return  # beyond any pose of the library by 10 %: out of reach, restarts would not help
         for _ in range(self.cfg.cold_restarts):
             yield self._rng.uniform(self.lower, self.upper)
 
