@@ -255,6 +255,28 @@ def test_replay_republishes_the_same_bytes_in_order_at_scaled_timing(tmp_path):
     print(f"replayed 2.9 s of recording at rate 2 in {got[-1][3] - got[0][3]:.2f} s (process {elapsed:.1f} s)")
 
 
+def test_replay_loops_until_stopped_and_filters_keys(tmp_path):
+    frames = sensor_frames(5)
+    path = tmp_path / "in.mcap"
+    write_recording(path, frames, period_ns=10_000_000)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    s = listening_session(endpoint)
+    got: list[bytes] = []
+    sub = s.declare_subscriber("teleop/**", lambda sample: got.append(sample.payload.to_bytes()))
+    try:
+        rep = ToolProcess("replay", str(path), "teleop/sensor/*/skeleton", "--loop", "--rate", "0", "-e", endpoint)
+        deadline = time.monotonic() + 60
+        while len(got) < 3 * 5:  # three passes over the five skeletons
+            assert time.monotonic() < deadline and rep.proc.poll() is None, rep.lines
+            time.sleep(0.05)
+        assert rep.stop(signal.SIGINT) == 0, rep.lines
+    finally:
+        sub.undeclare()
+        s.close()
+    skeletons = [messages.encode(m) for k, m in frames if k.endswith("skeleton")]
+    assert got[:15] == skeletons * 3  # only the selected key, in order, over and over
+
+
 OUTPUT_KEYS = ("teleop/sensor/kinect0/hand", "teleop/sensor/kinect0/gesture", "teleop/robot/arm0/joints",
                "teleop/robot/arm0/gripper")
 
