@@ -1,4 +1,14 @@
-"""Warm-started damped least-squares IK with a null-space posture task and box-constrained joints."""
+"""Warm-started damped least-squares IK with a null-space posture task and box-constrained joints.
+
+Each iteration solves (J J^T + lambda I) x = e - J p and steps dq = J^T x + p: the damped least-squares
+step on the task (position, or position and weighted orientation) plus the posture pull p towards the
+neutral posture projected into the task's null space, so redundant joints stay comfortable instead of
+drifting to their limits. lambda grows with the (clamped) error, the step is bounded, and joints that
+would leave their range are frozen at the bound while the others re-solve. Warm solves start from the
+previous solution and never restart, so a continuous path gives a continuous solution (no branch flips);
+cold solves try the neutral posture, the nearest poses of a precomputed library, then random restarts.
+A Solver keeps Pinocchio data and is not thread-safe: one per robot binding.
+"""
 
 from __future__ import annotations
 
@@ -9,14 +19,15 @@ import numpy as np
 import pinocchio as pin
 
 from teleopd.config import IKConfig
+from teleopd.ik.model import Robot
 
 try:  # LAPACK's SPD solver without numpy.linalg's per-call overhead (~1 us instead of ~4 us)
     from scipy.linalg.lapack import dposv as _dposv
 except ImportError:  # pragma: no cover - scipy is optional
     _dposv = None
-from teleopd.ik.model import Robot
 
-# "down": tool z axis along -Z of the base (the gripper points at the table), tool x along +X.
+# "down": tool z axis along -Z of the base (the gripper points at the table), tool x along +X. This assumes
+# the end-effector frame's z axis is the approach direction (tool0 / ROS-Industrial convention).
 ROTATION_DOWN = np.diag([1.0, -1.0, -1.0])
 LIBRARY_SIZE = 8000  # random poses kept for seeding cold starts (~50 ms to build, 1 MB)
 NEAREST_SEEDS = 8  # library poses tried first on a cold start
