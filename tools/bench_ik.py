@@ -9,6 +9,7 @@ A frame succeeds within 1 mm (and 1 degree for 6D goals). "max jump" is the larg
 change divided by that joint's velocity limit times the frame period (> 1: a jump the arm cannot make).
 pink runs its differential-IK step (daqp QP, full steps) until the same tolerance or the same iteration
 budget, with the same neutral posture as a low-weight posture task; it has one seed, no restarts.
+"pink, no posture task" runs the frame task alone on the warm paths, as a plain differential-IK loop would.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def joint_path(robot: Robot, frames: int, speed: float, seed: int = 1) -> np.nda
 class PinkSolver:
     """pink's differential IK iterated to convergence, with the same budget and tolerance as teleopd."""
 
-    def __init__(self, robot: Robot, cfg: IKConfig, max_iterations: int):
+    def __init__(self, robot: Robot, cfg: IKConfig, max_iterations: int, posture: bool = True):
         import pink
         from pink.tasks import FrameTask, PostureTask
 
@@ -69,6 +70,7 @@ class PinkSolver:
         self.pose_task = FrameTask(self.frame, position_cost=1.0, orientation_cost=cfg.orientation_weight)
         self.posture = PostureTask(cost=1e-3)
         self.posture.set_target(robot.neutral)
+        self.tasks_extra = [self.posture] if posture else []
 
     def solve(self, p: np.ndarray, q0: np.ndarray | None, r: np.ndarray | None):
         pink = self.pink
@@ -83,7 +85,7 @@ class PinkSolver:
             err_rad = np.linalg.norm(pin.log3(r @ placement.rotation.T)) if r is not None else 0.0
             if (err_m <= self.cfg.tolerance_m and err_rad <= self.cfg.tolerance_rad) or it == self.max_iterations:
                 break
-            v = pink.solve_ik(config, [task, self.posture], 1.0, solver="daqp", safety_break=False)
+            v = pink.solve_ik(config, [task, *self.tasks_extra], 1.0, solver="daqp", safety_break=False)
             config.integrate_inplace(v, 1.0)
         return config.q.copy(), it
 
@@ -160,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         ours = Solver(robot, cfg)
         theirs_warm = PinkSolver(robot, cfg, cfg.max_iterations)
         theirs_cold = PinkSolver(robot, cfg, args.pink_cold_iterations)
+        bare_warm = PinkSolver(robot, cfg, cfg.max_iterations, posture=False)
         path = joint_path(robot, args.frames, args.speed)
         rng = np.random.default_rng(7)
         targets = [robot.fk(q) for q in rng.uniform(robot.lower, robot.upper, size=(args.cold, robot.nq))]
@@ -168,19 +171,22 @@ def main(argv: list[str] | None = None) -> int:
             solvers = {
                 "teleopd": (lambda p, q, r: ours.solve(p, q, r).q, lambda p, q, r: ours.solve(p, q, r).q),
                 "pink": (lambda p, q, r: theirs_warm.solve(p, q, r)[0], lambda p, q, r: theirs_cold.solve(p, q, r)[0]),
+                "pink, no posture task": (lambda p, q, r: bare_warm.solve(p, q, r)[0], None),
             }
             result = {}
             for label, (warm, cold) in solvers.items():
                 wt, wc, wok, jump, at_limit = run_warm(robot, warm, path, six_d)
-                ct, cc, cok = run_cold(robot, cold, targets, six_d)
+                ct, cc, cok = run_cold(robot, cold, targets, six_d) if cold else (None, None, None)
                 result[label] = (wt, wc, wok, jump, at_limit, ct, cc, cok)
-            ratio = np.median(result["pink"][0]) / np.median(result["teleopd"][0])
             for label, (wt, wc, wok, jump, at_limit, ct, cc, cok) in result.items():
                 med, p99 = np.median, lambda x: np.percentile(x, 99)
+                cold_cells = (
+                    "| - | - | - | -" if ct is None else f"| {cok:.1f} | {med(ct):.0f} | {p99(ct):.0f} | {p99(cc):.0f}"
+                )
+                ratio_cell = "1.0" if label == "teleopd" else f"{np.median(wt) / np.median(result['teleopd'][0]):.1f}"
                 rows.append(
                     f"| {name} | {goal} | {label} | {wok:.2f} | {med(wt):.0f} | {p99(wt):.0f} | {med(wc):.0f} "
-                    f"| {p99(wc):.0f} | {jump:.2f} | {100 * at_limit:.0f} | {cok:.1f} | {med(ct):.0f} | {p99(ct):.0f} "
-                    f"| {p99(cc):.0f} | {'1.0' if label == 'teleopd' else f'{ratio:.1f}'} |"
+                    f"| {p99(wc):.0f} | {jump:.2f} | {100 * at_limit:.0f} {cold_cells} | {ratio_cell} |"
                 )
                 print(rows[-1], flush=True)
     command = "`.venv/bin/python tools/bench_ik.py " + " ".join(argv if argv is not None else sys.argv[1:]) + "`"
@@ -197,10 +203,11 @@ def main(argv: list[str] | None = None) -> int:
         "solve: wall clock (perf_counter), and CPU time of the solving thread (thread_time, which leaves out "
         "the time other processes held the core). max jump = largest per-frame joint change / "
         "(velocity limit x 1/30 s). at limit = % of joints "
-        "within 1 mrad of a limit at the end of the warm path. pink ratio = pink warm median / teleopd warm median.",
+        "within 1 mrad of a limit at the end of the warm path. ratio = warm median / teleopd's warm median. "
+        "'pink, no posture task' is pink with the frame task alone (warm only), as peers usually run it.",
         "",
         "| robot | goal | solver | warm ok % | warm median | warm p99 | warm median cpu | warm p99 cpu | max jump "
-        "| at limit % | cold ok % | cold median | cold p99 | cold p99 cpu | pink ratio |",
+        "| at limit % | cold ok % | cold median | cold p99 | cold p99 cpu | ratio |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
