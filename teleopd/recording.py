@@ -25,6 +25,7 @@ from typing import Any, BinaryIO, Iterator
 import msgpack
 import zenoh
 from mcap.exceptions import McapError
+from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -210,6 +211,22 @@ def iter_messages(path: str | Path, scan: Scan | None = None) -> Iterator[Record
             scan.error = f"{type(e).__name__}: {e}"
 
 
+def channels_of(path: str | Path) -> dict[str, tuple[str, str]]:
+    """topic -> (schema name, recorded Zenoh encoding): from the summary, or by a scan of a truncated file."""
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    except (McapError, EOFError, ValueError, OSError):
+        summary = None
+    if summary is not None:
+        return {c.topic: (summary.schemas[c.schema_id].name if c.schema_id else "",
+                          c.metadata.get("zenoh_encoding", "")) for c in summary.channels.values()}
+    out: dict[str, tuple[str, str]] = {}
+    for m in iter_messages(path):  # streamed, never all held in memory
+        out.setdefault(m.topic, (m.schema, m.zenoh_encoding))
+    return out
+
+
 def summarize(path: str | Path) -> dict[str, Any]:
     """Channels, message counts, duration and integrity of a file (reads it through)."""
     scan = Scan()
@@ -305,12 +322,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     def wanted(topic: str) -> bool:
         return selected is None or any(k.intersects(zenoh.KeyExpr(topic)) for k in selected)
 
-    # First pass: the keys and their encodings (messages are streamed, never all held in memory).
-    encodings: dict[str, str] = {}
-    for m in iter_messages(args.file):
-        if m.topic not in encodings and wanted(m.topic):
-            encodings[m.topic] = (messages.encoding(m.schema) if m.schema
-                                  else (m.zenoh_encoding or "application/octet-stream"))
+    encodings = {topic: (messages.encoding(schema) if schema else (zenoh_encoding or "application/octet-stream"))
+                 for topic, (schema, zenoh_encoding) in channels_of(args.file).items() if wanted(topic)}
     if not encodings:
         print(f"teleopd replay: nothing to replay in {args.file}", file=sys.stderr)
         return 1

@@ -213,6 +213,9 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
     info = subprocess.run([sys.executable, "-m", "teleopd", "info", str(out)], capture_output=True, text=True,
                           cwd=ROOT, check=True).stdout
     assert "truncated" in info and f"messages:  {len(frames)}" in info
+    assert recording.channels_of(out) == {  # what replay publishes on, without a summary section
+        "teleop/sensor/kinect0/depth": ("teleop.DepthFrame", messages.encoding("teleop.DepthFrame")),
+        "teleop/sensor/kinect0/skeleton": ("teleop.SkeletonFrame", messages.encoding("teleop.SkeletonFrame"))}
 
 
 def write_recording(path: Path, frames: list[tuple[str, dict]], period_ns: int) -> None:
