@@ -39,6 +39,11 @@ class Robot:
     frame_id: int
 
     @property
+    def names(self) -> list[str]:
+        """Commanded joint names (the JointCommand `names`), root first."""
+        return self.joint_names
+
+    @property
     def nq(self) -> int:
         """Number of commanded joints."""
         return len(self.joint_names)
