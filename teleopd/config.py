@@ -61,8 +61,9 @@ class GestureConfig:
 
     enabled: bool = True
     model: str = ""  # path to .safetensors; "" = the shipped model
-    window_frames: int = 45  # sliding window (memory size t) at 30 fps
-    stride_frames: int = 3  # classify every this many frames
+    frame_step: int = 2  # use every this many frames: the motion representation runs at 15 fps of 30
+    window_frames: int = 30  # sliding window (memory size t) in used frames: 2 s at 15 fps
+    stride_frames: int = 1  # classify every this many used frames
     threshold: float = 0.9  # minimum class probability to emit a GestureEvent
     consecutive: int = 2  # agreeing windows needed before emitting
     refractory_s: float = 1.5  # no new event for this long after one

@@ -20,10 +20,14 @@ BOX_CENTER_UP_TORSOS = 0.35  # box centre above hip_center, so raised hands stay
 # Depth band kept around the body depth (metres): nearer is brighter, the background is 0.
 NEAR_M = 0.9
 FAR_M = 0.4
-# How fast the crop box follows the skeleton: smooths 1–3 cm joint jitter (which would otherwise
-# draw the whole silhouette into every difference image) while still following a walking user.
-BOX_SMOOTHING = 0.15
-BOX_RESET_FRACTION = 0.25  # box centre jumping further than this × side: re-seat it at once
+# The crop box holds still while the skeleton stays within this distance of it (metres) and
+# follows only beyond: 1–3 cm joint jitter moving the box would draw the whole silhouette into
+# every difference image, a user who walks away is still followed.
+BOX_DEADBAND_M = 0.06
+BOX_RESET_FRACTION = 0.25
+# Per-pixel changes below this (of the [0, 1] body frame) are sensor noise, not motion: eq. 1 sums
+# t differences, so even faint edge flicker of a still user would add up to a bright silhouette.
+NOISE_FLOOR = 0.06  # box centre jumping further than this × side: re-seat it at once
 
 
 @dataclass(frozen=True)
@@ -83,22 +87,26 @@ def body_crop(depth: np.ndarray, intrinsics: Any, box: BodyBox, size: int = SIZE
     v = k.fy * box.y / box.z + k.cy
     half_u = 0.5 * k.fx * box.side / box.z
     half_v = 0.5 * k.fy * box.side / box.z
-    # Sub-pixel affine warp (no integer rounding): a still body gives a still crop.
-    sx = (2 * half_u) / size
-    sy = (2 * half_v) / size
-    m = np.array([[sx, 0.0, u - half_u + 0.5 * sx - 0.5], [0.0, sy, v - half_v + 0.5 * sy - 0.5]])
-    d = depth.astype(np.float32) * np.float32(1e-3)
-    # Nearest neighbour keeps "no reading" (0) from blending into false depths at edges;
-    # pixels outside the image read as 0 (no reading) too.
-    crop = cv2.warpAffine(
-        d, m, (size, size), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-        borderMode=cv2.BORDER_CONSTANT, borderValue=0.0,
-    )
-    rel = (box.z + FAR_M - crop) / (NEAR_M + FAR_M)  # 1 at NEAR_M in front of the body, 0 at FAR_M behind
-    out = np.where((crop > 0) & (rel > 0), np.minimum(rel, 1.0), 0.0).astype(np.float32)
-    # A 3×3 median removes single-pixel holes and edge jitter of the sensor, which would otherwise
-    # light up as motion in every difference image even when the user stands still.
-    return cv2.medianBlur(out, 3)
+    u0, u1 = int(round(u - half_u)), int(round(u + half_u))
+    v0, v1 = int(round(v - half_v)), int(round(v + half_v))
+    if u1 - u0 < 2 or v1 - v0 < 2:
+        return np.zeros((size, size), dtype=np.float32)
+    h, w = depth.shape
+    roi = np.zeros((v1 - v0, u1 - u0), dtype=np.uint16)  # outside the image reads "no reading"
+    su0, sv0, su1, sv1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
+    if su0 < su1 and sv0 < sv1:
+        roi[sv0 - v0:sv1 - v0, su0 - u0:su1 - u0] = depth[sv0:sv1, su0:su1]
+    # Depth relative to the body's: 1 at NEAR_M in front of it, 0 at FAR_M behind it and beyond.
+    near_mm = (box.z - NEAR_M) * 1000.0
+    span_mm = (NEAR_M + FAR_M) * 1000.0
+    rel = (255.0 / span_mm) * (span_mm - (roi.astype(np.float32) - near_mm))
+    g = np.clip(rel, 0.0, 255.0).astype(np.uint8)
+    g[roi == 0] = 0
+    # At the sensor's resolution a 3×3 median removes single-pixel holes and edge jitter, then area
+    # averaging down to size×size turns sub-pixel body sway into small differences instead of
+    # full-contrast edge flips that would light up the silhouette in every motion image.
+    g = cv2.medianBlur(g, 3)
+    return cv2.resize(g, (size, size), interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1 / 255)
 
 
 def shadow_weights(t: int, n: int | None = None) -> np.ndarray:
@@ -173,10 +181,9 @@ class MotionImager:
         if seen is None:
             return self._box  # hold the last box through brief skeleton loss
         old = self._box
-        if old is None or abs(seen.x - old.x) + abs(seen.y - old.y) > BOX_RESET_FRACTION * old.side:
+        if old is None or _jumped(old, seen):
             return seen
-        a = BOX_SMOOTHING
-        return BodyBox(*(o + a * (s - o) for o, s in zip(
+        return BodyBox(*(_deadband(o, n, BOX_DEADBAND_M) for o, n in zip(
             (old.x, old.y, old.z, old.side), (seen.x, seen.y, seen.z, seen.side), strict=True)))
 
     def push(self, depth: np.ndarray, intrinsics: Any, joints: Mapping[str, Sequence[float]] | None) -> bool:
@@ -190,7 +197,9 @@ class MotionImager:
         self._box = box
         frame = body_crop(depth, intrinsics, box, self.size)
         if self._prev is not None:
-            self.push_difference(np.abs(self._prev - frame))
+            diff = np.abs(self._prev - frame)
+            diff[diff < NOISE_FLOOR] = 0.0
+            self.push_difference(diff)
         self._prev = frame
         return True
 
@@ -200,17 +209,29 @@ class MotionImager:
         self._head = (self._head + 1) % self.t
         self._count = min(self._count + 1, self.t)
 
-    def sum(self) -> np.ndarray:
-        """Σ |F(i-1) − F(i)| · i/t over the window as float32 (newest difference weighs 1)."""
+    def sum(self, memory: int | None = None) -> np.ndarray:
+        """Σ |F(i-1) − F(i)| · i/t over the last t = memory (≤ window) differences, float32; newest weighs 1."""
+        t = self.t if memory is None else min(memory, self.t)
+        n = min(self._count, t)
         # Weights rolled to the ring's order: the slot just written (head-1) is the newest.
         w = np.zeros(self.t, dtype=np.float32)
         order = (self._head + np.arange(self.t)) % self.t  # oldest → newest
-        w[order[self.t - self._count:]] = shadow_weights(self.t, self._count)
+        if n:
+            w[order[self.t - n:]] = shadow_weights(t, n)
         return (w @ self._diffs.reshape(self.t, -1)).reshape(self.size, self.size)
 
-    def image(self) -> np.ndarray:
-        """The current motion image, uint8 size×size."""
-        return to_uint8(self.sum())
+    def image(self, memory: int | None = None) -> np.ndarray:
+        """The current motion image (memory size t = memory, default the window), uint8 size×size."""
+        return to_uint8(self.sum(memory))
+
+
+def _deadband(old: float, new: float, band: float) -> float:
+    """Hold old while new is within band of it; beyond, trail new at the band's edge."""
+    if new > old + band:
+        return new - band
+    if new < old - band:
+        return new + band
+    return old
 
 
 def _jumped(old: BodyBox, new: BodyBox) -> bool:

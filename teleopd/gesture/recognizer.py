@@ -33,6 +33,8 @@ class GestureRecognizer:
         self.model = model if model is not None else gm.load((cfg or GestureConfig()).model)
         self.model.eval()
         self.cfg = cfg or GestureConfig()
+        if self.cfg.frame_step < 1:
+            raise ValueError(f"gesture.frame_step must be >= 1, got {self.cfg.frame_step}")
         if self.model.depth != 1:
             raise ValueError(f"recognizer feeds one motion image per channel; model has depth {self.model.depth}")
         self.imager = MotionImager(self.cfg.window_frames, self.model.size)
@@ -40,7 +42,8 @@ class GestureRecognizer:
         # the start of several gestures.
         self.min_fill = max(1, int(0.8 * self.cfg.window_frames))
         self.scores: dict[str, float] = {}  # the last window's class probabilities (for status/debug)
-        self._frames = 0
+        self._frames = 0  # frames used since the window (re)started
+        self._seen = 0  # frames pushed, used or not
         self._streak_label: str | None = None
         self._streak = 0
         self._last_event_s = -np.inf
@@ -50,6 +53,7 @@ class GestureRecognizer:
         """Forget the stream (user lost or changed)."""
         self.imager.reset()
         self._frames = 0
+        self._seen = 0
         self._streak_label, self._streak = None, 0
         self._armed = True
         self.scores = {}
@@ -62,6 +66,9 @@ class GestureRecognizer:
         stamp_s: float,
     ) -> GestureResult | None:
         """Add one frame; a GestureResult when a gesture has just been recognized, else None."""
+        self._seen += 1
+        if (self._seen - 1) % self.cfg.frame_step:
+            return None  # the motion representation runs at fps / frame_step
         if not self.imager.push(depth, intrinsics, joints):
             self._streak_label, self._streak = None, 0
             return None

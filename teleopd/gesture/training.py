@@ -108,7 +108,11 @@ def stream_windows(
 
 
 def coverage(start: int, end: int, window_end: int, t: int) -> float:
-    """Fraction of the gesture's frames [start, end] inside the window of t differences ending at window_end."""
+    """How much of a gesture [start, end] (frames) the window of t differences ending at window_end holds.
+
+    1 when the window holds the whole gesture, or is entirely filled with it when the gesture is
+    longer than the window (a slow turn_around never fits a 2 s window).
+    """
     lo = window_end - t  # the window spans frames lo..window_end
     inside = max(0, min(end, window_end) - max(start, lo) + 1)
-    return inside / max(1, end - start + 1)
+    return inside / max(1, min(end - start + 1, t))

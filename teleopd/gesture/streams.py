@@ -1,0 +1,137 @@
+"""Continuous simulated gesture streams (teleopd.sim): gestures with idle gaps, with ground truth.
+
+Used by the training and evaluation tools, not by the daemon. One stream = one seeded subject
+standing somewhere in view (position, distance, yaw, camera height and pitch, back wall) who
+alternates idle standing with gestures of paper 2 at 0.6–1.6× speed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from teleopd.sim import Person, Pose, Scene, Sensor, SkeletonModel, Subject, render_frame
+from teleopd.sim.gestures import GESTURES, GestureSpec, gesture_pose
+from teleopd.sim.scene import Background
+
+FPS = 30.0
+COMMANDS = tuple(g for g in GESTURES if g != "stand")
+
+
+@dataclass(frozen=True)
+class StreamFrame:
+    """One frame of a stream with its truth."""
+
+    index: int
+    stamp_s: float
+    depth: np.ndarray
+    joints: dict | None  # the tracker's first body (None while the body is lost)
+    label: str  # gesture being performed, "stand" between gestures
+    segment: int  # index of the gesture segment this frame is in, -1 when idle
+
+
+@dataclass(frozen=True)
+class StreamPlan:
+    """Who, where and what: the script of one stream."""
+
+    subject: Subject
+    base: Pose
+    scene: Scene
+    items: tuple[tuple[float, GestureSpec | None], ...]  # (start second, gesture) ; None = idle filler
+    duration_s: float
+
+    def segments(self) -> list[tuple[str, float, float]]:
+        """(label, start_s, end_s) of every performed gesture."""
+        return [(g.label, t, t + g.duration) for t, g in self.items if g is not None]
+
+
+def plan_stream(
+    seed: int,
+    subject_id: int,
+    n_gestures: int,
+    idle_s: tuple[float, float] = (1.5, 4.0),
+    labels: tuple[str, ...] = COMMANDS,
+) -> StreamPlan:
+    """A seeded random script: idle gaps of idle_s seconds between n_gestures random gestures."""
+    rng = np.random.default_rng([seed, subject_id])
+    subject = Subject.sample(np.random.default_rng([7919, subject_id]), subject_id)  # identity from the id only
+    z = float(rng.uniform(1.6, 3.4))
+    half_width = 0.35 * z  # keep the whole reach in view
+    base = Pose(x=float(rng.uniform(-half_width, half_width)), z=z, yaw=float(rng.uniform(-0.5, 0.5)))
+    scene = Scene(
+        people=[], camera_height=float(rng.uniform(0.8, 1.3)), camera_pitch=float(rng.uniform(-0.05, 0.15)),
+        back_wall_z=float(rng.uniform(z + 0.8, z + 2.5)),
+        side_wall_x=float(rng.choice([-1, 1]) * rng.uniform(1.6, 2.5)) if rng.random() < 0.3 else None,
+    )
+    items: list[tuple[float, GestureSpec | None]] = []
+    t = float(rng.uniform(*idle_s))
+    order = [labels[i % len(labels)] for i in rng.permutation(max(n_gestures, len(labels)))][:n_gestures]
+    for label in order:
+        spec = GestureSpec.sample(rng, label)
+        items.append((t, spec))
+        t += spec.duration + float(rng.uniform(*idle_s))
+    return StreamPlan(subject, base, scene, tuple(items), t)
+
+
+def _stand_spec(seed: int) -> GestureSpec:
+    return GestureSpec("stand", jitter=(seed * 1e-3 % 0.05, 0.0, 0.0))
+
+
+def body_roi(joints: dict, sensor: Sensor, margin: float = 0.25) -> tuple[int, int, int, int]:
+    """Pixel window holding the recognizer's body box of these (true) joints with a margin."""
+    from teleopd.gesture.motion import body_box
+
+    box = body_box({k: list(map(float, v)) for k, v in joints.items()})
+    assert box is not None
+    half = 0.5 * box.side * (1 + margin) * sensor.fx / box.z
+    u = sensor.fx * box.x / box.z + sensor.cx
+    v = sensor.fy * box.y / box.z + sensor.cy
+    return (max(0, int(u - half)), max(0, int(v - half)),
+            min(sensor.width, int(u + half) + 1), min(sensor.height, int(v + half) + 1))
+
+
+def render_stream(
+    plan: StreamPlan, seed: int, sensor: Sensor | None = None, body_only: bool = False, step: int = 1,
+) -> Iterator[StreamFrame]:
+    """Render the plan frame by frame (depth with sensor noise, tracker skeleton, truth).
+
+    body_only renders (and adds sensor noise to) only the window around the body that the
+    recognizer cuts, leaving the rest of the frame 0: the same crops at a fraction of the cost.
+    step > 1 renders only every step-th frame (the recognizer with frame_step = step skips the others).
+    """
+    sensor = sensor or Sensor()
+    roi = None
+    rng = np.random.default_rng([seed, plan.subject.subject_id, 1])
+    tracker = SkeletonModel(rng)
+    background = Background.of(plan.scene, sensor)
+    stand = _stand_spec(seed)
+    n = int(math.ceil(plan.duration_s * FPS))
+    segments = plan.segments()
+    k = 0  # next segment
+    for i in range(0, n, step):
+        t = i / FPS
+        while k < len(segments) and t > segments[k][2]:
+            k += 1
+        active = k < len(segments) and segments[k][1] <= t <= segments[k][2]
+        if active:
+            spec = next(g for s, g in plan.items if g is not None and s == segments[k][1])
+            pose, _ = gesture_pose(plan.subject, plan.base, spec, t - segments[k][1])
+            # the idle sway goes on under the gesture, so the body is never perfectly still
+            sway, _ = gesture_pose(plan.subject, plan.base, stand, t)
+            pose = replace(pose, x=sway.x, lean=sway.lean, left=sway.left)
+        else:
+            pose, _ = gesture_pose(plan.subject, plan.base, stand, t)
+        scene = replace(plan.scene, people=[Person(plan.subject, pose)])
+        if body_only and roi is None:
+            joints0 = scene.people_in_camera(solids=False)[0][0]
+            roi = body_roi(joints0, sensor)
+        frame = render_frame(scene, sensor, rng, skeleton=tracker, background=background, roi=roi)
+        depth = frame.depth
+        if roi is not None:
+            depth = np.zeros((sensor.height, sensor.width), np.uint16)
+            depth[roi[1]:roi[3], roi[0]:roi[2]] = frame.depth
+        joints = frame.bodies[0]["joints"] if frame.bodies else None
+        yield StreamFrame(i, t, depth, joints, segments[k][0] if active else "stand", k if active else -1)

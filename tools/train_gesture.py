@@ -1,0 +1,246 @@
+"""Train the gesture MCCNN (paper 2) on simulated streams, split by subject; report and ship.
+
+    # 1. render motion-image windows of each subject's stream (cached, deterministic by seed)
+    .venv/bin/python tools/train_gesture.py render --subjects 0-11 --per-class 5
+    # 2. train + evaluate cross-subject, repeated; write figures, ship the model of run 0
+    .venv/bin/python tools/train_gesture.py fit --test-subjects 9,10,11 --runs 3 --epochs 12 --ship
+
+Frames are used at 15 fps (every 2nd of 30). Windows are taken every 2 used frames along each continuous stream, exactly as the online recognizer
+sees them. A window is a gesture example when it ends between 0.2 s before and 0.53 s after
+its gesture's end (-3..+8 used frames at 15 fps) and holds ≥ 70% of it (or is ≥ 70% filled with it, for gestures longer than the window), a "stand" example when it holds ≤ 10% of any gesture; windows in between are left out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from teleopd.gesture import model as gm
+from teleopd.gesture.training import confusion, coverage, f_scores, train
+
+ROOT = Path(__file__).resolve().parents[1]
+CACHE = ROOT / "data" / "gesture"
+STEP = 2  # the motion representation runs at 15 fps (GestureConfig.frame_step)
+MEMORIES = (23, 30, 45)  # memory sizes t stored per window, in used frames (1.5, 2, 3 s)
+STRIDE = 2  # a window every STRIDE used frames
+SEED = 20260613
+
+
+def _ids(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
+    """Render one subject's stream and store its windows (all memory sizes) and segments."""
+    from tqdm import tqdm
+
+    from teleopd.gesture.motion import MotionImager
+    from teleopd.gesture.streams import COMMANDS, FPS, plan_stream, render_stream
+    from teleopd.sim import Sensor
+
+    out = CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}.npz"
+    if out.exists():
+        return out
+    plan = plan_stream(seed, subject, per_class * len(COMMANDS), idle_s=(1.0, 3.0))
+    sensor = Sensor()
+    imager = MotionImager(max(MEMORIES))
+    images = {t: [] for t in MEMORIES}
+    ends: list[int] = []
+    n = int(np.ceil(plan.duration_s * FPS))
+    frames = render_stream(plan, seed, sensor, body_only=True, step=STEP)
+    for k, f in enumerate(tqdm(frames, total=len(range(0, n, STEP)), desc=f"subject {subject}", unit="fr", mininterval=10)):
+        ok = imager.push(f.depth, sensor.intrinsics, f.joints)
+        if ok and k % STRIDE == 0 and imager.filled >= min(MEMORIES):
+            for t in MEMORIES:
+                images[t].append(imager.image(t))
+            ends.append(k)
+    # segments in used-frame indices (frame index // STEP), like `ends`
+    segs = np.array([(round(s * FPS / STEP), round(e * FPS / STEP), gm.CLASSES.index(lab))
+                     for lab, s, e in plan.segments()])
+    CACHE.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(
+        out, ends=np.asarray(ends), segments=segs, subject=subject, frames=n,
+        **{f"images_{t}": np.stack(images[t]) for t in MEMORIES},
+    )
+    return out
+
+
+def label_windows(data, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(images, labels, keep mask) of one subject's windows for memory size t (rule in the module doc)."""
+    ends, segs = data["ends"], data["segments"]
+    images = data[f"images_{t}"]
+    labels = np.full(len(ends), gm.CLASSES.index("stand"))
+    keep = np.zeros(len(ends), bool)
+    for i, e in enumerate(ends):
+        if e < t:  # the window is not full yet
+            continue
+        covs = [coverage(int(s), int(g_end), int(e), t) for s, g_end, _ in segs]
+        best = int(np.argmax(covs)) if covs else -1
+        if best < 0 or covs[best] <= 0.1:
+            keep[i] = True
+        else:
+            s, g_end, lab = segs[best]
+            if covs[best] >= 0.7 and -3 <= e - g_end <= 8:
+                labels[i], keep[i] = lab, True
+    return images[keep], labels[keep], keep
+
+
+def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED):
+    xs, ys, ss = [], [], []
+    for sid in ids:
+        with np.load(CACHE / f"subject{sid:03d}_s{seed}_n{per_class}_k{STEP}.npz") as d:
+            x, y, _ = label_windows(d, t)
+        xs.append(x)
+        ys.append(y)
+        ss.append(np.full(len(y), sid))
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ss)
+
+
+def balance_stand(x, y, rng, ratio: float = 1.5):
+    """Keep at most ratio × (mean gesture-class count) stand windows: idle dominates a stream."""
+    stand = gm.CLASSES.index("stand")
+    counts = np.bincount(y, minlength=len(gm.CLASSES))
+    cap = int(ratio * counts[np.arange(len(counts)) != stand].mean())
+    idx = np.flatnonzero(y == stand)
+    drop = rng.permutation(idx)[cap:] if len(idx) > cap else np.zeros(0, np.int64)
+    keep = np.setdiff1d(np.arange(len(y)), drop)
+    return x[keep], y[keep]
+
+
+def plot(cm: np.ndarray, f_mean: np.ndarray, f_std: np.ndarray, out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(gm.CLASSES)
+    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    ax.bar(names, 100 * f_mean, yerr=100 * f_std, capsize=4, color="#4C72B0")
+    ax.set_ylim(max(0, 100 * (f_mean - f_std).min() - 5), 100.5)
+    ax.set_ylabel("F-score (%)")
+    ax.set_title("Per-class F-score, held-out subjects (Fig. 6 analog)")
+    for i, v in enumerate(f_mean):
+        ax.text(i, 100 * v + 0.3, f"{100 * v:.1f}", ha="center", va="bottom", fontsize=8)
+    plt.xticks(rotation=20)
+    fig.tight_layout()
+    fig.savefig(out_dir / "gesture_fscore.png", dpi=120)
+    plt.close(fig)
+    norm = cm / np.maximum(cm.sum(1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(5.6, 4.8))
+    ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    ax.set_xticks(range(len(names)), names, rotation=35, ha="right")
+    ax.set_yticks(range(len(names)), names)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    for i in range(len(names)):
+        for j in range(len(names)):
+            ax.text(j, i, f"{norm[i, j]:.2f}\n({cm[i, j]})", ha="center", va="center", fontsize=7,
+                    color="white" if norm[i, j] > 0.5 else "black")
+    ax.set_title("Confusion, held-out subjects, all runs (Fig. 7 analog)")
+    fig.tight_layout()
+    fig.savefig(out_dir / "gesture_confusion.png", dpi=120)
+    plt.close(fig)
+
+
+def recognition_time(model: gm.MCCNN, x: np.ndarray, n: int = 200) -> tuple[float, float]:
+    """Mean and std (s) of classifying one window (batch of 1), after warm-up."""
+    inp = gm.to_input(x[:1])
+    times = []
+    with torch.inference_mode():
+        for i in range(n + 10):
+            t0 = time.perf_counter()
+            model(inp)
+            if i >= 10:
+                times.append(time.perf_counter() - t0)
+    return float(np.mean(times)), float(np.std(times))
+
+
+def fit(args) -> None:
+    torch.set_num_threads(args.threads)
+    test_ids = _ids(args.test_subjects)
+    train_ids = [s for s in _ids(args.subjects) if s not in test_ids]
+    xte, yte, _ = load_subjects(test_ids, args.memory, args.per_class)
+    x_all, y_all, s_all = load_subjects(train_ids, args.memory, args.per_class)
+    print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
+          f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
+    runs = []
+    cm_total = np.zeros((6, 6), np.int64)
+    shipped = None
+    for run in range(args.runs):
+        rng = np.random.default_rng(SEED + run)
+        x, y = balance_stand(x_all, y_all, rng)
+        res = train(x, y, epochs=args.epochs, seed=SEED + run, lr=args.lr, momentum=args.momentum)
+        cm = confusion(res.model, xte, yte)
+        f = f_scores(cm)
+        runs.append({"run": run, "seed": SEED + run, "train_windows": len(y), "train_s": res.seconds,
+                     "f": f.tolist(), "macro_f": float(f.mean()), "loss": res.losses})
+        cm_total += cm
+        print(f"run {run}: macro F {100 * f.mean():.2f}%  train {res.seconds / 60:.1f} min  "
+              + " ".join(f"{c}={100 * v:.1f}" for c, v in zip(gm.CLASSES, f)))
+        if run == 0:
+            shipped = res.model
+    fs = np.array([r["f"] for r in runs])
+    macro = fs.mean(1)
+    rec_mean, rec_std = recognition_time(shipped, xte)
+    summary = {
+        "memory": args.memory, "epochs": args.epochs, "lr": args.lr, "momentum": args.momentum,
+        "runs": len(runs), "train_subjects": train_ids, "test_subjects": test_ids,
+        "test_windows": np.bincount(yte, minlength=6).tolist(),
+        "macro_f_mean": float(macro.mean()), "macro_f_std": float(macro.std()),
+        "f_mean": fs.mean(0).tolist(), "f_std": fs.std(0).tolist(),
+        "train_s_mean": float(np.mean([r["train_s"] for r in runs])),
+        "train_s_std": float(np.std([r["train_s"] for r in runs])),
+        "recognition_ms_mean": 1e3 * rec_mean, "recognition_ms_std": 1e3 * rec_std,
+        "confusion": cm_total.tolist(), "per_run": runs, "threads": args.threads,
+    }
+    out_dir = ROOT / "docs" / "results"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (CACHE / f"fit_t{args.memory}.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps({k: v for k, v in summary.items() if k not in ("per_run", "confusion")}, indent=1))
+    if args.ship:
+        plot(cm_total, fs.mean(0), fs.std(0), out_dir)
+        (out_dir / "gesture_fit.json").write_text(json.dumps(summary, indent=1))
+        card = {k: summary[k] for k in ("memory", "epochs", "lr", "momentum", "train_subjects", "test_subjects")}
+        card["macro_f_run0"] = runs[0]["macro_f"]
+        card["seed"] = SEED
+        gm.save(shipped, gm.SHIPPED, card=card)
+        print(f"shipped {gm.SHIPPED}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("render", help="render and cache per-subject windows")
+    r.add_argument("--subjects", default="0-11")
+    r.add_argument("--per-class", type=int, default=5)
+    f = sub.add_parser("fit", help="train, evaluate cross-subject, report")
+    f.add_argument("--subjects", default="0-11")
+    f.add_argument("--test-subjects", default="9,10,11")
+    f.add_argument("--per-class", type=int, default=5)
+    f.add_argument("--memory", type=int, default=30, choices=MEMORIES)
+    f.add_argument("--runs", type=int, default=3)
+    f.add_argument("--epochs", type=int, default=12)
+    f.add_argument("--lr", type=float, default=0.01)
+    f.add_argument("--momentum", type=float, default=0.9)
+    f.add_argument("--threads", type=int, default=1)
+    f.add_argument("--ship", action="store_true", help="write figures and ship run 0's weights")
+    args = ap.parse_args()
+    if args.cmd == "render":
+        torch.set_num_threads(1)
+        for sid in _ids(args.subjects):
+            print(render_subject(sid, args.per_class))
+    else:
+        fit(args)
+
+
+if __name__ == "__main__":
+    main()
