@@ -157,3 +157,29 @@ def test_select_body_keeps_the_engaged_user_while_tracked():
     assert select_body([_body(5, 2.0), _body(2, 2.0)], None) == 2  # tie: lower id
     nan_body = {"body_id": 1, "joints": {"shoulder_center": [math.nan, 0, 0]}}
     assert select_body([nan_body, _body(4, 9.0)], None) == 4
+
+
+def test_static_skeleton_settles_on_the_mapped_target():
+    # mapping -> IK -> limiter, as the daemon chains them: a held pose ends within 1 mm of P_G.
+    from teleopd.config import MappingConfig
+    from teleopd.ik import Solver
+    from teleopd.mapping import hand_goal
+
+    joints = {
+        "spine": np.array([0.0, 0.0, 2.0]),
+        "shoulder_center": np.array([0.0, -0.35, 2.0]),
+        "shoulder_left": np.array([0.18, -0.35, 2.0]),
+        "shoulder_right": np.array([-0.18, -0.35, 2.0]),
+        "elbow_right": np.array([-0.3, -0.2, 1.85]),
+        "hand_right": np.array([-0.25, -0.45, 1.7]),
+    }
+    target = hand_goal(joints, MappingConfig())
+    solver = Solver(ROBOT)
+    lim = _limiter()
+    q_ik = None
+    for k in range(45):
+        res = solver.solve(target, q_ik if q_ik is not None else lim.q)
+        q_ik = res.q
+        cmd = lim.step(k * DT, q_ik, "tracking", joints["hand_right"])
+    assert res.reachable
+    assert np.linalg.norm(ROBOT.fk(cmd.q)[0] - target) < 1e-3
