@@ -97,12 +97,14 @@ def noise_margin(sensor: Sensor) -> int:
 
 def render_frame(scene: Scene, sensor: Sensor, rng: np.random.Generator,
                  skeleton: SkeletonModel | None = None, roi: tuple[int, int, int, int] | None = None,
-                 background: Background | None = None, dropout: bool = False) -> Frame:
+                 background: Background | None = None, dropout: bool = False,
+                 moving_boxes: list = ()) -> Frame:
     """Render depth (with sensor noise), the tracker's skeletons and the truth of one frame.
 
     roi = (u0, v0, u1, v1) renders only that window (pixels outside the image read 0), with enough
     context around it for the noise model. Without a skeleton model, bodies is [] (datasets draw
-    their own single-frame skeleton errors with SkeletonModel.single).
+    their own single-frame skeleton errors with SkeletonModel.single). moving_boxes: clutter that
+    moves (centre, R, half-extents in the floor frame, e.g. a carried object), never cached.
     """
     W, H = sensor.width, sensor.height
     roi = roi or (0, 0, W, H)
@@ -126,6 +128,9 @@ def render_frame(scene: Scene, sensor: Sensor, rng: np.random.Generator,
             prims = scene.static_primitives()
         for _, p in people:
             prims.extend(p)
+        if moving_boxes:
+            R, t = scene.camera_from_floor()
+            prims.extend(Primitives(boxes=[(c, Q, hx, CLUTTER) for c, Q, hx in moving_boxes]).transformed(R, t))
         z, lab = render(prims, sensor, (ru0, rv0, ru1, rv1), z, lab)
         depth = apply_noise(z, sensor, rng)
         # Paste the roi part of the rendered window.
