@@ -377,3 +377,49 @@ def test_page_follows_the_real_daemon(dashboard, daemon, tmp_path):
     finally:
         stop.set()
         s.close()
+
+
+def _sim_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("teleopd.sim.publisher") is not None
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (make system-deps installs it)")
+@pytest.mark.skipif(not _sim_available(), reason="the simulator's publisher (teleopd sim) is not in this tree yet")
+def test_page_updates_while_the_simulator_runs(dashboard, daemon, tmp_path):
+    """`teleopd sim` → `teleopd run` → `teleopd dashboard` → Chromium: the page moves with the simulated user."""
+    from playwright.sync_api import sync_playwright
+
+    d = daemon(daemon_config())
+    s = client_session(d.endpoint)
+    sim = None
+    errors: list[str] = []
+    try:
+        d.wait_ready(s)
+        dash = dashboard("-e", d.endpoint)
+        sim = subprocess.Popen([sys.executable, "-m", "teleopd", "sim", "--scenario", "pick_and_place", "--seed", "1",
+                                "-e", d.endpoint, "--log-level", "warning"], cwd=ROOT)
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.on("console", lambda m: errors.append(f"console.{m.type}: {m.text}") if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(f"pageerror: {e}"))
+            page.goto(dash.url)
+            page.wait_for_function("() => (teleop.counts.depth || 0) > 3 && (teleop.counts.skeleton || 0) > 10 "
+                                   "&& teleop.last.skeleton.bodies.length > 0 && (teleop.counts.joints || 0) > 10",
+                                   timeout=120_000)
+            first = page.evaluate("() => [teleop.last.depth.seq, teleop.last.skeleton.seq]")
+            page.wait_for_function(f"() => teleop.last.depth.seq > {first[0]} && teleop.last.skeleton.seq > {first[1] + 10}",
+                                   timeout=120_000)
+            png = page.locator("#depth").screenshot(path=str(tmp_path / "sim_depth.png"))
+            page.screenshot(path=str(tmp_path / "sim_dashboard.png"), full_page=True)
+            browser.close()
+        img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        assert len(np.unique(img.reshape(-1, 3), axis=0)) > 20 and img.std() > 20  # a rendered scene, not a blank
+        assert not errors, errors
+    finally:
+        if sim is not None:
+            sim.terminate()
+            sim.wait(timeout=20)
+        s.close()

@@ -308,8 +308,12 @@ const handlers = {
   joints(m) {
     const t = now();
     m.names.forEach((n, i) => jointsPlot.push(n, t, m.positions[i]));
-    latencyPlot.push("command age", t, m.age_ms);
-    latencyPlot.push("sensor→command", t, m.daemon_ms);
+    // Latency only for commands that answer a new sensor frame (held repeats keep an old source stamp).
+    if (m.source.seq !== teleop.lastSourceSeq) {
+      teleop.lastSourceSeq = m.source.seq;
+      latencyPlot.push("command age", t, m.age_ms);
+      latencyPlot.push("sensor→command", t, m.daemon_ms);
+    }
     $("arm-state").innerHTML =
       `state <b>${m.state}</b> · mode ${m.mode} · ${m.reachable ? "reachable" : "<span class=bad>unreachable</span>"}` +
       ` · IK error ${(m.ik_error_m * 1000).toFixed(1)} mm · target [${m.target.map((v) => v.toFixed(3)).join(", ")}] m`;
