@@ -24,9 +24,7 @@ class ArmStage:
 
     def __init__(self, binding: BindingConfig):
         self.binding = binding
-        robot_cfg = binding.robot
-        self.robot = Robot.load(robot_cfg.urdf or None, robot_cfg.ee_frame, robot_cfg.joints or None,
-                                robot_cfg.neutral or None)
+        self.robot = Robot.from_config(binding.robot)
         self.solver = Solver(self.robot, binding.ik)
         self.limiter = MotionLimiter(self.robot, binding.safety)
         self.side = binding.hand.side
