@@ -1,0 +1,337 @@
+"""`teleopd demo`: the simulated sensor, the daemon and the dashboard on loopback, with a live terminal summary."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from . import keys, messages
+
+REFRESH_S = 0.25
+
+
+def free_port() -> int:
+    """A TCP port free on loopback right now (the OS picks; nothing fixed that could collide)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def has_subcommand(name: str) -> bool:
+    """Whether `teleopd NAME` exists in this build (the sim and dashboard land in their own issues)."""
+    from .cli import build_parser
+
+    for action in build_parser()._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return name in action.choices
+    return False  # pragma: no cover
+
+
+def sim_available() -> bool:
+    return has_subcommand("sim") and importlib.util.find_spec("teleopd.sim.publisher") is not None
+
+
+class Child:
+    """One `teleopd ...` subprocess with its output in a log file."""
+
+    def __init__(self, name: str, args: list[str], logdir: Path):
+        self.name = name
+        self.log = logdir / f"{name}.log"
+        self._file = open(self.log, "w")
+        # Its own process group: the terminal's Ctrl-C reaches only the demo, which stops children in order.
+        self.proc = subprocess.Popen([sys.executable, "-m", "teleopd", *args], stdout=self._file,
+                                     stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                                     start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout: float = 5.0) -> float:
+        """SIGTERM, then SIGKILL after `timeout`; returns seconds it took to exit."""
+        t0 = time.monotonic()
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._file.close()
+        return time.monotonic() - t0
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            return "\n".join(self.log.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+class Monitor:
+    """Newest message of each output the summary shows, from Zenoh's threads."""
+
+    def __init__(self, session, prefix: str, sensor_id: str, robot_id: str, daemon_id: str):
+        self._lock = threading.Lock()
+        self.latest: dict[str, tuple[dict, float]] = {}
+        self.counts: dict[str, int] = {}
+        self.last_gesture: tuple[dict, float] | None = None
+        self._subs = []
+        watched = {
+            "hand": keys.hand(prefix, sensor_id), "gesture": keys.gesture(prefix, sensor_id),
+            "joints": keys.joints(prefix, robot_id), "gripper": keys.gripper(prefix, robot_id),
+            "status": keys.status(prefix, daemon_id), "skeleton": keys.skeleton(prefix, sensor_id),
+        }
+        for name, key in watched.items():
+            self._subs.append(session.declare_subscriber(key, self._handler(name)))
+
+    def _handler(self, name: str):
+        def on_sample(sample) -> None:
+            if name == "skeleton":  # only counted: the sensor is alive
+                with self._lock:
+                    self.counts[name] = self.counts.get(name, 0) + 1
+                return
+            try:
+                msg = messages.decode(sample.payload.to_bytes())
+            except messages.MessageError:
+                return
+            now = time.monotonic()
+            with self._lock:
+                self.latest[name] = (msg, now)
+                self.counts[name] = self.counts.get(name, 0) + 1
+                if name == "gesture":
+                    self.last_gesture = (msg, now)
+        return on_sample
+
+    def snapshot(self) -> tuple[dict[str, tuple[dict, float]], dict[str, int]]:
+        with self._lock:
+            return dict(self.latest), dict(self.counts)
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+
+
+def _age(t: float | None, now: float) -> str:
+    return "-" if t is None else f"{now - t:4.1f}s ago"
+
+
+def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoint: str, dashboard: str,
+           sensor: str, children: list[Child], width: int = 100) -> str:
+    """The one-screen summary."""
+    now = time.monotonic()
+    rule = "─" * min(width, 100)
+    left = f"  stops in {max(0.0, seconds - elapsed):.0f}s" if seconds else "  Ctrl-C to stop"
+    lines = [f"teleopd demo  {elapsed:6.1f}s{left}", rule,
+             f"zenoh    {endpoint} (peer, scouting off)   sensor: {sensor}",
+             f"dashboard {dashboard}", rule]
+    status = latest.get("status", (None, None))[0]
+    if status:
+        c = status["counters"]
+        b = status["bindings"][0] if status["bindings"] else {}
+        lines.append(f"frames   in {c['frames_in']:>6}  processed {c['frames_processed']:>6}  "
+                     f"overwritten {c['frames_overwritten']:>5}  decode errors {c['decode_errors_total']}")
+        lat = b.get("latency_ms", status.get("latency_ms", {}))
+        e2e = lat.get("e2e", {})
+        stages = "  ".join(f"{k.removeprefix('stage.')} {v['p50']:.1f}" for k, v in lat.items() if k.startswith("stage."))
+        lines.append(f"latency  e2e p50 {e2e.get('p50', 0):6.2f} ms  p99 {e2e.get('p99', 0):6.2f} ms   "
+                     f"stages p50 [ms]: {stages or '-'}")
+    else:
+        lines.append("frames   (waiting for the daemon's Status)")
+        lines.append("")
+    hand, t_hand = latest.get("hand", (None, None))
+    if hand:
+        lines.append(f"hand     {hand['hand']:<5} filtered {hand['filtered']:<7} raw {hand['raw']:<7} "
+                     f"p_closed {hand['p_closed']:.2f}   ({_age(t_hand, now)})")
+    else:
+        lines.append("hand     - (no HandState yet)")
+    gesture, t_gesture = latest.get("gesture", (None, None))
+    if gesture:
+        action = f" -> {gesture['action']}" if gesture.get("action") else ""
+        lines.append(f"gesture  {gesture['label']:<11} conf {gesture['confidence']:.2f}{action}   "
+                     f"({_age(t_gesture, now)}, {counts.get('gesture', 0)} events)")
+    else:
+        lines.append("gesture  - (none recognized yet)")
+    joints, t_joints = latest.get("joints", (None, None))
+    gripper = latest.get("gripper", (None, None))[0]
+    if joints:
+        lines.append(f"arm      state {joints['state']:<8} mode {joints['mode']:<6} reachable {str(joints['reachable']):<5} "
+                     f"ik error {joints['ik_error_m'] * 1000:5.1f} mm   gripper {gripper['command'] if gripper else '-'}"
+                     f"   ({_age(t_joints, now)})")
+        cells = [f"{n} {math.degrees(p):7.1f}°" for n, p in zip(joints["names"], joints["positions"])]
+        for i in range(0, len(cells), 4):
+            lines.append("  joints " + "  ".join(cells[i:i + 4]))
+        x, y, z = joints["target"]
+        lines.append(f"  target  [{x:+.3f}, {y:+.3f}, {z:+.3f}] m")
+    else:
+        lines.append("arm      - (no JointCommand yet)")
+    lines.append(rule)
+    lines.append("processes " + "  ".join(f"{c.name}:{'up' if c.alive() else f'exited {c.proc.returncode}'}"
+                                          for c in children)
+                 + f"   skeletons seen {counts.get('skeleton', 0)}")
+    return "\n".join(lines)
+
+
+class _SelfTestSensor:
+    """A stand-in sensor when the simulator is not in this build: a standing user moving the right hand."""
+
+    def __init__(self, session, prefix: str, sensor_id: str, fps: float = 30.0):
+        self._pub = session.declare_publisher(keys.skeleton(prefix, sensor_id),
+                                              encoding=messages.encoding("teleop.SkeletonFrame"))
+        self._sensor_id, self._period = sensor_id, 1.0 / fps
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="selftest-sensor", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        base = {
+            "hip_center": (0.0, 0.10, 2.0), "spine": (0.0, -0.05, 2.0), "shoulder_center": (0.0, -0.40, 2.0),
+            "head": (0.0, -0.60, 2.0), "shoulder_left": (0.18, -0.38, 2.0), "elbow_left": (0.22, -0.10, 2.0),
+            "wrist_left": (0.23, 0.12, 2.0), "hand_left": (0.23, 0.20, 2.0), "shoulder_right": (-0.18, -0.38, 2.0),
+            "elbow_right": (-0.22, -0.20, 1.80), "wrist_right": (-0.22, -0.15, 1.58), "hand_right": (-0.22, -0.14, 1.50),
+            "hip_left": (0.10, 0.12, 2.0), "knee_left": (0.10, 0.55, 2.0), "ankle_left": (0.10, 0.95, 2.0),
+            "foot_left": (0.10, 1.00, 1.92), "hip_right": (-0.10, 0.12, 2.0), "knee_right": (-0.10, 0.55, 2.0),
+            "ankle_right": (-0.10, 0.95, 2.0), "foot_right": (-0.10, 1.00, 1.92),
+        }
+        seq, t0 = 0, time.monotonic()
+        while not self._stop.wait(self._period):
+            seq += 1
+            t = time.monotonic() - t0
+            joints = dict(base)
+            hx, hy, hz = base["hand_right"]
+            joints["hand_right"] = (hx + 0.15 * math.sin(t), hy + 0.10 * math.sin(2 * t), hz)
+            frame = messages.skeleton_frame(self._sensor_id, seq, time.time_ns(), {1: joints})
+            self._pub.put(messages.encode(frame))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._pub.undeclare()
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    prefix, sensor_id, robot_id, daemon_id = "teleop", "kinect0", "arm0", "teleopd0"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    logdir = Path(args.logdir) if args.logdir else Path(tempfile.mkdtemp(prefix="teleopd-demo-"))
+    logdir.mkdir(parents=True, exist_ok=True)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+    # Every child starts before this process opens a Zenoh session (never fork after opening one).
+    # The daemon listens; everyone else connects to it. No multicast: nothing leaks onto the LAN.
+    peer = ["-m", "peer", "-e", endpoint]
+    daemon_args = ["run", "-l", endpoint]
+    if args.config:
+        daemon_args += ["--config", args.config]
+    children = [Child("daemon", daemon_args, logdir)]
+    use_sim = sim_available()
+    if use_sim:
+        children.append(Child("sim", ["sim", "--scenario", args.scenario, *peer], logdir))
+    dashboard = "not in this build"
+    if has_subcommand("dashboard") and not args.no_dashboard:
+        http = f"127.0.0.1:{args.http_port or free_port()}"
+        children.append(Child("dashboard", ["dashboard", "--http", http, *peer], logdir))
+        dashboard = f"http://{http}/"
+    elif args.no_dashboard:
+        dashboard = "off (--no-dashboard)"
+
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = None
+    monitor = selftest = None
+    tty = sys.stdout.isatty()
+    t0 = time.monotonic()
+    code = 0
+    try:
+        # The daemon may take a few seconds to load its models; keep trying until it listens.
+        while session is None and not stop.is_set():
+            if not children[0].alive():
+                raise RuntimeError("the daemon exited during start-up")
+            try:
+                session = zenoh.open(conf)
+            except zenoh.ZError:
+                time.sleep(0.2)
+        if session is None:
+            return 130
+        monitor = Monitor(session, prefix, sensor_id, robot_id, daemon_id)
+        sensor = f"teleopd sim --scenario {args.scenario}" if use_sim else "built-in self-test skeletons (no simulator in this build)"
+        print(f"teleopd demo: logs in {logdir}; dashboard {dashboard}", flush=True)
+        ready = False
+        last_plain = 0.0
+        while not stop.is_set():
+            elapsed = time.monotonic() - t0
+            if args.seconds and elapsed >= args.seconds:
+                break
+            dead = [c for c in children if not c.alive()]
+            if dead:
+                raise RuntimeError(f"{dead[0].name} exited with {dead[0].proc.returncode}")
+            if not ready and any(r.ok is not None for r in session.liveliness().get(
+                    keys.liveliness(prefix, daemon_id), timeout=0.5)):
+                ready = True
+                if not use_sim:
+                    selftest = _SelfTestSensor(session, prefix, sensor_id)
+            latest, counts = monitor.snapshot()
+            screen = render(latest, counts, elapsed=elapsed, seconds=args.seconds, endpoint=endpoint,
+                            dashboard=dashboard, sensor=sensor, children=children,
+                            width=shutil.get_terminal_size().columns)
+            if tty:
+                sys.stdout.write("\x1b[H\x1b[J" + screen + "\n")  # redraw in place
+                sys.stdout.flush()
+            elif time.monotonic() - last_plain >= 5.0:  # a log, not a terminal: a full summary now and then
+                print(screen + "\n", flush=True)
+                last_plain = time.monotonic()
+            stop.wait(REFRESH_S)
+        latest, counts = monitor.snapshot()
+        print(render(latest, counts, elapsed=time.monotonic() - t0, seconds=args.seconds, endpoint=endpoint,
+                     dashboard=dashboard, sensor=sensor, children=children), flush=True)
+    except RuntimeError as e:
+        code = 1
+        print(f"\nteleopd demo: {e}", file=sys.stderr)
+        for c in children:
+            if c.log.exists():
+                print(f"--- {c.name} ({c.log}) ---\n{c.tail()}", file=sys.stderr)
+    finally:
+        if selftest is not None:
+            selftest.close()
+        if monitor is not None:
+            monitor.close()
+        if session is not None:
+            session.close()
+        # Sensor first (no new input), then the dashboard, then the daemon: its last commands are seen out.
+        order = {"sim": 0, "dashboard": 1, "daemon": 2}
+        for c in sorted(children, key=lambda c: order[c.name]):
+            took = c.stop()
+            if code == 0:
+                print(f"stopped {c.name} in {took:.2f}s (exit {c.proc.returncode})", flush=True)
+    return code
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    return run_demo(args)
+
+
+def add_parser(sub) -> None:
+    """Register `teleopd demo`."""
+    p = sub.add_parser("demo", help="sensor simulator + daemon + dashboard on loopback, with a live summary")
+    p.add_argument("--seconds", type=float, default=0, help="stop after this long (default: until Ctrl-C)")
+    p.add_argument("--scenario", default="mix", help="simulator scenario (default: mix)")
+    p.add_argument("--config", help="daemon TOML config (default: built-in defaults)")
+    p.add_argument("--http-port", type=int, default=0, help="dashboard port (default: a free one)")
+    p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    p.add_argument("--logdir", help="where the children's logs go (default: a new temporary directory)")
+    p.set_defaults(func=cmd_demo)
