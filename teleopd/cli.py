@@ -137,10 +137,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_sim)
     from . import recording
     recording.add_parser(sub)  # record, replay, info
-    from . import router
-    router.add_parser(sub)  # router
     from . import dashboard
     dashboard.add_parser(sub)  # dashboard
+    from . import router
+    router.add_parser(sub)  # router
+    from . import demo
+    demo.add_parser(sub)  # demo
     return parser
 
 
