@@ -192,24 +192,35 @@ class Solver:
                 gain = 0.0
             prev_cost = cost
             it += 1
+            size2 = err_m * err_m
             if err_m > clamp:
                 # Error clamping (Buss): far goals pull with a bounded error, so the damping below stays
                 # moderate and an out-of-reach goal is approached at full speed, not crawled towards.
                 e = e * (clamp / err_m)
+                size2 = clamp * clamp
             if six_d:
                 J[3:] *= w_rot
                 e = np.concatenate((e, w_rot * e_rot))
+                size2 += (w_rot * err_rad) ** 2
             else:
                 J = J[:3]
             # Damping grows with the error (Levenberg-Marquardt style): large steps stay stable far from
             # the goal and near singularities, and vanishes at convergence so the goal is met exactly.
-            damping = cfg.damping + self._lm * (e @ e)
+            damping = cfg.damping + self._lm * size2
             if gain:
                 posture = gain * (neutral - q)
                 np.clip(posture, self._posture_cap_neg, self._posture_cap, out=posture)
+                dq = self._step(J, e, posture, damping, eye)
             else:
+                # The common warm case inlined (a 6D goal on a 6-joint arm, or no posture left to use).
                 posture = self._zeros
-            dq = self._step(J, e, posture, damping, eye)
+                JT = J.T
+                JJt = J @ JT
+                JJt += damping * eye
+                dq = JT @ self._solve_spd(JJt, e)
+                step2 = dq @ dq
+                if step2 > self._max_step2:
+                    dq *= math.sqrt(self._max_step2 / step2)
             q_new = q + dq
             q_clip = np.minimum(np.maximum(q_new, lower), upper)
             outside = q_new - q_clip
@@ -231,6 +242,15 @@ class Solver:
         err_rad = float(np.linalg.norm(pin.log3(r_goal @ placement.rotation.T))) if six_d else 0.0
         return IKResult(q, err_m <= tol_m and err_rad <= tol_rad, err_m, err_rad, it)
 
+    @staticmethod
+    def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """x with A x = b for a symmetric positive definite A (JJ^T + damping I)."""
+        if _dposv is not None:
+            _, x, info = _dposv(A, b)
+            if info == 0:
+                return x
+        return np.linalg.solve(A, b)  # pragma: no cover - no scipy, or A not numerically SPD
+
     def _step(self, J: np.ndarray, e: np.ndarray, posture: np.ndarray, damping: float, eye: np.ndarray) -> np.ndarray:
         """Damped least-squares step on the task plus the posture step projected in the task null space."""
         JT = J.T
@@ -238,13 +258,7 @@ class Solver:
         JJt += damping * eye
         # J+ e + (I - J+ J) p  ==  J+ (e - J p) + p: one small solve for task and null-space posture.
         rhs = e - J @ posture if posture is not self._zeros else e
-        if _dposv is not None:
-            _, x, info = _dposv(JJt, rhs)
-            if info != 0:  # pragma: no cover - JJ^T + damping*I is positive definite
-                x = np.linalg.solve(JJt, rhs)
-        else:  # pragma: no cover
-            x = np.linalg.solve(JJt, rhs)
-        dq = JT @ x
+        dq = JT @ self._solve_spd(JJt, rhs)
         if posture is not self._zeros:
             dq += posture
         size2 = dq @ dq
