@@ -95,9 +95,9 @@ def errors(robot: Robot, q: np.ndarray, p: np.ndarray, r: np.ndarray | None) -> 
     return float(np.linalg.norm(pos - p)), (float(np.linalg.norm(pin.log3(r @ rot.T))) if r is not None else 0.0)
 
 
-def run_warm(robot, solve, path, six_d):
+def run_warm(robot, solve, path, six_d, repeats):
     q = path[0].copy()
-    times, cpu, ok, jump = [], [], 0, 0.0
+    times, cpu, best, ok, jump = [], [], [], 0, 0.0
     limit = robot.velocity * DT
     for q_ref in path:
         p, r = robot.fk(q_ref)
@@ -106,12 +106,18 @@ def run_warm(robot, solve, path, six_d):
         q_new = solve(p, q, r)
         times.append(time.perf_counter_ns() - t0)
         cpu.append(time.thread_time_ns() - c0)
+        fastest = times[-1]
+        for _ in range(repeats - 1):  # the same solve again (both solvers are deterministic)
+            t0 = time.perf_counter_ns()
+            solve(p, q, r)
+            fastest = min(fastest, time.perf_counter_ns() - t0)
+        best.append(fastest)
         err_m, err_rad = errors(robot, q_new, p, r)
         ok += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
         jump = max(jump, float(np.max(np.abs(q_new - q) / limit)))
         q = q_new
     at_limit = float(np.mean(np.minimum(q - robot.lower, robot.upper - q) < 1e-3))
-    return np.array(times) / 1e3, np.array(cpu) / 1e3, 100.0 * ok / len(path), jump, at_limit
+    return np.array(times) / 1e3, np.array(cpu) / 1e3, np.array(best) / 1e3, 100.0 * ok / len(path), jump, at_limit
 
 
 def run_cold(robot, solve, targets, six_d):
@@ -150,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cold", type=int, default=500, help="random cold-start goals per robot and goal type")
     ap.add_argument("--speed", type=float, default=0.8, help="peak joint speed of the warm path, rad/s")
     ap.add_argument("--pink-cold-iterations", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=5, help="N of the min-of-N warm timing")
     ap.add_argument("--out", help="also write the markdown table here")
     ap.add_argument("--update-benchmarks", action="store_true", help="rewrite the block in docs/BENCHMARKS.md '## IK'")
     args = ap.parse_args(argv)
@@ -175,10 +182,10 @@ def main(argv: list[str] | None = None) -> int:
             }
             result = {}
             for label, (warm, cold) in solvers.items():
-                wt, wc, wok, jump, at_limit = run_warm(robot, warm, path, six_d)
+                wt, wc, wb, wok, jump, at_limit = run_warm(robot, warm, path, six_d, args.repeats)
                 ct, cc, cok = run_cold(robot, cold, targets, six_d) if cold else (None, None, None)
-                result[label] = (wt, wc, wok, jump, at_limit, ct, cc, cok)
-            for label, (wt, wc, wok, jump, at_limit, ct, cc, cok) in result.items():
+                result[label] = (wt, wc, wb, wok, jump, at_limit, ct, cc, cok)
+            for label, (wt, wc, wb, wok, jump, at_limit, ct, cc, cok) in result.items():
                 med, p99 = np.median, lambda x: np.percentile(x, 99)
                 cold_cells = (
                     "| - | - | - | -" if ct is None else f"| {cok:.1f} | {med(ct):.0f} | {p99(ct):.0f} | {p99(cc):.0f}"
@@ -186,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
                 ratio_cell = "1.0" if label == "teleopd" else f"{np.median(wt) / np.median(result['teleopd'][0]):.1f}"
                 rows.append(
                     f"| {name} | {goal} | {label} | {wok:.2f} | {med(wt):.0f} | {p99(wt):.0f} | {med(wc):.0f} "
-                    f"| {p99(wc):.0f} | {jump:.2f} | {100 * at_limit:.0f} {cold_cells} | {ratio_cell} |"
+                    f"| {p99(wc):.0f} | {med(wb):.0f} | {p99(wb):.0f} | {jump:.2f} | {100 * at_limit:.0f} {cold_cells} "
+                    f"| {ratio_cell} |"
                 )
                 print(rows[-1], flush=True)
     command = "`.venv/bin/python tools/bench_ik.py " + " ".join(argv if argv is not None else sys.argv[1:]) + "`"
@@ -198,17 +206,21 @@ def main(argv: list[str] | None = None) -> int:
         *[f"    {ln}" for ln in head],
         f"    load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end (2 cores shared by the team)",
         "",
-        f"Warm: {args.frames} frames at 30 Hz, joints up to {args.speed} rad/s; cold: {args.cold} random reachable "
+        f"N = {args.repeats}. Warm: {args.frames} frames at 30 Hz, joints up to {args.speed} rad/s; "
+        f"cold: {args.cold} random reachable "
         "goals from the neutral posture. Success = within 1 mm (and 1 degree for 6D). Times in microseconds per "
         "solve: wall clock (perf_counter), and CPU time of the solving thread (thread_time, which leaves out "
-        "the time other processes held the core). max jump = largest per-frame joint change / "
+        "the time other processes held the core), and min-of-N: each warm solve repeated N times from the same "
+        "start, fastest kept, which removes most interference by other processes but keeps the solver's own "
+        "slow frames (more iterations, joint limits). max jump = largest per-frame joint change / "
         "(velocity limit x 1/30 s). at limit = % of joints "
         "within 1 mrad of a limit at the end of the warm path. ratio = warm median / teleopd's warm median. "
         "'pink, no posture task' is pink with the frame task alone (warm only), as peers usually run it.",
         "",
-        "| robot | goal | solver | warm ok % | warm median | warm p99 | warm median cpu | warm p99 cpu | max jump "
+        "| robot | goal | solver | warm ok % | warm median | warm p99 | warm median cpu | warm p99 cpu "
+        "| warm median min-of-N | warm p99 min-of-N | max jump "
         "| at limit % | cold ok % | cold median | cold p99 | cold p99 cpu | ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     text = "\n".join(table) + "\n"
