@@ -120,17 +120,23 @@ def run_warm(robot, solve, path, six_d, repeats):
     return np.array(times) / 1e3, np.array(cpu) / 1e3, np.array(best) / 1e3, 100.0 * ok / len(path), jump, at_limit
 
 
-def run_cold(robot, solve, targets, six_d):
-    times, cpu, ok = [], [], 0
+def run_cold(robot, solve, targets, six_d, repeats):
+    times, cpu, best, ok = [], [], [], 0
     for p, r in targets:
         r = r if six_d else None
         c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
         q = solve(p, None, r)
         times.append(time.perf_counter_ns() - t0)
         cpu.append(time.thread_time_ns() - c0)
+        fastest = times[-1]
+        for _ in range(repeats - 1):  # timing only; success is the first solve's
+            t0 = time.perf_counter_ns()
+            solve(p, None, r)
+            fastest = min(fastest, time.perf_counter_ns() - t0)
+        best.append(fastest)
         err_m, err_rad = errors(robot, q, p, r)
         ok += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
-    return np.array(times) / 1e3, np.array(cpu) / 1e3, 100.0 * ok / len(targets)
+    return np.array(times) / 1e3, np.array(cpu) / 1e3, np.array(best) / 1e3, 100.0 * ok / len(targets)
 
 
 def machine() -> list[str]:
@@ -183,12 +189,14 @@ def main(argv: list[str] | None = None) -> int:
             result = {}
             for label, (warm, cold) in solvers.items():
                 wt, wc, wb, wok, jump, at_limit = run_warm(robot, warm, path, six_d, args.repeats)
-                ct, cc, cok = run_cold(robot, cold, targets, six_d) if cold else (None, None, None)
-                result[label] = (wt, wc, wb, wok, jump, at_limit, ct, cc, cok)
-            for label, (wt, wc, wb, wok, jump, at_limit, ct, cc, cok) in result.items():
+                ct, cc, cb, cok = run_cold(robot, cold, targets, six_d, 3) if cold else (None,) * 4
+                result[label] = (wt, wc, wb, wok, jump, at_limit, ct, cc, cb, cok)
+            for label, (wt, wc, wb, wok, jump, at_limit, ct, cc, cb, cok) in result.items():
                 med, p99 = np.median, lambda x: np.percentile(x, 99)
                 cold_cells = (
-                    "| - | - | - | -" if ct is None else f"| {cok:.1f} | {med(ct):.0f} | {p99(ct):.0f} | {p99(cc):.0f}"
+                    "| - | - | - | - | -"
+                    if ct is None
+                    else f"| {cok:.1f} | {med(ct):.0f} | {p99(ct):.0f} | {p99(cc):.0f} | {p99(cb):.0f}"
                 )
                 ratio_cell = "1.0" if label == "teleopd" else f"{np.median(wt) / np.median(result['teleopd'][0]):.1f}"
                 rows.append(
@@ -219,8 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "| robot | goal | solver | warm ok % | warm median | warm p99 | warm median cpu | warm p99 cpu "
         "| warm median min-of-N | warm p99 min-of-N | max jump "
-        "| at limit % | cold ok % | cold median | cold p99 | cold p99 cpu | ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| at limit % | cold ok % | cold median | cold p99 | cold p99 cpu | cold p99 min-of-3 | ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     text = "\n".join(table) + "\n"
