@@ -34,7 +34,8 @@ def self_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_toml: str = "") -> dict:
+def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_toml: str = "",
+            source: str = "sim") -> dict:
     """One daemon with `n_streams` bindings, each stream at `fps`: latency, delivery, CPU, RSS."""
     config = "".join(harness.binding_toml(f"kinect{i}", f"arm{i}", extra_toml) for i in range(n_streams))
     daemon = harness.Daemon(config)
@@ -43,7 +44,7 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
     try:
         daemon.wait_ready(consumer_sess)
         rss_idle = harness.rss_mb(daemon.proc.pid)
-        streams = [harness.Stream(f"kinect{i}", phase=i * 0.7, fps=fps) for i in range(n_streams)]
+        streams = [harness.Stream(f"kinect{i}", phase=i * 0.7, fps=fps, source=source) for i in range(n_streams)]
         sensor = harness.Sensor(sensor_sess, streams)
         consumer = harness.Consumer(consumer_sess)
         next_seq = sensor.run(warmup, 1)
@@ -131,6 +132,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--rates", default="30,60,90,120,180,240", help="single-stream frame rates to try")
     parser.add_argument("--min-delivered", type=float, default=0.99, help="fraction of frames that must get a command")
     parser.add_argument("--config", default="", help="extra TOML for every [[bindings]] table")
+    parser.add_argument("--source", choices=["sim", "stick"], default="sim")
     parser.add_argument("--plot", default=str(harness.ROOT / "docs" / "results" / "capacity.png"))
     parser.add_argument("--json", help="write the result here")
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
@@ -140,7 +142,7 @@ def main(argv: list[str] | None = None) -> dict:
     streams, rates = [], []
     failed_in_a_row = 0
     for n in counts:
-        r = measure(n, 30.0, args.seconds, args.warmup, args.config)
+        r = measure(n, 30.0, args.seconds, args.warmup, args.config, args.source)
         streams.append(r)
         print(line(r), flush=True)
         failed_in_a_row = 0 if sustained(r, args.min_delivered) else failed_in_a_row + 1
@@ -148,7 +150,7 @@ def main(argv: list[str] | None = None) -> dict:
             break
     failed_in_a_row = 0
     for fps in [float(x) for x in args.rates.split(",")]:
-        r = measure(1, fps, args.seconds, args.warmup, args.config)
+        r = measure(1, fps, args.seconds, args.warmup, args.config, args.source)
         rates.append(r)
         print(line(r), flush=True)
         failed_in_a_row = 0 if sustained(r, args.min_delivered) else failed_in_a_row + 1

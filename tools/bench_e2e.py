@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--rounds", type=int, default=3, help="interleaved floor/daemon rounds")
     parser.add_argument("--warmup", type=float, default=2.0, help="seconds streamed to each target first, not counted")
     parser.add_argument("--config", help="extra TOML for the daemon's [[bindings]] table (e.g. disable a stage)")
+    parser.add_argument("--source", choices=["sim", "stick"], default="sim",
+                        help="sim: teleopd.sim pick_and_place frames (ray-cast depth); stick: a drawn stick figure")
     parser.add_argument("--json", help="write the result here")
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
     args = parser.parse_args(argv)
@@ -48,9 +50,9 @@ def main(argv: list[str] | None = None) -> dict:
         daemon.wait_ready(consumer_sess)
         echo.wait_ready(consumer_sess)
         targets = {
-            "floor": (harness.Sensor(sensor_sess, [harness.Stream("kinect0", prefix=harness.FLOOR_PREFIX)]),
+            "floor": (harness.Sensor(sensor_sess, [harness.Stream("kinect0", prefix=harness.FLOOR_PREFIX, source=args.source)]),
                       harness.Consumer(consumer_sess, f"{harness.FLOOR_PREFIX}/robot/*/joints")),
-            "daemon": (harness.Sensor(sensor_sess, [harness.Stream("kinect0")]),
+            "daemon": (harness.Sensor(sensor_sess, [harness.Stream("kinect0", source=args.source)]),
                        harness.Consumer(consumer_sess, "teleop/robot/*/joints")),
         }
         seq = {"floor": 1, "daemon": 1}
@@ -85,7 +87,7 @@ def main(argv: list[str] | None = None) -> dict:
     ours = np.concatenate(counted["daemon"])
     b = status["bindings"][0]
     result = {
-        "fps": 30, "seconds_per_round": args.seconds, "rounds": args.rounds,
+        "fps": 30, "source": args.source, "seconds_per_round": args.seconds, "rounds": args.rounds,
         "daemon_ms": harness.summary(ours), "floor_ms": harness.summary(floor),
         "daemon_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["daemon"]],
         "floor_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["floor"]],
@@ -123,8 +125,8 @@ def markdown(r: dict, command: str) -> str:
     ]
     stages = "\n".join(f"| {k} | {v['p50']:.3f} | {v['p99']:.3f} | {v['max']:.3f} | {v['count']} |"
                        for k, v in r["status_latency_ms"].items())
-    return f"""Command: `.venv/bin/python {command}` — one sensor at 30 fps (640×480 mono16 depth + skeleton, a moving
-right hand), {r['rounds']} interleaved rounds of {r['seconds_per_round']:.0f} s per target after a warm-up. Latency is
+    return f"""Command: `.venv/bin/python {command}` — one sensor at 30 fps (640×480 mono16 depth + skeleton; source
+`{r['source']}`{": teleopd.sim pick_and_place, ray-cast Kinect v1 depth" if r['source'] == 'sim' else ": a stick figure with a circling hand"}), {r['rounds']} interleaved rounds of {r['seconds_per_round']:.0f} s per target after a warm-up. Latency is
 CLOCK_MONOTONIC from just before the sensor's depth put to the first JointCommand for that frame in a consumer
 session; daemon and echo are separate processes.
 

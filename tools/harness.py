@@ -85,29 +85,63 @@ def render_depth(joints: dict, width: int = 640, height: int = 480) -> np.ndarra
     return img
 
 
+_SIM_CACHE: dict[tuple[str, int], list[tuple[bytes, dict, dict]]] = {}
+
+
+def sim_cycle(scenario: str = "pick_and_place", frames: int = 150) -> list[tuple[bytes, dict, dict]]:
+    """`frames` frames of a teleopd.sim scenario, rendered once per process: (depth bytes, bodies, intrinsics)."""
+    key = (scenario, frames)
+    if key not in _SIM_CACHE:
+        from teleopd.sim.scenarios import play
+        from teleopd.sim.sensor import Sensor as SimSensor
+
+        sensor = SimSensor()
+        out = []
+        for _, (frame, _truth, _step) in zip(range(frames), play(scenario, 0, sensor)):
+            bodies = {b["body_id"]: b["joints"] for b in frame.bodies}
+            out.append((np.ascontiguousarray(frame.depth, dtype="<u2").tobytes(), bodies, sensor.intrinsics))
+        _SIM_CACHE[key] = out
+    return _SIM_CACHE[key]
+
+
 @dataclass
 class Stream:
-    """One simulated sensor: its id, key prefix and a pre-rendered cycle of depth images."""
+    """One sensor: its id, key prefix and a pre-rendered cycle of frames.
+
+    source "stick": a standing user (tests/frames.py) whose right hand circles, drawn as discs on a wall;
+    source "sim": a teleopd.sim scenario (ray-cast Kinect v1 depth with noise), played forth and back so
+    the loop never jumps.
+    """
 
     sensor_id: str
     prefix: str = "teleop"
     phase: float = 0.0
     cycle: int = 60
     fps: float = 30.0
+    source: str = "stick"
     _depth: list[bytes] = field(default_factory=list)
+    _sim: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         # Pre-render one cycle so the sensor loop spends its time on put, not on drawing.
-        self._depth = [render_depth(moving_joints(i / self.fps, self.phase)).tobytes() for i in range(self.cycle)]
+        if self.source == "sim":
+            self._sim = sim_cycle()
+        else:
+            self._depth = [render_depth(moving_joints(i / self.fps, self.phase)).tobytes() for i in range(self.cycle)]
 
     def payloads(self, seq: int, stamp_ns: int) -> tuple[bytes, bytes]:
         """(depth, skeleton) payloads of frame `seq`."""
-        t = seq / self.fps
-        joints = moving_joints(t, self.phase)
+        if self.source == "sim":
+            n = len(self._sim)
+            k = (seq + int(self.phase * 37)) % (2 * n - 2)
+            data, bodies, intrinsics = self._sim[k if k < n else 2 * n - 2 - k]
+        else:
+            data, intrinsics = self._depth[seq % self.cycle], INTRINSICS
+            bodies = {1: moving_joints(seq / self.fps, self.phase)}
         depth = {"schema": "teleop.DepthFrame", "v": 1, "sensor_id": self.sensor_id, "seq": seq,
                  "stamp_ns": stamp_ns, "width": 640, "height": 480, "encoding": "mono16",
-                 "data": self._depth[seq % self.cycle], "intrinsics": INTRINSICS}
-        skel = messages.skeleton_frame(self.sensor_id, seq, stamp_ns, {1: joints})
+                 "data": data, "intrinsics": intrinsics}
+        skel = messages.skeleton_frame(self.sensor_id, seq, stamp_ns, bodies)
         return messages.encode(depth), messages.encode(skel)
 
 

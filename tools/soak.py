@@ -26,7 +26,7 @@ DOC = harness.ROOT / "docs" / "RELIABILITY.md"
 
 
 def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, extra_toml: str = "",
-             warmup: float = 3.0, log=print) -> dict:
+             warmup: float = 3.0, log=print, source: str = "stick") -> dict:
     """Stream, sample, and account for every frame; returns the samples and the totals."""
     config = "".join(harness.binding_toml(f"kinect{i}", f"arm{i}", extra_toml) for i in range(streams))
     daemon = harness.Daemon(config)
@@ -35,7 +35,7 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
     samples: list[dict] = []
     try:
         daemon.wait_ready(consumer_sess)
-        sensor = harness.Sensor(sensor_sess, [harness.Stream(f"kinect{i}", phase=0.7 * i) for i in range(streams)])
+        sensor = harness.Sensor(sensor_sess, [harness.Stream(f"kinect{i}", phase=0.7 * i, source=source) for i in range(streams)])
         consumer = harness.Consumer(consumer_sess)
         next_seq = sensor.run(warmup, 1)
         time.sleep(0.5)
@@ -100,7 +100,7 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
         "per_stream": per_stream, "latency_ms": harness.summary(all_ms),
         "lost_in_transit": lost_in_transit, "unaccounted": unaccounted, "unanswered_processed": unanswered_processed,
         "decode_errors": final["counters"]["decode_errors_total"], "daemon_exit_code": rc, "sensor_late": late,
-        "warmup_frames": len(warm_sent),
+        "warmup_frames": len(warm_sent), "source": source,
     }
     result.update(trends(samples))
     return result
@@ -214,11 +214,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--streams", type=int, default=4)
     parser.add_argument("--sample-s", type=float, default=10.0)
     parser.add_argument("--config", default="", help="extra TOML for every [[bindings]] table")
+    parser.add_argument("--source", choices=["sim", "stick"], default="sim")
     parser.add_argument("--json", help="write the full result here")
     parser.add_argument("--write", action="store_true", help="write the section of docs/RELIABILITY.md and the plot")
     parser.add_argument("--plot", default=str(harness.ROOT / "docs" / "results" / "soak.png"))
+    parser.add_argument("--from-json", help="do not run: report a result saved earlier with --json")
     args = parser.parse_args(argv)
-    r = run_soak(args.streams, args.minutes * 60, args.sample_s, args.config)
+    if args.from_json:
+        r = json.loads(Path(args.from_json).read_text())
+    else:
+        r = run_soak(args.streams, args.minutes * 60, args.sample_s, args.config, source=args.source)
+        r["command"] = " ".join(["tools/soak.py", *(argv if argv is not None else sys.argv[1:])])
     checks = verdict(r)
     for name, ok in checks.items():
         print(f"{'PASS' if ok else 'FAIL'}: {name}")
@@ -227,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.json).write_text(json.dumps(r, indent=1))
     if args.write:
         plot(r, Path(args.plot))
-        shown = " ".join(["tools/soak.py", *(argv if argv is not None else sys.argv[1:])])
+        shown = r.get("command") or " ".join(["tools/soak.py", *(argv if argv is not None else sys.argv[1:])])
         rel = str(Path(args.plot).resolve().relative_to(harness.ROOT / "docs"))
         text = DOC.read_text() if DOC.exists() else "# Reliability\n"
         DOC.write_text(write_section(text, markdown(r, shown, rel)))
