@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         "solve: wall clock (perf_counter), and CPU time of the solving thread (thread_time, which leaves out "
         "the time other processes held the core), and min-of-N: each warm solve repeated N times from the same "
         "start, fastest kept, which removes most interference by other processes but keeps the solver's own "
-        "slow frames (more iterations, joint limits). max jump = largest per-frame joint change / "
+        "slow frames (more iterations, joint limits); cold solves likewise, 3 times. max jump = largest per-frame joint change / "
         "(velocity limit x 1/30 s). at limit = % of joints "
         "within 1 mrad of a limit at the end of the warm path. ratio = warm median / teleopd's warm median. "
         "'pink, no posture task' is pink with the frame task alone (warm only), as peers usually run it.",
