@@ -54,6 +54,20 @@ def bench(name: str, rng: np.random.Generator, sensor: Sensor, frames: int, cach
           f"max {t.max():6.2f} ms   ({len(t)} frames)")
 
 
+def noise_table(seed: int = 0) -> None:
+    """Measured axial noise of a flat wall (std of error over 4 × 320×240 px) against the model."""
+    from teleopd.sim.noise import apply_noise
+
+    s = replace(Sensor(), edge_dropout_p=0.0, hole_p=0.0)
+    rng = np.random.default_rng(seed)
+    print("z (m)   model sigma (mm)   measured std (mm)   ratio   quantum (mm)")
+    for z in (0.9, 1.5, 2.0, 2.5, 3.0, 3.5, 3.9):
+        err = np.concatenate([(m[m > 0].astype(float) - 1000 * z)
+                              for m in (apply_noise(np.full((240, 320), z, np.float32), s, rng) for _ in range(4))])
+        model = 1000 * s.sigma_z(z)
+        print(f"{z:5.2f}   {model:16.2f}   {err.std():17.2f}   {err.std() / model:5.2f}   {1000 * s.quantum_m(z):11.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=200)
@@ -70,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     bench("full", rng, sensor, args.frames, cached=False, two=False)
     bench("cached", rng, sensor, args.frames, cached=True, two=False)
     bench("two_people", rng, sensor, args.frames, cached=True, two=True)
+    noise_table(args.seed)
     return 0
 
 

@@ -1,6 +1,6 @@
 """Depth clips of the six command gestures (paper 2) from the synthetic Kinect, split by subject.
 
-    .venv/bin/python tools/make_gesture_dataset.py --out data/gestures.npz      # 6 subjects × 6 gestures × 60
+    .venv/bin/python tools/make_gesture_dataset.py --out data/gestures.npz      # 5 subjects × 6 gestures × 60
     .venv/bin/python tools/make_gesture_dataset.py --small --out /tmp/g.npz     # 2 × 6 × 3, for tests
 
 Each clip: a user 1.8–3.5 m away (yaw ±30°, lateral offset, random camera height/pitch, wall,
@@ -196,7 +196,7 @@ def contact_sheet(data: dict[str, np.ndarray], path: str | Path, per_row: int = 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--subjects", type=int, default=6)
+    ap.add_argument("--subjects", type=int, default=5)
     ap.add_argument("--per-gesture", type=int, default=60, help="clips per gesture per subject")
     ap.add_argument("--test-subjects", type=int, default=None, help="held-out subjects (default: 20%%, at least 1)")
     ap.add_argument("--seed", type=int, default=0)

@@ -21,6 +21,11 @@ BODY, RIGHT_HAND, LEFT_HAND = 0, 1, 2
 
 
 _BATCH_ELEMENTS = 40000  # largest (pixels × capsules) evaluated as one batch
+_BATCH_MAX_AREA = 2500  # only capsules covering at most this many pixels are batched
+
+
+def _area(box) -> int:
+    return (box[2] - box[0]) * (box[3] - box[1])
 
 
 def person_label(person: int, part: int) -> int:
@@ -154,8 +159,10 @@ def render(prims: Primitives, sensor: Sensor, roi: tuple[int, int, int, int] | N
                 continue
             lab = caps[i][3]
             j, ub = i + 1, list(box)
-            while j < len(caps) and caps[j][3] == lab and boxes[j] is not None:
+            while j < len(caps) and caps[j][3] == lab and boxes[j] is not None and _area(box) <= _BATCH_MAX_AREA:
                 nb = boxes[j]
+                if _area(nb) > _BATCH_MAX_AREA:
+                    break
                 cand = [min(ub[0], nb[0]), min(ub[1], nb[1]), max(ub[2], nb[2]), max(ub[3], nb[3])]
                 if (cand[2] - cand[0]) * (cand[3] - cand[1]) * (j - i + 1) > _BATCH_ELEMENTS:
                     break

@@ -352,3 +352,42 @@ def truth_of(step: Step, frame: Frame, skel: SkeletonModel) -> dict:
         "users": len(step.people),
         "dropout": bool(step.depth_dropout or step.skeleton_dropout or step.skip),
     }
+
+
+def contact_sheet(name: str, seed: int, path: str, every: int = 15, count: int = 16) -> None:
+    """PNG of every `every`-th frame of a scenario: depth, reported hand joints, and the truth line."""
+    import cv2
+
+    sensor = Sensor()
+    tiles = []
+    for i, (frame, truth, step) in enumerate(play(name, seed, sensor)):
+        if i % every:
+            continue
+        d = frame.depth.astype(np.float32)
+        img = cv2.cvtColor(np.where(d > 0, 255 - (d - 800) / 3200 * 255, 0).clip(0, 255).astype(np.uint8),
+                           cv2.COLOR_GRAY2BGR)
+        for b in frame.bodies:
+            u, v = sensor.project(np.array(b["joints"]["hand_right"]))
+            if np.isfinite(u) and np.isfinite(v):
+                cv2.circle(img, (int(u), int(v)), 6, (0, 0, 255), 2)
+        flags = ("T" if truth["transition"] else "") + ("D" if truth["dropout"] else "")
+        text = f"{i} {truth['hand']}/{truth['hand_pose']} {truth['gesture']} {truth['gesture_phase']:.2f} id{truth['body_id']} {flags}"
+        cv2.putText(img, text, (6, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 255, 255), 2)
+        tiles.append(cv2.resize(img, (320, 240)))
+        if len(tiles) == count:
+            break
+    while len(tiles) % 4:
+        tiles.append(np.zeros_like(tiles[0]))
+    cv2.imwrite(path, np.vstack([np.hstack(tiles[i:i + 4]) for i in range(0, len(tiles), 4)]))
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description="contact sheet of a scenario")
+    ap.add_argument("scenario", choices=SCENARIOS)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--every", type=int, default=15)
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    contact_sheet(a.scenario, a.seed, a.out, a.every)
