@@ -329,36 +329,96 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return 1
     session = _session(args)
     publishers: dict[str, zenoh.Publisher] = {}
+    lockstep = None
     try:
         for topic, enc in encodings.items():
             # Replay never drops: reliable and blocking, so a replay is the same stream every time.
             publishers[topic] = session.declare_publisher(
                 topic, encoding=zenoh.Encoding(enc), reliability=zenoh.Reliability.RELIABLE,
                 congestion_control=zenoh.CongestionControl.BLOCK)
+        lockstep = Lockstep(session, args.lockstep) if args.lockstep else None
         _wait_matching(publishers, args.wait, stop.event)
         sent = 0
         while not stop.event.is_set():
-            t_start, first = time.monotonic(), None
+            t_start, first, pending = time.monotonic(), None, None
             for m in iter_messages(args.file):
                 if stop.event.is_set():
                     break
                 if m.topic not in publishers:
                     continue
                 first = m.log_time if first is None else first
+                if lockstep and m.schema == "teleop.SkeletonFrame":
+                    # The next frame goes out only once the previous one was answered (it was not overwritten).
+                    t_wait = time.monotonic()
+                    if pending is not None and not lockstep.wait(pending, args.lockstep_timeout, stop.event):
+                        log.warning("no answer to seq %d on %s within %.1f s; going on", pending, args.lockstep,
+                                    args.lockstep_timeout)
+                    t_start += time.monotonic() - t_wait  # keep the recorded spacing after a wait
+                    pending = _seq(m.data)
                 if args.rate > 0:
                     delay = t_start + (m.log_time - first) / 1e9 / args.rate - time.monotonic()
                     if delay > 0 and stop.event.wait(delay):
                         break
                 publishers[m.topic].put(m.data)
                 sent += 1
+            if lockstep and pending is not None and not stop.event.is_set():
+                lockstep.wait(pending, args.lockstep_timeout, stop.event)
+                lockstep.reset()
             if not args.loop:
                 break
         print(f"replayed {sent} messages on {len(publishers)} keys", file=sys.stderr)
     finally:
+        if lockstep is not None:
+            lockstep.close()
         for pub in publishers.values():
             pub.undeclare()
         session.close()
     return 0
+
+
+def _seq(payload: bytes) -> int | None:
+    try:
+        raw = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception:
+        return None
+    if not isinstance(raw, dict):
+        return None
+    source = raw.get("source")
+    seq = source.get("seq") if isinstance(source, dict) else raw.get("seq")
+    return seq if type(seq) is int else None
+
+
+class Lockstep:
+    """The newest sensor seq answered on a key (an output's `source.seq`, else its `seq`)."""
+
+    def __init__(self, session: zenoh.Session, keyexpr: str):
+        self._cond = threading.Condition()
+        self.answered = -1
+        self._sub = session.declare_subscriber(keyexpr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        seq = _seq(sample.payload.to_bytes())
+        if seq is not None:
+            with self._cond:
+                self.answered = max(self.answered, seq)
+                self._cond.notify_all()
+
+    def wait(self, seq: int, timeout_s: float, stop: threading.Event) -> bool:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self.answered < seq and not stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(min(left, 0.1))
+        return True
+
+    def reset(self) -> None:
+        with self._cond:
+            self.answered = -1
+
+    def close(self) -> None:
+        self._sub.undeclare()
 
 
 def _wait_matching(publishers: dict[str, zenoh.Publisher], timeout_s: float, stop: threading.Event) -> None:
@@ -414,6 +474,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("keyexpr", nargs="*", metavar="KEYEXPR", help="replay only keys matching these")
     rep.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast, 0 = no waits)")
     rep.add_argument("--loop", action="store_true", help="start over at the end, until stopped")
+    rep.add_argument("--lockstep", metavar="KEYEXPR",
+                     help="send each skeleton only after the previous one was answered on KEYEXPR (e.g. "
+                          "teleop/robot/arm0/joints): a frame-exact replay however slow the daemon is")
+    rep.add_argument("--lockstep-timeout", type=float, default=5.0, help="seconds to wait for an answer")
     rep.add_argument("--wait", type=float, default=3.0,
                      help="wait up to this many seconds for every key to have a subscriber first")
     add_zenoh_args(rep)

@@ -12,14 +12,16 @@ import threading
 import time
 from pathlib import Path
 
-import jsonschema
+import cv2
+import numpy as np
+import pytest
 import zenoh
 from mcap.reader import make_reader
 
 from teleopd import messages, recording
 
-from .conftest import ROOT, client_session, free_port, query_one
-from .frames import STANDING, depth, skeleton
+from .conftest import ROOT, DaemonProcess, client_session, free_port, query_one
+from .frames import INTRINSICS, STANDING, skeleton
 
 
 def listening_session(endpoint: str) -> zenoh.Session:
@@ -105,11 +107,21 @@ def moving_skeleton(seq: int) -> dict:
     return skeleton(seq, joints, stamp_ns=1_700_000_000_000_000_000 + seq * 33_333_333)
 
 
+def hand_depth(skel: dict) -> dict:
+    """A wall at 3 m with a hand-sized disc at the skeleton's right hand (so the hand stage sees a hand)."""
+    img = np.full((480, 640), 3000, dtype=np.uint16)
+    x, y, z = skel["bodies"][0]["joints"]["hand_right"]
+    u, v = INTRINSICS["fx"] * x / z + INTRINSICS["cx"], INTRINSICS["fy"] * y / z + INTRINSICS["cy"]
+    cv2.circle(img, (int(round(u)), int(round(v))), int(580 * 0.05 / z), int(z * 1000), -1)
+    return messages.depth_frame(skel["sensor_id"], skel["seq"], skel["stamp_ns"], img, INTRINSICS)
+
+
 def sensor_frames(n: int) -> list[tuple[str, dict]]:
     out = []
     for seq in range(1, n + 1):
-        out.append(("teleop/sensor/kinect0/depth", depth(seq, stamp_ns=1_700_000_000_000_000_000 + seq * 33_333_333)))
-        out.append(("teleop/sensor/kinect0/skeleton", moving_skeleton(seq)))
+        skel = moving_skeleton(seq)
+        out.append(("teleop/sensor/kinect0/depth", hand_depth(skel)))
+        out.append(("teleop/sensor/kinect0/skeleton", skel))
     return out
 
 
@@ -284,7 +296,7 @@ OUTPUT_KEYS = ("teleop/sensor/kinect0/hand", "teleop/sensor/kinect0/gesture", "t
                "teleop/robot/arm0/gripper")
 
 
-def run_replay_into_fresh_daemon(daemon_factory, path: Path, n_frames: int) -> tuple[dict, list]:
+def run_replay_into_fresh_daemon(daemon_factory, path: Path, n_frames: int, extra: list[str] = ()) -> tuple[dict, list]:
     """Replay the sensor keys of `path` into a new daemon; return its binding status and its outputs.
 
     (That a replay sends the recorded bytes is checked on its own above; here the daemon's own
@@ -303,7 +315,7 @@ def run_replay_into_fresh_daemon(daemon_factory, path: Path, n_frames: int) -> t
         d.wait_ready(s)
         subs = [s.declare_subscriber(k, keep) for k in OUTPUT_KEYS]
         rep = ToolProcess("replay", str(path), "teleop/sensor/kinect0/depth", "teleop/sensor/kinect0/skeleton",
-                          "-e", d.endpoint)
+                          "-e", d.endpoint, *extra)
         assert rep.proc.wait(timeout=120) == 0, rep.lines
         deadline = time.monotonic() + 60
         while True:  # until the daemon has taken in and handled every replayed frame
@@ -373,11 +385,16 @@ def daemon_config() -> str:
     return text
 
 
-def test_replayed_sensor_session_reproduces_daemon_outputs(tmp_path, daemon):
-    # 1. A live session: frames into a daemon, everything recorded with `teleopd record`.
-    d = daemon(daemon_config())
+@pytest.fixture(scope="module")
+def live_session(tmp_path_factory):
+    """A live session: 45 frames at 30 fps into a daemon, everything recorded with `teleopd record`.
+
+    Returns (file, frames sent, the live daemon's binding status at the end).
+    """
+    tmp = tmp_path_factory.mktemp("live")
+    d = DaemonProcess(tmp, daemon_config())
     s = client_session(d.endpoint)
-    path = tmp_path / "live.mcap"
+    path = tmp / "live.mcap"
     try:
         d.wait_ready(s)
         rec = ToolProcess("record", str(path), "-e", d.endpoint, "--progress-s", "0.1")
@@ -386,25 +403,39 @@ def test_replayed_sensor_session_reproduces_daemon_outputs(tmp_path, daemon):
         publish_frames(s, frames)
         s.put("teleop/probe", b"end")  # after every frame on the same route: once it is on disk, so are they
         rec.wait_line(lambda _: any(m.data == b"end" for m in recording.iter_messages(path)))
-        live_status = query_one(s, "teleop/daemon/teleopd0/status")
+        status = query_one(s, "teleop/daemon/teleopd0/status")["bindings"][0]
         time.sleep(0.3)  # the daemon's last outputs reach the recorder (nothing asserts on this time)
         assert rec.stop(signal.SIGTERM) == 0, rec.lines
     finally:
         s.close()
-        d.stop()
-    live = list(recording.iter_messages(path))
-    live_inputs = [(m.topic, m.data) for m in live if m.topic.endswith(("/depth", "/skeleton"))]
-    live_outputs = [(m.topic, m.data) for m in live if m.topic in OUTPUT_KEYS]
+        if d.proc.poll() is None:
+            d.stop()
+    live_inputs = [(m.topic, m.data) for m in recording.iter_messages(path) if m.topic.endswith(("/depth", "/skeleton"))]
     assert sorted(live_inputs) == sorted((k, messages.encode(m)) for k, m in frames)
+    return path, frames, status
 
-    # 2. Two replays of the recorded sensor stream into fresh daemons.
-    _, outputs_1 = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2)
-    _, outputs_2 = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2)
+
+LOCKSTEP = ["--lockstep", "teleop/robot/arm0/joints"]
+
+
+def test_lockstep_replays_into_fresh_daemons_give_identical_outputs(live_session, daemon):
+    """Frame-exact replays (each frame answered before the next, no waits) of one recording agree exactly."""
+    path, frames, _ = live_session
+    _, outputs_1 = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2, [*LOCKSTEP, "--rate", "0"])
+    _, outputs_2 = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2, [*LOCKSTEP, "--rate", "0"])
     assert_same_outputs(comparable(outputs_1), comparable(outputs_2))
-    # The live session's outputs are reproduced too, when the live daemon processed every frame.
-    if live_status["bindings"][0]["frames_overwritten"] == 0:
-        assert_same_outputs(comparable(outputs_1), comparable(live_outputs))
     kinds = sorted({k.rsplit("/", 1)[1] for k, _ in comparable(outputs_1)})
-    print(f"determinism: {len(frames)} inputs replayed, {len(comparable(outputs_1))} frame outputs "
-          f"({', '.join(kinds) or 'no stage outputs yet'}) identical across replays")
+    print(f"determinism: {len(frames) // 2} frames replayed twice, {len(comparable(outputs_1))} frame outputs "
+          f"({', '.join(kinds)}) identical")
     assert "joints" in kinds and "gripper" in kinds
+    if "[bindings.hand]" not in daemon_config():
+        assert "hand" in kinds
+
+
+def test_replay_at_recorded_timing_reproduces_the_live_outputs(live_session, daemon):
+    """The issue's requirement: a replay into a fresh daemon reproduces the live session's outputs."""
+    path, frames, live_status = live_session
+    assert live_status["frames_overwritten"] == 0, "the live daemon skipped frames; nothing to reproduce exactly"
+    live_outputs = [(m.topic, m.data) for m in recording.iter_messages(path) if m.topic in OUTPUT_KEYS]
+    _, outputs = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2, LOCKSTEP)
+    assert_same_outputs(comparable(outputs), comparable(live_outputs))
