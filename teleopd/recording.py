@@ -284,6 +284,11 @@ def _progress(rec: Recorder, t0: float, final: bool = False) -> None:
 
 def cmd_record(args: argparse.Namespace) -> int:
     keyexprs = args.keyexpr or ["teleop/**"]
+    try:
+        open(args.out, "ab").close()  # fail before joining the network if the file cannot be written
+    except OSError as e:
+        print(f"teleopd record: {e}", file=sys.stderr)
+        return 1
     stop = _Stop()
     session = _session(args)
     t0 = time.monotonic()

@@ -412,8 +412,13 @@ def test_page_updates_while_the_simulator_runs(dashboard, daemon, tmp_path):
             first = page.evaluate("() => [teleop.last.depth.seq, teleop.last.skeleton.seq]")
             page.wait_for_function(f"() => teleop.last.depth.seq > {first[0]} && teleop.last.skeleton.seq > {first[1] + 10}",
                                    timeout=120_000)
+            page.wait_for_function("() => (teleop.counts.truth || 0) > 0", timeout=60_000)
+            assert "pick_and_place" in page.evaluate("() => document.getElementById('scenario').textContent")
+            assert page.evaluate("() => document.getElementById('hand-truth').textContent") in ("open", "closed", "unknown") \
+                or "(" in page.evaluate("() => document.getElementById('hand-truth').textContent")
             png = page.locator("#depth").screenshot(path=str(tmp_path / "sim_depth.png"))
-            page.screenshot(path=str(tmp_path / "sim_dashboard.png"), full_page=True)
+            page.screenshot(path=str(Path(os.environ.get("TELEOPD_SCREENSHOTS", tmp_path)) / "sim_dashboard.png"),
+                            full_page=True)
             browser.close()
         img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
         assert len(np.unique(img.reshape(-1, 3), axis=0)) > 20 and img.std() > 20  # a rendered scene, not a blank

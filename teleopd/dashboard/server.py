@@ -115,6 +115,10 @@ class Views:
         return view
 
     @staticmethod
+    def truth(msg: dict) -> dict:
+        return {k: v for k, v in msg.items() if k not in ("schema", "v", "joints")}
+
+    @staticmethod
     def plain(msg: dict) -> dict:
         return {k: v for k, v in msg.items() if k not in ("schema", "v", "data", "depth", "image")}
 
@@ -227,6 +231,8 @@ class Dashboard:
             (keys.joints(p, t.robot_id), "teleop.JointCommand", "joints", views.joints),
             (keys.gripper(p, t.robot_id), "teleop.GripperCommand", "gripper", views.plain),
             (keys.status(p, t.daemon_id), "teleop.Status", "status", views.plain),
+            # The simulator's ground truth, when it runs: shown beside what the daemon recognized.
+            (keys.truth(p, t.sensor_id), "teleop.GroundTruth", "truth", views.truth),
         ]
         for key, schema, kind, view in routes:
             self._entities.append(self.session.declare_subscriber(key, self._handler(schema, kind, view)))

@@ -352,6 +352,11 @@ const handlers = {
     }));
     teleop.statusAt = now();
   },
+  truth(m) {
+    $("hand-truth").textContent = m.hand + (m.hand_pose ? ` (${m.hand_pose})` : "") + (m.transition ? " · transition" : "");
+    $("gesture-truth").textContent = m.gesture + (typeof m.gesture_phase === "number" ? ` · phase ${m.gesture_phase.toFixed(2)}` : "");
+    $("scenario").textContent = `sim scenario ${m.scenario}` + (typeof m.users === "number" ? ` · ${m.users} user(s)` : "");
+  },
   liveliness(m) {
     teleop.alive[m.daemon_id] = m.alive;
     const target = teleop.target ? teleop.target.daemon_id : m.daemon_id;
