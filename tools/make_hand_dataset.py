@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import asdict
@@ -191,7 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     data = generate(args.subjects, args.per_subject, args.seed, args.size, args.test_subjects)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out, **data)
+    tmp = out.with_name(out.stem + ".partial.npz")
+    np.savez_compressed(tmp, **data)
+    os.replace(tmp, out)  # atomic: a reader never sees a half-written file
     if args.sheet:
         contact_sheet(data, args.sheet)
     n = len(data["label"])

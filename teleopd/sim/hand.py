@@ -11,7 +11,8 @@ Poses (`HandPose.kind`) and their open/closed label:
   half            curl 0.25–0.4 or 0.6–0.8 (the band 0.4–0.6 is never sampled);
                   label rule: closed iff mean finger curl >= 0.5                   -> open/closed
   point           index extended, others curled (gestures only)                   -> unknown
-Curl c maps to flexion MCP = 85°·c, PIP = 100°·c, DIP = 65°·c.
+Curl c maps to flexion MCP = 85°·c, PIP = 105°·c, DIP = 80°·c. A curled hand also gets a soft-tissue
+filler inside the finger loop (a real fist is a solid blob, not a ring of bones).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from .vec import cross, norm
 HAND_POSES = ("open", "fist", "thumb_straight", "half", "point")
 CURL_BAND = (0.4, 0.6)  # half-closed curls inside this band are ambiguous and never sampled
 
-_MCP, _PIP, _DIP = np.radians(85.0), np.radians(100.0), np.radians(65.0)
+_MCP, _PIP, _DIP = np.radians(85.0), np.radians(105.0), np.radians(80.0)
 _FINGER_T = np.array([0.375, 0.125, -0.125, -0.375])  # knuckle offsets across the palm, × palm width
 _FINGER_LEN = np.array([0.92, 1.0, 0.95, 0.78])  # × middle finger length
 _PHALANX = np.array([0.5, 0.3, 0.2])  # proximal, middle, distal fractions of a finger
@@ -174,6 +175,19 @@ def hand_local(dims: HandDims, pose: HandPose):
     return caps, palm
 
 
+def fist_filler(dims: HandDims, pose: HandPose):
+    """Soft tissue filling the loop of the curled fingers: (centre, semi-axes) in hand-local
+    coordinates, or None for open hands. Grows with the curl of the four fingers."""
+    c = float(np.mean(pose.curl))
+    if c < 0.55:
+        return None
+    g = min((c - 0.55) / 0.4, 1.0)
+    prox = _PHALANX[0] * 0.53 * dims.length
+    depth = g * 0.5 * prox  # along -d, from the palm surface into the loop
+    centre = np.array([dims.palm_length - 0.35 * prox, 0.0, -0.5 * dims.thickness - 0.5 * depth])
+    return centre, np.array([0.4 * prox, 0.45 * dims.palm_width, max(0.5 * depth + 0.004, 0.004)])
+
+
 @dataclass(frozen=True)
 class HandPlacement:
     """Where a hand is: wrist position and the unit finger direction a and palm normal n (one frame)."""
@@ -198,6 +212,9 @@ def hand_primitives(dims: HandDims, pose: HandPose, place: HandPlacement, label:
     out = Primitives()
     out.capsules = [(w + A @ p, w + A @ q, float(r), label) for p, q, r in caps]
     out.boxes = [(w + A @ pc, A, ph, label)]
+    filler = fist_filler(dims, pose)
+    if filler is not None:
+        out.ellipsoids = [(w + A @ filler[0], A, filler[1], label)]
     return out
 
 
