@@ -41,7 +41,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"teleopd: bad config: {e}", file=sys.stderr)
         return 2
     logs.setup(config.log_level)
-    return asyncio.run(service.serve(config, configure if args.config else None))
+    code = asyncio.run(service.serve(config, configure if args.config else None))
+    service.exit_process(code)  # ends the process: interpreter teardown after torch takes seconds
+    return code
 
 
 def cmd_check_config(args: argparse.Namespace) -> int:

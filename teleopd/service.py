@@ -7,6 +7,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import time
 from typing import Callable
 
@@ -81,6 +82,22 @@ class Notifier:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
+
+
+def exit_process(code: int) -> None:
+    """End the process now that every session is closed: flush the logs and skip interpreter finalization.
+
+    Tearing down the interpreter after torch was imported takes 1-5 s on a busy 2-core host (measured with
+    tests/test_multihost.py), which would break "SIGTERM exits within 1 s" and look like a hang to systemd;
+    nothing is left to release by then (sessions, sockets and files are closed explicitly).
+    """
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def _watchdog_seconds(env: dict[str, str]) -> float:
