@@ -131,6 +131,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--max-streams", type=int, default=8)
     parser.add_argument("--rates", default="30,60,90,120,180,240", help="single-stream frame rates to try")
     parser.add_argument("--min-delivered", type=float, default=0.99, help="fraction of frames that must get a command")
+    parser.add_argument("--disable", default="", help="stages to turn off, e.g. gesture or hand,gesture (stages "
+                        "whose shipped model does not load are off anyway, and the report says so)")
     parser.add_argument("--config", default="", help="extra TOML for every [[bindings]] table")
     parser.add_argument("--source", choices=["sim", "stick"], default="sim")
     parser.add_argument("--plot", default=str(harness.ROOT / "docs" / "results" / "capacity.png"))
@@ -138,6 +140,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
     args = parser.parse_args(argv)
 
+    stages_off, notes = harness.stage_toml(args.disable)
+    for note in notes:
+        print(f"note: {note}")
+    args.config = stages_off + args.config
     counts = [n for n in (1, 2, 3, 4, 5, 6, 8, 10, 12, 16) if n <= args.max_streams]
     streams, rates = [], []
     failed_in_a_row = 0
@@ -171,7 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
         best_fps = r["fps"]
     result = {"sweep_streams": streams, "sweep_fps": rates, "max_streams_sustained": best,
               "max_fps_sustained": best_fps, "sustained_streams": ok_streams, "sustained_fps": ok_rates,
-              "criterion": f"p99 <= {FRAME_MS:.1f} ms and >= {100 * args.min_delivered:.0f}% of frames answered"}
+              "notes": notes, "criterion": f"p99 <= {FRAME_MS:.1f} ms and >= {100 * args.min_delivered:.0f}% of frames answered"}
     print(f"capacity: {best} stream(s) at 30 fps sustained (goal >= 4); single stream up to {best_fps:.0f} fps "
           f"({result['criterion']})")
     if args.plot:
@@ -212,6 +218,7 @@ Single stream, rising frame rate:
 {head}{rows(r['sweep_fps'])}
 
 ![latency vs load]({rel})
+{"".join(f"{chr(10)}Note: {n}." for n in r.get("notes", []))}
 """
 
 

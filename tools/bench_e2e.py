@@ -34,14 +34,22 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seconds", type=float, default=10.0, help="streaming time per round and target")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved floor/daemon rounds")
     parser.add_argument("--warmup", type=float, default=2.0, help="seconds streamed to each target first, not counted")
+    parser.add_argument("--disable", default="", help="stages to turn off, e.g. gesture or hand,gesture (stages "
+                        "whose shipped model does not load are off anyway, and the report says so)")
     parser.add_argument("--config", help="extra TOML for the daemon's [[bindings]] table (e.g. disable a stage)")
     parser.add_argument("--source", choices=["sim", "stick"], default="sim",
                         help="sim: teleopd.sim pick_and_place frames (ray-cast depth); stick: a drawn stick figure")
+    parser.add_argument("--garbage", type=int, default=10,
+                        help="a third interleaved target: the daemon with this many bad payloads before each frame "
+                             "(0: off)")
     parser.add_argument("--json", help="write the result here")
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
     args = parser.parse_args(argv)
 
-    daemon = harness.Daemon(harness.binding_toml("kinect0", "arm0", args.config or ""))
+    stages_off, notes = harness.stage_toml(args.disable)
+    for note in notes:
+        print(f"note: {note}")
+    daemon = harness.Daemon(harness.binding_toml("kinect0", "arm0", stages_off + (args.config or "")))
     echo = harness.Echo()
     endpoints = [daemon.endpoint, echo.endpoint]
     sensor_sess = harness.session(connect=endpoints)
@@ -55,16 +63,24 @@ def main(argv: list[str] | None = None) -> dict:
             "daemon": (harness.Sensor(sensor_sess, [harness.Stream("kinect0", source=args.source)]),
                        harness.Consumer(consumer_sess, "teleop/robot/*/joints")),
         }
-        seq = {"floor": 1, "daemon": 1}
+        if args.garbage:
+            dirty = harness.Sensor(sensor_sess, [harness.Stream("kinect0", source=args.source)])
+            dirty.garbage, dirty.garbage_per_frame = harness.garbage_payloads(), args.garbage
+            targets["garbage"] = (dirty, targets["daemon"][1])
+        seq = {name: 1 for name in targets}
         for name, (sensor, _) in targets.items():  # warm up: links, caches, the IK's cold start
-            seq[name] = sensor.run(args.warmup, seq[name])
+            if name == "garbage":  # the same daemon stream: keep its seq increasing
+                seq["garbage"] = seq["daemon"] = sensor.run(args.warmup, seq["daemon"])
+            else:
+                seq[name] = sensor.run(args.warmup, seq[name])
         time.sleep(0.5)
-        counted: dict[str, list] = {"floor": [], "daemon": []}
-        missing = {"floor": 0, "daemon": 0}
+        counted: dict[str, list] = {name: [] for name in targets}
+        missing = {name: 0 for name in targets}
         for _ in range(args.rounds):
             for name, (sensor, consumer) in targets.items():
                 sensor.sent.clear()
-                seq[name] = sensor.run(args.seconds, seq[name])
+                key = "daemon" if name == "garbage" else name
+                seq[key] = sensor.run(args.seconds, seq[key])
                 time.sleep(0.3)  # let the last commands land
                 ms, lost = harness.latencies_ms(sensor.sent, consumer.first)
                 counted[name].append(ms)
@@ -73,10 +89,12 @@ def main(argv: list[str] | None = None) -> dict:
         cpu_daemon = harness.cpu_seconds(daemon.proc.pid)
         rss = harness.rss_mb(daemon.proc.pid)
         late = {name: s.late for name, (s, _) in targets.items()}
+        garbage_put = targets["garbage"][0]._garbage_i if "garbage" in targets else 0
         states = targets["daemon"][1].states
-        for sensor, consumer in targets.values():
+        for name, (sensor, consumer) in targets.items():
             sensor.close()
-            consumer.close()
+            if name != "garbage":
+                consumer.close()
     finally:
         sensor_sess.close()
         consumer_sess.close()
@@ -85,10 +103,13 @@ def main(argv: list[str] | None = None) -> dict:
 
     floor = np.concatenate(counted["floor"])
     ours = np.concatenate(counted["daemon"])
+    dirty = np.concatenate(counted["garbage"]) if "garbage" in counted else np.zeros(0)
     b = status["bindings"][0]
     result = {
-        "fps": 30, "source": args.source, "seconds_per_round": args.seconds, "rounds": args.rounds,
+        "fps": 30, "source": args.source, "notes": notes, "seconds_per_round": args.seconds, "rounds": args.rounds,
         "daemon_ms": harness.summary(ours), "floor_ms": harness.summary(floor),
+        "garbage_per_frame": args.garbage, "daemon_with_garbage_ms": harness.summary(dirty),
+        "garbage_ratio_p50": float(np.median(dirty) / np.median(ours)) if dirty.size and ours.size else None,
         "daemon_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["daemon"]],
         "floor_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["floor"]],
         "daemon_share_p50_ms": float(np.median(ours) - np.median(floor)) if ours.size and floor.size else None,
@@ -99,7 +120,7 @@ def main(argv: list[str] | None = None) -> dict:
         "status_latency_ms": b["latency_ms"],
         "status_frames": {k: b[k] for k in ("skeletons_in", "depth_in", "frames_processed", "frames_overwritten",
                                             "depth_unpaired")},
-        "decode_errors": status["counters"]["decode_errors"],
+        "decode_errors": status["counters"]["decode_errors"], "garbage_put": garbage_put,
         "daemon_rss_mb": round(rss, 1), "daemon_cpu_s_total": round(cpu_daemon, 2),
     }
     print(report(result))
@@ -116,6 +137,14 @@ def _f(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.2f}"
 
 
+def garbage_note(r: dict) -> str:
+    if not r["daemon_with_garbage_ms"]["n"]:
+        return ""
+    return (f" With garbage in between (random bytes, truncated frames, NaN joints, v = 2, cycled), valid frames"
+            f" took {_f(r['garbage_ratio_p50'])}× the clean p50; the daemon counted"
+            f" {sum(r['decode_errors'].values())} decode errors for {r['garbage_put']} bad payloads put.")
+
+
 def markdown(r: dict, command: str) -> str:
     d, f = r["daemon_ms"], r["floor_ms"]
     ok = d["p50"] <= 3.0 and d["p99"] <= 10.0
@@ -123,6 +152,10 @@ def markdown(r: dict, command: str) -> str:
         f"| daemon (sensor put → JointCommand received) | {d['n']} | {d['p50']:.2f} | {d['p99']:.2f} | {d['max']:.2f} |",
         f"| bare Zenoh floor (same payloads, trivial echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | {f['max']:.2f} |",
     ]
+    g = r["daemon_with_garbage_ms"]
+    if g["n"]:
+        rows.append(f"| daemon, {r['garbage_per_frame']} bad payloads put before each frame | {g['n']} | {g['p50']:.2f} | "
+                    f"{g['p99']:.2f} | {g['max']:.2f} |")
     stages = "\n".join(f"| {k} | {v['p50']:.3f} | {v['p99']:.3f} | {v['max']:.3f} | {v['count']} |"
                        for k, v in r["status_latency_ms"].items())
     return f"""Command: `.venv/bin/python {command}` — one sensor at 30 fps (640×480 mono16 depth + skeleton; source
@@ -136,7 +169,7 @@ session; daemon and echo are separate processes.
 
 Daemon's own share at p50: **{_f(r['daemon_share_p50_ms'])} ms** (ratio daemon/floor {_f(r['ratio_p50'])}×); per-round p50 daemon
 {[round(x, 2) for x in r['daemon_round_p50_ms'] if x is not None]} ms, floor {[round(x, 2) for x in r['floor_round_p50_ms'] if x is not None]} ms.
-Goal p50 ≤ 3 ms, p99 ≤ 10 ms: **{'met' if ok else 'not met'}**. Frames without a command: {r['frames_without_command']['daemon']}
+Goal p50 ≤ 3 ms, p99 ≤ 10 ms: **{'met' if ok else 'not met'}**.{garbage_note(r)} Frames without a command: {r['frames_without_command']['daemon']}
 (daemon), {r['frames_without_command']['floor']} (floor); command states seen: {r['command_states']}.
 
 Per stage, inside the daemon (Status `bindings[0].latency_ms`, ms, last ≤ 1024 frames; `e2e` is the skeleton's
@@ -147,6 +180,7 @@ arrival in the daemon to its commands being put):
 {stages}
 
 Daemon RSS at the end {r['daemon_rss_mb']} MiB.
+{"".join(f"{chr(10)}Note: {n}." for n in r.get("notes", []))}
 """
 
 
@@ -162,6 +196,11 @@ def report(r: dict) -> str:
         lines.append(f"  daemon share p50 {r['daemon_share_p50_ms']:.2f} ms; ratio daemon/floor p50 {r['ratio_p50']:.2f}x; "
                      f"per-round p50 daemon {[round(x, 2) for x in r['daemon_round_p50_ms'] if x is not None]} "
                      f"floor {[round(x, 2) for x in r['floor_round_p50_ms'] if x is not None]}")
+    g = r["daemon_with_garbage_ms"]
+    if g["n"]:
+        lines.append(f"  daemon with {r['garbage_per_frame']} bad payloads before each frame: p50 {g['p50']:.2f} ms  "
+                     f"p99 {g['p99']:.2f} ms  max {g['max']:.2f} ms; ratio to clean p50 {_f(r['garbage_ratio_p50'])}x; "
+                     f"bad payloads put {r['garbage_put']}, counted {sum(r['decode_errors'].values())}")
     lines.append(f"  frames without a command: {r['frames_without_command']}; command states {r['command_states']}")
     lines.append("  daemon-internal (Status, ms): " + ", ".join(
         f"{k} p50 {v['p50']:.3f} p99 {v['p99']:.3f}" for k, v in r["status_latency_ms"].items()))

@@ -161,6 +161,9 @@ class Sensor:
                     congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
                     reliability=zenoh.Reliability.RELIABLE)
         self.late = 0  # frames put more than one period after their slot (the sensor itself could not keep up)
+        self.garbage: list[bytes] = []  # bad payloads put on the skeleton key just before each frame
+        self.garbage_per_frame = 0
+        self._garbage_i = 0
 
     def run(self, seconds: float, first_seq: int = 1, stop: threading.Event | None = None) -> int:
         """Stream for `seconds`; returns the next unused seq. Stream i is offset by i/N of a period."""
@@ -178,6 +181,9 @@ class Sensor:
                     self.late += 1
                 seq = first_seq + k
                 depth, skel = s.payloads(seq, time.time_ns())
+                for _ in range(self.garbage_per_frame):
+                    self._pubs[(s.sensor_id, "skeleton")].put(self.garbage[self._garbage_i % len(self.garbage)])
+                    self._garbage_i += 1
                 t0 = time.monotonic_ns()
                 self.sent[(s.sensor_id, seq)] = t0
                 self._pubs[(s.sensor_id, "depth")].put(depth)
@@ -189,6 +195,26 @@ class Sensor:
     def close(self) -> None:
         for p in self._pubs.values():
             p.undeclare()
+
+
+def garbage_payloads(n: int = 64, seed: int = 0) -> list[bytes]:
+    """Bad payloads of the kinds the fuzz tests use: random bytes, truncated frames, wrong types, NaN, bad v."""
+    rng = np.random.default_rng(seed)
+    good = messages.encode(messages.skeleton_frame("kinect0", 1, 1, {1: STANDING}))
+    out = []
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            out.append(rng.bytes(int(rng.integers(1, 600))))
+        elif kind == 1:
+            out.append(good[: int(rng.integers(1, len(good)))])
+        elif kind == 2:
+            msg = messages.skeleton_frame("kinect0", 1, 1, {1: STANDING})
+            msg["bodies"][0]["joints"]["hand_right"] = [float("nan"), 0.0, 1.0]
+            out.append(messages.encode(msg))
+        else:
+            out.append(messages.encode({**messages.skeleton_frame("kinect0", 1, 1, {1: STANDING}), "v": 2}))
+    return out
 
 
 class Consumer:
@@ -245,6 +271,27 @@ def summary(ms: np.ndarray) -> dict[str, float]:
 
 
 # --- the daemon under test ---
+
+
+def stage_toml(disable: str = "") -> tuple[str, list[str]]:
+    """Per-binding TOML turning off the stages named in `disable` (comma-separated: hand, gesture) and any
+    whose shipped model cannot be loaded; with the notes saying which and why."""
+    off, notes = set(filter(None, disable.split(","))), []
+    for name in ("hand", "gesture"):
+        if name in off:
+            notes.append(f"{name} stage off (--disable)")
+            continue
+        try:
+            if name == "hand":
+                from teleopd.hand.classifier import HandClassifier
+                HandClassifier.load(None)
+            else:
+                from teleopd.gesture import model as gesture_model
+                gesture_model.load("")
+        except Exception as e:  # not shipped yet
+            off.add(name)
+            notes.append(f"{name} stage off: its shipped model does not load ({type(e).__name__}: {e})")
+    return "".join(f"[bindings.{name}]\nenabled = false\n" for name in sorted(off)), notes
 
 
 def binding_toml(sensor_id: str, robot_id: str, extra: str = "") -> str:

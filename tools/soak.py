@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
+import subprocess
 import sys
 import threading
 import time
@@ -25,16 +27,38 @@ import harness  # noqa: E402
 DOC = harness.ROOT / "docs" / "RELIABILITY.md"
 
 
+STALLED = """
+import json, sys, time, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"peer"')
+conf.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+s = zenoh.open(conf)
+sub = s.declare_subscriber(sys.argv[2], lambda sample: time.sleep(10**6))  # blocks its receive thread for good
+print("subscribed", flush=True)
+time.sleep(10**6)
+"""
+
+
 def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, extra_toml: str = "",
-             warmup: float = 3.0, log=print, source: str = "stick") -> dict:
-    """Stream, sample, and account for every frame; returns the samples and the totals."""
+             warmup: float = 3.0, log=print, source: str = "stick", stalled_subscriber: str = "") -> dict:
+    """Stream, sample, and account for every frame; returns the samples and the totals.
+
+    stalled_subscriber: a key expression; a separate process subscribes to it and never returns from its
+    callback (a consumer that subscribes and never reads).
+    """
     config = "".join(harness.binding_toml(f"kinect{i}", f"arm{i}", extra_toml) for i in range(streams))
     daemon = harness.Daemon(config)
     sensor_sess = harness.session(connect=[daemon.endpoint])
     consumer_sess = harness.session(connect=[daemon.endpoint])
     samples: list[dict] = []
+    stalled = None
     try:
         daemon.wait_ready(consumer_sess)
+        if stalled_subscriber:
+            stalled = subprocess.Popen([sys.executable, "-c", STALLED, daemon.endpoint, stalled_subscriber],
+                                       stdout=subprocess.PIPE, text=True)
+            assert stalled.stdout.readline().strip() == "subscribed"
         sensor = harness.Sensor(sensor_sess, [harness.Stream(f"kinect{i}", phase=0.7 * i, source=source) for i in range(streams)])
         consumer = harness.Consumer(consumer_sess)
         next_seq = sensor.run(warmup, 1)
@@ -63,6 +87,7 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
                 "processed": st["counters"]["frames_processed"], "overwritten": st["counters"]["frames_overwritten"],
                 "decode_errors": st["counters"]["decode_errors_total"],
                 "states": {b["robot_id"]: b.get("state") for b in st["bindings"]},
+                "load1": round(os.getloadavg()[0], 2),
             }
             samples.append(sample)
             log(f"t={sample['t_s']:6.1f}s rss {sample['rss_mb']:.1f} MiB cpu {sample['cpu_pct']:.0f}% "
@@ -76,6 +101,9 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
         sensor.close()
         consumer.close()
     finally:
+        if stalled is not None:
+            stalled.kill()
+            stalled.wait()
         sensor_sess.close()
         consumer_sess.close()
         rc = daemon.stop()
@@ -100,7 +128,7 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
         "per_stream": per_stream, "latency_ms": harness.summary(all_ms),
         "lost_in_transit": lost_in_transit, "unaccounted": unaccounted, "unanswered_processed": unanswered_processed,
         "decode_errors": final["counters"]["decode_errors_total"], "daemon_exit_code": rc, "sensor_late": late,
-        "warmup_frames": len(warm_sent), "source": source,
+        "warmup_frames": len(warm_sent), "source": source, "stalled_subscriber": stalled_subscriber,
     }
     result.update(trends(samples))
     return result
@@ -168,12 +196,12 @@ def markdown(r: dict, command: str, plot_rel: str) -> str:
     checks = verdict(r)
     lat = r["latency_ms"]
     rows = "\n".join(f"| {s['t_s']:.0f} | {s['rss_mb']:.1f} | {s['cpu_pct']:.0f} | {s['frames']} | {s['unanswered']} | "
-                     f"{s['p50']:.2f} | {s['p99']:.2f} | {s['max']:.2f} |" for s in r["samples"])
+                     f"{s['p50']:.2f} | {s['p99']:.2f} | {s['max']:.2f} | {s.get('load1', '')} |" for s in r["samples"])
     streams = "\n".join(f"| {k} | {v['sent']} | {v['received']} | {v['processed']} | {v['overwritten']} | {v['answered']} |"
                         for k, v in r["per_stream"].items())
     return f"""Command: `.venv/bin/python {command}` — {r['streams']} streams of 640×480 depth + skeleton at 30 fps into
 one daemon ({r['streams']} bindings), {r['seconds'] / 60:.1f} min after a warm-up; sensor and driver sessions in the soak
-process, the daemon a subprocess.
+process, the daemon a subprocess{f"; plus a consumer subscribed to `{r['stalled_subscriber']}` whose callback never returns" if r.get('stalled_subscriber') else ""}.
 
 {chr(10).join(f"- {'PASS' if ok else 'FAIL'}: {name}" for name, ok in checks.items())}
 
@@ -189,23 +217,24 @@ sensor itself {r['sensor_late']}.
 
 ![soak]({plot_rel})
 
+{"".join(f"Note: {n}.{chr(10)}" for n in r.get("notes", []))}
 <details><summary>Samples</summary>
 
-| t (s) | RSS MiB | daemon CPU % | frames | unanswered | p50 ms | p99 ms | max ms |
-|---|---|---|---|---|---|---|---|
+| t (s) | RSS MiB | daemon CPU % | frames | unanswered | p50 ms | p99 ms | max ms | load avg (1 min) |
+|---|---|---|---|---|---|---|---|---|
 {rows}
 
 </details>
 """
 
 
-def write_section(text: str, body: str) -> str:
-    start, end = "<!-- soak -->", "<!-- /soak -->"
+def write_section(text: str, body: str, name: str = "soak") -> str:
+    start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
     block = f"{start}\n{body.rstrip()}\n{end}"
     pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
     if pattern.search(text):
         return pattern.sub(lambda _: block, text, count=1)
-    return text.rstrip() + "\n\n## Soak\n\n" + block + "\n"
+    return text.rstrip() + f"\n\n## {name}\n\n" + block + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -213,17 +242,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--streams", type=int, default=4)
     parser.add_argument("--sample-s", type=float, default=10.0)
+    parser.add_argument("--disable", default="", help="stages to turn off, e.g. gesture or hand,gesture (stages "
+                        "whose shipped model does not load are off anyway, and the report says so)")
     parser.add_argument("--config", default="", help="extra TOML for every [[bindings]] table")
     parser.add_argument("--source", choices=["sim", "stick"], default="sim")
+    parser.add_argument("--stalled-subscriber", default="", metavar="KEYEXPR",
+                        help="also run a consumer that subscribes to KEYEXPR and never reads")
     parser.add_argument("--json", help="write the full result here")
     parser.add_argument("--write", action="store_true", help="write the section of docs/RELIABILITY.md and the plot")
     parser.add_argument("--plot", default=str(harness.ROOT / "docs" / "results" / "soak.png"))
+    parser.add_argument("--section", default="soak", help="marker name of the docs/RELIABILITY.md section")
     parser.add_argument("--from-json", help="do not run: report a result saved earlier with --json")
     args = parser.parse_args(argv)
     if args.from_json:
         r = json.loads(Path(args.from_json).read_text())
     else:
-        r = run_soak(args.streams, args.minutes * 60, args.sample_s, args.config, source=args.source)
+        stages_off, notes = harness.stage_toml(args.disable)
+        for note in notes:
+            print(f"note: {note}")
+        args.config = stages_off + args.config
+        r = run_soak(args.streams, args.minutes * 60, args.sample_s, args.config, source=args.source,
+                     stalled_subscriber=args.stalled_subscriber)
+        r["notes"] = notes
         r["command"] = " ".join(["tools/soak.py", *(argv if argv is not None else sys.argv[1:])])
     checks = verdict(r)
     for name, ok in checks.items():
@@ -236,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
         shown = r.get("command") or " ".join(["tools/soak.py", *(argv if argv is not None else sys.argv[1:])])
         rel = str(Path(args.plot).resolve().relative_to(harness.ROOT / "docs"))
         text = DOC.read_text() if DOC.exists() else "# Reliability\n"
-        DOC.write_text(write_section(text, markdown(r, shown, rel)))
+        DOC.write_text(write_section(text, markdown(r, shown, rel), args.section))
         print(f"wrote {DOC.relative_to(harness.ROOT)}")
     return 0 if all(checks.values()) else 1
 
