@@ -91,3 +91,56 @@ def test_mono8_for_debug_publishing():
 
 def test_project_matches_pinhole():
     assert project((0.0, 0.0, 1.0), K) == (K["cx"], K["cy"])
+
+
+# --- on frames rendered by the synthetic Kinect -------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    """Frames of pick_and_place (seed 0) with the hand over the table: (frame, truth)."""
+    from teleopd.sim import Scene, Sensor, SkeletonModel, render_frame
+    from teleopd.sim.scenarios import steps, truth_of
+
+    sensor, rng = Sensor(), np.random.default_rng(0)
+    skel = SkeletonModel(rng)
+    out = []
+    for i, step in enumerate(steps("pick_and_place", 0)):
+        if i > 150:
+            break
+        if 45 <= i <= 150 and i % 15 == 0:  # render only these: the steps are pure scene descriptions
+            scene = Scene(**{**step.stage.__dict__, "people": step.people})
+            frame = render_frame(scene, sensor, rng, skel, moving_boxes=step.extra_boxes)
+            out.append((frame, truth_of(step, frame, skel)))
+    return out
+
+
+def test_crop_on_rendered_frames_frames_the_true_hand(rendered):
+    from teleopd.sim import Sensor
+    from teleopd.sim.raycast import RIGHT_HAND, person_label
+
+    intr = Sensor().intrinsics
+    assert len(rendered) >= 6
+    for frame, gt in rendered:
+        hand = frame.joints[0]["hand_right"]
+        crop = crop_hand(frame.depth, intr, hand)
+        assert crop.ok, crop.reason
+        u, v = project(hand, intr)
+        x0, y0, x1, y1 = crop.box
+        assert abs((x0 + x1) / 2 - u) <= 1 and abs((y0 + y1) / 2 - v) <= 1  # centred on the projection
+        assert abs(crop.depth_m - hand[2]) < 0.08  # the hand surface, not the body or the wall
+        assert x1 - x0 == 2 * round(62.0 / crop.depth_m)
+        hand_px = np.argwhere(frame.labels == person_label(0, RIGHT_HAND))
+        inside = ((hand_px[:, 1] >= x0) & (hand_px[:, 1] < x1) & (hand_px[:, 0] >= y0) & (hand_px[:, 0] < y1))
+        assert inside.mean() > 0.9  # K = 62 covers the whole hand
+        assert crop.image[SIDE // 2, SIDE // 2] > 0.5  # the hand pixel is foreground
+
+
+def test_crop_follows_the_reported_skeleton(rendered):
+    from teleopd.sim import Sensor
+
+    intr = Sensor().intrinsics
+    for frame, gt in rendered:
+        body = next(b for b in frame.bodies if b["body_id"] == gt["body_id"])
+        crop = crop_hand(frame.depth, intr, body["joints"]["hand_right"])
+        assert crop.pixel == tuple(int(round(c)) for c in project(body["joints"]["hand_right"], intr))

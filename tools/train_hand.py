@@ -50,6 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--arch", default="2/(3,5)/32/2/(160,160)")
     ap.add_argument("--representation", choices=("binarized", "segmented"), default="binarized")
+    ap.add_argument("--crop-k", type=float, default=HandConfig().crop_k, help="K of L = K/d (the stored windows allow <= 93)")
+    ap.add_argument("--threshold-mm", type=float, default=HandConfig().threshold_mm, help="T of D_min + T")
+    ap.add_argument("--extra", action="append", default=[],
+                    help="more training crops from tools/make_hand_scenario_crops.py (repeatable)")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=2e-3)
@@ -60,19 +64,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default="", help="write the metrics here")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    cfg = HandConfig(representation=args.representation)
+    cfg = HandConfig(representation=args.representation, crop_k=args.crop_k, threshold_mm=args.threshold_mm)
     arch = parse_arch(args.arch)
     t0 = time.perf_counter()
     data = dataset.load(args.data, cfg, progress=True)
     train = (data["split"] == 0) & data["ok"]
     test = (data["split"] == 1) & data["ok"]
     budget = TrainBudget(epochs=args.epochs, batch=args.batch, lr=args.lr, max_train=args.max_train, seed=args.seed)
-    model = train_model(arch, data["image"][train], data["label"][train], budget, desc=arch.label())
+    x_train, y_train = data["image"][train], data["label"][train]
+    for path in args.extra:
+        with np.load(path) as z:
+            x_train = np.concatenate([x_train, z[f"image_{args.representation}"].astype(np.float32)])
+            y_train = np.concatenate([y_train, z["label"]])
+    model = train_model(arch, x_train, y_train, budget, desc=arch.label())
     p = predict(model, data["image"][test])
     metrics = {
         "arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
-        "test_accuracy": accuracy(p, data["label"][test]), "test_samples": int(test.sum()),
-        "train_samples": int(min(train.sum(), args.max_train or train.sum())),
+        "crop_k": cfg.crop_k, "threshold_mm": cfg.threshold_mm, "test_accuracy": accuracy(p, data["label"][test]), "test_samples": int(test.sum()),
+        "train_samples": int(min(len(y_train), args.max_train or len(y_train))), "extra": args.extra,
         "test_subjects": sorted(int(s) for s in np.unique(data["subject"][test])),
         "per_kind": per_kind(p, data, test), "unknown_crops": int((~data["ok"]).sum()),
         "budget": dataclasses.asdict(budget), "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),

@@ -1,0 +1,72 @@
+"""Benchmark the hand stage's per-frame cost on this CPU: crop + shipped CNN (classify_hand).
+
+    .venv/bin/python tools/bench_hand.py [--frames 2000] [--threads 1] [--model PATH]
+
+Frames are rendered by teleopd.sim (pick_and_place, seed 0), so the crop sees real geometry.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from teleopd.config import HandConfig  # noqa: E402
+from teleopd.hand.classifier import HandClassifier, classify_hand  # noqa: E402
+from teleopd.hand.crop import crop_hand  # noqa: E402
+
+
+def stats(samples: list[float]) -> str:
+    a = np.asarray(samples) * 1e3
+    return f"median {np.median(a):.3f} ms, p95 {np.percentile(a, 95):.3f} ms, mean {a.mean():.3f} ms"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=2000)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--model", default="")
+    args = ap.parse_args()
+    from teleopd.sim import Sensor
+    from teleopd.sim.scenarios import play
+
+    clf = HandClassifier.load(args.model or None, threads=args.threads)
+    cfg = HandConfig(representation=clf.representation)
+    intr = Sensor().intrinsics
+    scenes = []
+    for i, (frame, gt, _) in enumerate(play("pick_and_place", seed=0)):
+        body = next((b for b in frame.bodies if b["body_id"] == gt["body_id"]), None)
+        if body and i % 10 == 0:
+            scenes.append((frame.depth, body["joints"]["hand_right"]))
+    full, crop_t, cnn_t = [], [], []
+    for k in range(args.frames + 100):
+        depth, joint = scenes[k % len(scenes)]
+        t0 = time.perf_counter()
+        crop, p = classify_hand(clf, depth, intr, joint, cfg)
+        t1 = time.perf_counter()
+        c = crop_hand(depth, intr, joint, cfg)
+        t2 = time.perf_counter()
+        if c.ok:
+            clf.predict(c.image)
+        t3 = time.perf_counter()
+        if k >= 100:  # warm-up
+            full.append(t1 - t0)
+            crop_t.append(t2 - t1)
+            if c.ok:
+                cnn_t.append(t3 - t2)
+    print(f"CPU: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
+          f"model {clf.config.label()} ({clf.representation}), {len(scenes)} distinct 640×480 frames")
+    print(f"crop + CNN (classify_hand): {stats(full)}")
+    print(f"crop only:                  {stats(crop_t)}")
+    print(f"CNN only (predict):         {stats(cnn_t)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,184 @@
+"""Paper 1 Table 2 analog: per-frame vs temporal filters on simulated pick-and-place sequences.
+
+    .venv/bin/python tools/eval_hand_filters.py                       # render + classify + score (seeds 0-9)
+    .venv/bin/python tools/eval_hand_filters.py --tune-seeds 100-109  # pick the LLR parameters on other seeds
+
+Each sequence is teleopd.sim's `pick_and_place` scenario (~200 frames at 30 fps): it is rendered,
+every frame goes through the daemon's own crop + shipped CNN (`classify_hand`), and the filters run
+on the resulting p_closed stream. Scoring follows paper 1 §4.3: transition frames (the hand
+closing/opening, truth kind "half") are ignored; the paper's Q-consecutive filter is also scored
+with its Q-frame allowance after each change, as the paper does. Our filter is scored strictly
+(no allowance). The mean switch delay is measured from the first clear frame of the new state.
+Per-frame probabilities are cached in --cache so re-scoring is instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from teleopd.config import HandConfig  # noqa: E402
+from teleopd.hand.classifier import HandClassifier, classify_hand  # noqa: E402
+from teleopd.hand.filters import ConsecutiveFilter, LlrFilter, PerFrameFilter, run  # noqa: E402
+from teleopd.hand.scoring import score_sequence  # noqa: E402
+
+FPS = 30.0
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0-9' or '0,3,5'."""
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(s) for s in text.split(",") if s]
+
+
+def classify_sequence(clf: HandClassifier, cfg: HandConfig, seed: int) -> dict[str, np.ndarray]:
+    """Render pick_and_place(seed) and classify every frame; NaN p_closed = unknown."""
+    from teleopd.sim import Sensor
+    from teleopd.sim.scenarios import play
+
+    intrinsics = Sensor().intrinsics
+    p, truth, transition, kinds = [], [], [], []
+    for frame, gt, _step in play("pick_and_place", seed=seed):
+        body = next((b for b in frame.bodies if b["body_id"] == gt["body_id"]), None)
+        joint = body["joints"][f"hand_{cfg.side}"] if body else None
+        _, pc = classify_hand(clf, frame.depth, intrinsics, joint, cfg)
+        p.append(np.nan if pc is None else pc)
+        truth.append({"open": 0, "closed": 1}.get(gt["hand"], -1))
+        transition.append(bool(gt["transition"]))
+        kinds.append(gt["hand_pose"])
+    closed_kind = "thumb_straight" if "thumb_straight" in kinds else "fist"
+    return {"p": np.array(p, np.float32), "truth": np.array(truth, np.int8),
+            "transition": np.array(transition, bool), "closed_kind": np.array(closed_kind)}
+
+
+def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig) -> dict[int, dict]:
+    """Per-seed arrays, from the cache when the same model produced them."""
+    store: dict[str, np.ndarray] = dict(np.load(cache, allow_pickle=False)) if cache.exists() else {}
+    clf = None
+    out = {}
+    tag = model or "shipped"
+    missing = [s for s in seeds if f"{tag}|{s}|p" not in store]
+    for s in tqdm(missing, desc="render+classify", unit="seq"):
+        clf = clf or HandClassifier.load(model or None)
+        for k, v in classify_sequence(clf, cfg, s).items():
+            store[f"{tag}|{s}|{k}"] = v
+    if missing:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(cache, **store)
+    for s in seeds:
+        out[s] = {k: store[f"{tag}|{s}|{k}"] for k in ("p", "truth", "transition", "closed_kind")}
+    return out
+
+
+def filters(q: int, threshold: float, clip: float) -> dict[str, tuple]:
+    """name -> (factory, allowance)."""
+    return {
+        "per-frame": (PerFrameFilter, 0),
+        f"Q={q} (paper, {q}-frame allowance)": (lambda: ConsecutiveFilter(q), q),
+        f"Q={q} strict": (lambda: ConsecutiveFilter(q), 0),
+        f"LLR (T={threshold:g}, clip={clip:g}) strict": (lambda: LlrFilter(threshold, clip), 0),
+    }
+
+
+def score_all(seqs: dict[int, dict], q: int, threshold: float, clip: float) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for name, (make, allowance) in filters(q, threshold, clip).items():
+        rows = []
+        for s, d in seqs.items():
+            p = [None if np.isnan(x) else float(x) for x in d["p"]]
+            states = run(make(), p)
+            rows.append(score_sequence(d["truth"], d["transition"], states, FPS, allowance))
+        out[name] = rows
+    return out
+
+
+def tune(seqs: dict[int, dict], max_delay_ms: float) -> tuple[float, float, list]:
+    """LLR (threshold, clip) with the best mean accuracy whose mean delay stays under max_delay_ms."""
+    grid = []
+    for t, c in itertools.product((1.5, 2, 3, 4, 5, 6, 8, 10), (0.75, 1, 1.5, 2, 3, 4)):
+        rows = score_all(seqs, 15, t, c)[f"LLR (T={t:g}, clip={c:g}) strict"]
+        acc = float(np.mean([r.accuracy for r in rows]))
+        delay = float(np.nanmean([r.mean_delay_ms for r in rows]))
+        spur = float(np.mean([r.spurious_per_min for r in rows]))
+        grid.append((t, c, acc, delay, spur))
+    ok = [g for g in grid if g[3] <= max_delay_ms] or grid
+    best = max(ok, key=lambda g: (round(g[2], 4), -g[4], -g[3]))
+    return best[0], best[1], grid
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", default="0-9")
+    ap.add_argument("--tune-seeds", default="", help="choose LLR threshold/clip on these seeds first")
+    ap.add_argument("--model", default="")
+    ap.add_argument("--q", type=int, default=15)
+    ap.add_argument("--threshold", type=float, default=HandConfig().llr_threshold)
+    ap.add_argument("--clip", type=float, default=HandConfig().llr_clip)
+    ap.add_argument("--max-delay-ms", type=float, default=150.0)
+    ap.add_argument("--cache", default="data/hand_pnp_probs.npz")
+    ap.add_argument("--json", default="")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    cfg = HandConfig()
+    cache = Path(args.cache)
+    if args.tune_seeds:
+        tseqs = load_sequences(parse_seeds(args.tune_seeds), cache, args.model, cfg)
+        args.threshold, args.clip, grid = tune(tseqs, args.max_delay_ms)
+        print(f"tuning on seeds {args.tune_seeds}: (threshold, clip, accuracy, delay ms, spurious/min)")
+        for g in sorted(grid, key=lambda g: -g[2])[:8]:
+            print(f"  T={g[0]:g} clip={g[1]:g}: {100 * g[2]:.2f}%  {g[3]:.0f} ms  {g[4]:.2f}/min")
+        print(f"chosen: threshold={args.threshold:g} clip={args.clip:g}\n")
+    seeds = parse_seeds(args.seeds)
+    seqs = load_sequences(seeds, cache, args.model, cfg)
+    scores = score_all(seqs, args.q, args.threshold, args.clip)
+    names = list(scores)
+    print("| seq | closed as | frames | " + " | ".join(names) + " |")
+    print("|---|---|---|" + "---|" * len(names))
+    for i, s in enumerate(seeds):
+        print(f"| {s} | {seqs[s]['closed_kind']} | {len(seqs[s]['p'])} | "
+              + " | ".join(f"{100 * scores[n][i].accuracy:.2f}%" for n in names) + " |")
+
+    def summary(idx: list[int], label: str) -> None:
+        if not idx:
+            return
+        cells = []
+        for n in names:
+            a = np.array([scores[n][i].accuracy for i in idx]) * 100
+            cells.append(f"{a.mean():.2f}% ± {a.std(ddof=1) if len(a) > 1 else 0:.2f}%")
+        print(f"| {label} | | | " + " | ".join(cells) + " |")
+
+    summary(list(range(len(seeds))), "**mean ± sd**")
+    summary([i for i, s in enumerate(seeds) if str(seqs[s]["closed_kind"]) == "fist"], "fist sequences")
+    summary([i for i, s in enumerate(seeds) if str(seqs[s]["closed_kind"]) == "thumb_straight"],
+            "thumb-straight sequences")
+    print()
+    print("| filter | mean switch delay | missed switches | spurious switches / min |")
+    print("|---|---|---|---|")
+    result = {"seeds": seeds, "threshold": args.threshold, "clip": args.clip, "q": args.q, "filters": {}}
+    for n in names:
+        rows = scores[n]
+        delays = [d for r in rows for d in r.delays_ms]
+        spur = sum(r.spurious_switches for r in rows) / sum(r.minutes for r in rows)
+        print(f"| {n} | {np.mean(delays):.0f} ms | {sum(r.missed_switches for r in rows)} | {spur:.2f} |")
+        result["filters"][n] = {"accuracy": [r.accuracy for r in rows], "delay_ms": float(np.mean(delays)),
+                                "missed": sum(r.missed_switches for r in rows), "spurious_per_min": spur}
+    per_frame = np.concatenate([seqs[s]["p"] for s in seeds])
+    print(f"\nunknown frames (no crop): {int(np.isnan(per_frame).sum())} of {len(per_frame)}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
