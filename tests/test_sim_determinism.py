@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teleopd.sim import Person, Scene, Sensor, SkeletonModel, Subject, render_frame
+from teleopd.sim import Sensor, SkeletonModel, Subject, render_frame
 from teleopd.sim.sampling import sample_hand_scene
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -45,7 +45,7 @@ def bench(name: str, rng: np.random.Generator, sensor: Sensor, frames: int, cach
     for scene in scenes(rng, frames, two):
         bg = None
         if cached:
-            bg = Background.of(Scene(**{**scene.__dict__, "people": []}), sensor)
+            bg = Background.of(scene.with_people([]), sensor)
         t = time.process_time()
         render_frame(scene, sensor, rng, skel, background=bg)
         times.append((time.process_time() - t) * 1e3)

@@ -42,7 +42,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import cv2
@@ -94,7 +94,7 @@ def gesture_clip(rng: np.random.Generator, subject: Subject, label: str, sensor:
         hb = rng.uniform(0.1, 0.4, 3)
         scene.boxes.append((np.array([x + math.copysign(rng.uniform(0.9, 1.6), rng.normal()), -hb[1], z + rng.uniform(-0.5, 0.8)]),
                             random_yaw(rng), hb))
-    static = Scene(**{**scene.__dict__, "people": []})
+    static = scene.with_people([])
     bg = Background.of(static, sensor)
     if rng.random() < 0.1:  # a bystander standing aside (rendered on top, not tracked as the user)
         other = Subject.sample(rng, subject_id=-1)

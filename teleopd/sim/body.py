@@ -16,7 +16,7 @@ import numpy as np
 
 from .hand import HandDims, HandPlacement, HandPose, hand_center, hand_primitives
 from .raycast import BODY, LEFT_HAND, RIGHT_HAND, Primitives, person_label
-from .vec import cross, norm
+from .vec import cross, norm, rot_about
 
 JOINT_NAMES = (
     "hip_center", "spine", "shoulder_center", "head",
@@ -109,12 +109,6 @@ class Pose:
     stance: float = 0.0  # extra half-distance between the feet (m)
 
 
-def _rot_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / norm(axis)
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * (K @ K)
-
-
 def body_to_ground(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
     """R, o such that p_G = R p_B + o, with the floor at y_G = 0 (add the camera height after)."""
     c, s = math.cos(pose.yaw), math.sin(pose.yaw)
@@ -124,8 +118,8 @@ def body_to_ground(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([forward, left, up], axis=1), np.array([pose.x, 0.0, pose.z])
 
 
-def _two_link(shoulder, wrist, l1, l2, swivel, outward):
-    """Elbow position for a shoulder-wrist pair (clamped to reach), swivelled outward from 'down'."""
+def two_link(shoulder, wrist, l1, l2, swivel, outward):
+    """Elbow and (reach-clamped) wrist for a shoulder-wrist pair, the elbow swivelled outward from 'down'."""
     d = wrist - shoulder
     D = float(norm(d))
     D = min(max(D, abs(l1 - l2) + 1e-3), l1 + l2 - 1e-4)
@@ -170,7 +164,7 @@ def joints_and_prims(subject: Subject, pose: Pose, person: int = 0, solids: bool
         foot = ankle + np.array([0.11 * sc, sgn * 0.01, -0.035 * sc])
         J[f"hip_{side}"], J[f"knee_{side}"], J[f"ankle_{side}"], J[f"foot_{side}"] = hip, knee, ankle, foot
     # Upper body, leaning about the hip centre.
-    Rl = _rot_about(LEFT, pose.lean)  # positive lean tips the torso forward
+    Rl = rot_about(LEFT, pose.lean)  # positive lean tips the torso forward
 
     def up_body(p):
         return hc + Rl @ p
@@ -188,7 +182,7 @@ def joints_and_prims(subject: Subject, pose: Pose, person: int = 0, solids: bool
         place = HandPlacement(np.zeros(3), arm.fingers / norm(arm.fingers),
                               arm.palm / norm(arm.palm), side)
         wrist_target = hand_pos - (hand_center(subject.hand, place) - place.wrist)
-        elbow, wrist = _two_link(sh, wrist_target, subject.upper_arm, subject.forearm, arm.swivel,
+        elbow, wrist = two_link(sh, wrist_target, subject.upper_arm, subject.forearm, arm.swivel,
                                  sgn * LEFT)
         place = replace(place, wrist=wrist)
         J[f"shoulder_{side}"], J[f"elbow_{side}"], J[f"wrist_{side}"] = sh, elbow, wrist

@@ -17,7 +17,7 @@ filler inside the finger loop (a real fist is a solid blob, not a ring of bones)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

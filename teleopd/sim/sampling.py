@@ -7,52 +7,44 @@ from dataclasses import replace
 
 import numpy as np
 
-from .body import FORWARD, LEFT, UP, ArmPose, Pose, Subject, _two_link, body_to_ground, joints_and_prims
+from .body import FORWARD, LEFT, UP, ArmPose, Pose, Subject, body_to_ground, joints_and_prims, two_link
 from .hand import HandPose
 from .scene import Person, Scene
-from .vec import cross, norm
+from .vec import cross, rot_about, unit
 
 ORIENTATIONS = ("palm_to_sensor", "sideways", "fingers_to_sensor", "palm_down", "random")
 _ORIENT_P = np.array([0.3, 0.25, 0.2, 0.1, 0.15])
 
 
-def _unit(v):
-    return v / (norm(v) + 1e-12)
-
-
 def random_rotation(rng: np.random.Generator, sigma: float) -> np.ndarray:
     """Rotation about a random axis by an angle ~ N(0, sigma) rad."""
-    from .body import _rot_about
-
-    return _rot_about(_unit(rng.normal(0, 1, 3)), float(rng.normal(0, sigma)))
+    return rot_about(unit(rng.normal(0, 1, 3)), float(rng.normal(0, sigma)))
 
 
 def hand_orientation(rng: np.random.Generator, mode: str, view: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Finger direction a and palm normal n (body frame) for an orientation mode; view = unit ray camera→hand."""
-    from .body import _rot_about
-
     if mode == "palm_to_sensor":
         n = -view
-        a = _unit(UP - (UP @ n) * n)
-        a = _rot_about(n, rng.uniform(-1.2, 1.2)) @ a
+        a = unit(UP - (UP @ n) * n)
+        a = rot_about(n, rng.uniform(-1.2, 1.2)) @ a
     elif mode == "sideways":
-        n = _unit(cross(view, UP)) * (1 if rng.random() < 0.5 else -1)
-        a = _unit(UP - (UP @ n) * n)
-        a = _rot_about(n, rng.uniform(-1.6, 1.6)) @ a
+        n = unit(cross(view, UP)) * (1 if rng.random() < 0.5 else -1)
+        a = unit(UP - (UP @ n) * n)
+        a = rot_about(n, rng.uniform(-1.6, 1.6)) @ a
     elif mode == "fingers_to_sensor":
         a = -view
-        ref = _unit(cross(a, UP))
-        n = _rot_about(a, rng.uniform(-math.pi, math.pi)) @ ref
+        ref = unit(cross(a, UP))
+        n = rot_about(a, rng.uniform(-math.pi, math.pi)) @ ref
     elif mode == "palm_down":
         n = -UP
-        a = _rot_about(UP, rng.uniform(-1.0, 1.0)) @ FORWARD
+        a = rot_about(UP, rng.uniform(-1.0, 1.0)) @ FORWARD
     else:
         R = random_rotation(rng, 3.0)
         a, n = R[:, 0], R[:, 2]
     R = random_rotation(rng, 0.2)
     a, n = R @ a, R @ n
-    n = _unit(n - (n @ a) * a)
-    return _unit(a), n
+    n = unit(n - (n @ a) * a)
+    return unit(a), n
 
 
 def shoulder_positions(subject: Subject, pose: Pose) -> dict[str, np.ndarray]:
@@ -84,8 +76,8 @@ def fit_arm(rng: np.random.Generator, subject: Subject, shoulder: np.ndarray, re
     wrist = shoulder + rel - 0.55 * subject.hand.palm_length * a
     best, best_sw = None, 0.0
     for sw in (-0.3, 0.0, 0.3, 0.6, 0.9, 1.2, 1.5):
-        elbow, w = _two_link(shoulder, wrist, subject.upper_arm, subject.forearm, sw, s * LEFT)
-        ang = math.degrees(math.acos(np.clip(_unit(w - elbow) @ a, -1, 1)))
+        elbow, w = two_link(shoulder, wrist, subject.upper_arm, subject.forearm, sw, s * LEFT)
+        ang = math.degrees(math.acos(np.clip(unit(w - elbow) @ a, -1, 1)))
         if best is None or ang < best:
             best, best_sw = ang, sw
     if best > 80.0:
@@ -166,7 +158,7 @@ def sample_hand_scene(rng: np.random.Generator, subject: Subject, closed: bool,
         R, o = body_to_ground(pose)
         hand_f = R @ (sh["right"] + rel) + o
         cam_f = np.array([0.0, -cam_h, 0.0])
-        view = _unit(R.T @ (hand_f - cam_f))  # camera->hand ray, body frame
+        view = unit(R.T @ (hand_f - cam_f))  # camera->hand ray, body frame
         mode = ORIENTATIONS[int(rng.choice(len(ORIENTATIONS), p=_ORIENT_P))]
         shape = hand_shape(rng, closed)
         arm = None
@@ -198,7 +190,7 @@ def sample_hand_scene(rng: np.random.Generator, subject: Subject, closed: bool,
         hand_c = cam_R @ hand_f + cam_t
         if not 0.85 <= hand_c[2] <= 3.9:
             continue
-        view_c = _unit(hand_c)
+        view_c = unit(hand_c)
         a_c, n_c = cam_R @ (R @ arm.fingers), cam_R @ (R @ arm.palm)
         meta = {
             "orientation": mode,

@@ -28,14 +28,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .body import FORWARD, LEFT, UP, ArmPose, Pose, Subject, _rot_about, relaxed_arm
+from .body import FORWARD, LEFT, UP, ArmPose, Pose, Subject, relaxed_arm
 from .gestures import GESTURES, GestureSpec, gesture_pose
 from .hand import HandPose
-from .sampling import random_yaw, shoulder_positions
+from .sampling import shoulder_positions
 from .scene import Background, Frame, Person, Scene, render_frame
 from .sensor import Sensor
 from .skeleton import SkeletonModel
-from .vec import unit
+from .vec import rot_about, unit
 
 SCENARIOS = ("pick_and_place", "gestures", "idle", "walk_turn", "two_people", "dropouts", "mix")
 
@@ -126,7 +126,7 @@ def pick_and_place(rng: np.random.Generator, fps: float = 30.0) -> Iterator[Step
     lift = 0.05 + obj_half[1]  # hand joint above the object's centre
     tilt = math.radians(float(rng.uniform(15, 40)))
     turn = math.radians(float(rng.uniform(-30, 30)))
-    fingers = unit(_rot_about(UP, turn) @ (math.cos(tilt) * FORWARD - math.sin(tilt) * UP))
+    fingers = unit(rot_about(UP, turn) @ (math.cos(tilt) * FORWARD - math.sin(tilt) * UP))
     palm = unit(-UP - (-UP @ fingers) * fingers)
     open_ = HandPose.sample(rng, "open")
     closed = HandPose.sample(rng, "thumb_straight" if rng.random() < 0.3 else "fist")
@@ -321,7 +321,7 @@ def play(name: str, seed: int = 0, sensor: Sensor | None = None, fps: float = 30
         if step.stage is not stage:
             stage, bg = step.stage, Background.of(step.stage, sensor)
             skel = SkeletonModel(rng, first_id=skel._next_id)  # a new scene: new people, new ids
-        scene = Scene(**{**stage.__dict__, "people": step.people})
+        scene = stage.with_people(step.people)
         frame = render_frame(scene, sensor, rng, skel, background=bg, dropout=step.skeleton_dropout,
                              moving_boxes=step.extra_boxes)
         if step.depth_dropout:

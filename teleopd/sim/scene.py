@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -34,6 +35,10 @@ class Scene:
     back_wall_z: float | None = 4.5  # m from the camera; beyond max range it reads 0
     side_wall_x: float | None = None  # signed x of a side wall (m)
     boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)  # centre, R, half (F)
+
+    def with_people(self, people: list[Person]) -> "Scene":
+        """The same stage with other people in it (no people: the static part alone)."""
+        return dataclasses.replace(self, people=list(people))
 
     def camera_from_floor(self) -> tuple[np.ndarray, np.ndarray]:
         """R, t with p_C = R p_F + t."""

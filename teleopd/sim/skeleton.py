@@ -106,12 +106,13 @@ class SkeletonModel:
             bodies.append({"body_id": tr.body_id, "joints": self._report(joints, yaw, tr)})
         return bodies
 
-    def _report(self, joints, yaw, tr: _Track) -> dict[str, list[float]]:
+    def _report(self, joints, yaw, tr: _Track, hand_error_rate: float | None = None) -> dict[str, list[float]]:
         p, rng = self.p, self.rng
+        rate = p.hand_error_rate if hand_error_rate is None else hand_error_rate
         P = np.stack([joints[n] for n in JOINT_NAMES]) + tr.jitter * p.jitter_scale
         for side in ("right", "left"):
             err = tr.hand_err.get(side)
-            if err is None and rng.random() < p.hand_error_rate:
+            if err is None and rng.random() < rate:
                 err = (_hand_offset(rng, joints, side, p), int(rng.integers(*p.hand_error_frames)))
             if err is not None:
                 off, left = err
@@ -130,11 +131,7 @@ class SkeletonModel:
         hand_error = bool(self.rng.random() < self.p.single_hand_error_p)
         if hand_error:
             tr.hand_err["right"] = (_hand_offset(self.rng, joints, "right", self.p), 2)
-        saved, self.p.hand_error_rate = self.p.hand_error_rate, 0.0
-        try:
-            return self._report(joints, yaw, tr), hand_error
-        finally:
-            self.p.hand_error_rate = saved
+        return self._report(joints, yaw, tr, hand_error_rate=0.0), hand_error
 
 
 def _hand_offset(rng, joints, side, p: SkeletonParams) -> np.ndarray:

@@ -17,3 +17,10 @@ def norm(v: np.ndarray) -> float:
 
 def unit(v: np.ndarray) -> np.ndarray:
     return v / (norm(v) + 1e-12)
+
+
+def rot_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix about a (not necessarily unit) axis (Rodrigues)."""
+    x, y, z = axis / norm(axis)
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * (K @ K)
