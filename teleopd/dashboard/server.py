@@ -131,17 +131,16 @@ class Client:
         self.transport = transport
         self.task: asyncio.Task | None = None
         self.latest: dict[str, str] = {}
-        self.events: deque[str] = deque()
+        self.events: deque[tuple[str, str]] = deque()  # (kind, text)
         self.wake = asyncio.Event()
         self.sent = 0
         self.dropped: Counter[str] = Counter()
 
     def offer(self, kind: str, text: str) -> None:
         if kind in EVENT_KINDS:
-            self.events.append(text)
+            self.events.append((kind, text))
             while len(self.events) > 2 * max(EVENT_KINDS.values()):
-                self.events.popleft()
-                self.dropped[kind] += 1
+                self.dropped[self.events.popleft()[0]] += 1
         else:
             if kind in self.latest:
                 self.dropped[kind] += 1  # the browser had not taken the previous one yet
@@ -163,11 +162,14 @@ class Client:
         while not self.ws.closed:
             await self.wake.wait()
             self.wake.clear()
-            batch = list(self.events) + list(self.latest.values())
+            batch = [text for _, text in self.events] + list(self.latest.values())
             self.events.clear()
             self.latest.clear()
             for text in batch:
-                await self.ws.send_str(text)  # waits while the browser's socket is full
+                try:
+                    await self.ws.send_str(text)  # waits while the browser's socket is full
+                except (ConnectionError, RuntimeError):
+                    return  # the browser went away; its handler cleans up
                 self.sent += 1
 
 
