@@ -39,6 +39,12 @@ def has_subcommand(name: str) -> bool:
     return False  # pragma: no cover
 
 
+def stages_without_models() -> list[str]:
+    """Model stages whose shipped weights are not in this build (they land in their own issues)."""
+    package = Path(__file__).parent
+    return [stage for stage in ("hand", "gesture") if not any((package / stage / "weights").glob("*.safetensors"))]
+
+
 def sim_available() -> bool:
     return has_subcommand("sim") and importlib.util.find_spec("teleopd.sim.publisher") is not None
 
@@ -127,7 +133,7 @@ def _age(t: float | None, now: float) -> str:
 
 
 def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoint: str, dashboard: str,
-           sensor: str, children: list[Child], width: int = 100) -> str:
+           sensor: str, children: list[Child], width: int = 100, off: tuple[str, ...] = ()) -> str:
     """The one-screen summary."""
     now = time.monotonic()
     rule = "─" * min(width, 100)
@@ -150,13 +156,17 @@ def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoi
         lines.append("frames   (waiting for the daemon's Status)")
         lines.append("")
     hand, t_hand = latest.get("hand", (None, None))
-    if hand:
+    if "hand" in off:
+        lines.append("hand     off (no shipped model in this build)")
+    elif hand:
         lines.append(f"hand     {hand['hand']:<5} filtered {hand['filtered']:<7} raw {hand['raw']:<7} "
                      f"p_closed {hand['p_closed']:.2f}   ({_age(t_hand, now)})")
     else:
         lines.append("hand     - (no HandState yet)")
     gesture, t_gesture = latest.get("gesture", (None, None))
-    if gesture:
+    if "gesture" in off:
+        lines.append("gesture  off (no shipped model in this build)")
+    elif gesture:
         action = f" -> {gesture['action']}" if gesture.get("action") else ""
         lines.append(f"gesture  {gesture['label']:<11} conf {gesture['confidence']:.2f}{action}   "
                      f"({_age(t_gesture, now)}, {counts.get('gesture', 0)} events)")
@@ -232,8 +242,14 @@ def run_demo(args: argparse.Namespace) -> int:
     # The daemon listens; everyone else connects to it. No multicast: nothing leaks onto the LAN.
     peer = ["-m", "peer", "-e", endpoint]
     daemon_args = ["run", "-l", endpoint]
+    off: list[str] = []
     if args.config:
         daemon_args += ["--config", args.config]
+    elif off := stages_without_models():
+        # Without its shipped weights a stage cannot load; run the rest rather than nothing.
+        toml = logdir / "demo.toml"
+        toml.write_text("[[bindings]]\n" + "".join(f"[bindings.{stage}]\nenabled = false\n" for stage in off))
+        daemon_args += ["--config", str(toml)]
     children = [Child("daemon", daemon_args, logdir)]
     use_sim = sim_available()
     if use_sim:
@@ -288,7 +304,7 @@ def run_demo(args: argparse.Namespace) -> int:
             latest, counts = monitor.snapshot()
             screen = render(latest, counts, elapsed=elapsed, seconds=args.seconds, endpoint=endpoint,
                             dashboard=dashboard, sensor=sensor, children=children,
-                            width=shutil.get_terminal_size().columns)
+                            width=shutil.get_terminal_size().columns, off=tuple(off))
             if tty:
                 sys.stdout.write("\x1b[H\x1b[J" + screen + "\n")  # redraw in place
                 sys.stdout.flush()
@@ -298,7 +314,7 @@ def run_demo(args: argparse.Namespace) -> int:
             stop.wait(REFRESH_S)
         latest, counts = monitor.snapshot()
         print(render(latest, counts, elapsed=time.monotonic() - t0, seconds=args.seconds, endpoint=endpoint,
-                     dashboard=dashboard, sensor=sensor, children=children), flush=True)
+                     dashboard=dashboard, sensor=sensor, children=children, off=tuple(off)), flush=True)
     except RuntimeError as e:
         code = 1
         print(f"\nteleopd demo: {e}", file=sys.stderr)
