@@ -54,7 +54,8 @@ class _Track:
     body_id: int
     jitter: np.ndarray
     hand_err: dict = field(default_factory=dict)  # side -> (offset (3,), frames left)
-    lost: int = 0
+    lost: int = 0  # frames of tracking loss left
+    absent: bool = False  # not reported in the previous frame
 
 
 class SkeletonModel:
@@ -72,9 +73,9 @@ class SkeletonModel:
         return bid
 
     def body_id(self, person: int) -> int:
-        """Current body id of a person (-1 if not tracked now)."""
+        """Body id under which a person was reported in the last step (-1 if not reported)."""
         t = self._tracks.get(person)
-        return -1 if t is None or t.lost > 0 else t.body_id
+        return -1 if t is None or t.absent else t.body_id
 
     def step(self, people: list[tuple[int, dict[str, np.ndarray], float]], sensor: Sensor,
              dropout: bool = False) -> list[dict]:
@@ -88,19 +89,18 @@ class SkeletonModel:
             tr = self._tracks.get(person)
             if tr is None:
                 tr = self._tracks[person] = _Track(self._new_id(), rng.normal(0, 1, (20, 3)) * SIGMA[:, None])
-            if not _in_view(joints, sensor):
-                tr.lost = max(tr.lost, 1)
-            if dropout:
-                tr.lost = max(tr.lost, 1)
-            elif tr.lost == 0 and rng.random() < p.loss_rate:
-                tr.lost = int(rng.integers(p.loss_frames[0], p.loss_frames[1] + 1))
+            visible = not dropout and _in_view(joints, sensor)
             if tr.lost > 0:
                 tr.lost -= 1
-                if tr.lost == 0 and _in_view(joints, sensor) and not dropout:
-                    if rng.random() < p.new_id_after_loss_p:
-                        tr.body_id = self._new_id()
-                else:
-                    continue
+            elif visible and rng.random() < p.loss_rate:
+                tr.lost = int(rng.integers(p.loss_frames[0], p.loss_frames[1] + 1))
+            if not visible or tr.lost > 0:
+                tr.absent = True
+                continue
+            if tr.absent:  # re-acquired after a loss, a dropout or leaving the view
+                tr.absent = False
+                if rng.random() < p.new_id_after_loss_p:
+                    tr.body_id = self._new_id()
             a = p.rho
             tr.jitter = a * tr.jitter + math.sqrt(1 - a * a) * rng.normal(0, 1, (20, 3)) * SIGMA[:, None]
             bodies.append({"body_id": tr.body_id, "joints": self._report(joints, yaw, tr)})
