@@ -218,7 +218,9 @@ def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
                                    "&& (teleop.counts.joints || 0) > 3 && (teleop.counts.status || 0) > 0 "
                                    "&& teleop.gestures.length > 0", timeout=60_000)
             first = page.evaluate("() => ({seq: teleop.last.joints.seq, depth: teleop.last.depth.seq, "
-                                  "p: document.getElementById('hand-p').textContent})")
+                                  "p: document.getElementById('hand-p').textContent, "
+                                  "info: document.getElementById('depth-info').textContent, "
+                                  "state: document.getElementById('arm-state').textContent})")
             page.wait_for_function(f"() => teleop.last.joints.seq > {first['seq'] + 10} "
                                    f"&& teleop.last.depth.seq > {first['depth'] + 5}", timeout=60_000)
             later = page.evaluate("() => ({p: document.getElementById('hand-p').textContent, "
@@ -229,7 +231,10 @@ def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
                                   "status: document.getElementById('status').textContent, "
                                   "arm: document.getElementById('arm-info').textContent, "
                                   "state: document.getElementById('arm-state').textContent, "
-                                  "conn: document.getElementById('conn').textContent})")
+                                  "conn: document.getElementById('conn').textContent, "
+                                  "info: document.getElementById('depth-info').textContent})")
+            # What the operator reads moves on: the depth frame number and the commanded target.
+            assert later["info"] != first["info"] and later["state"] != first["state"]
             assert later["raw"] in ("open", "closed") and later["p"] != "–"
             assert later["label"] in ("circle", "stop", "point_left") and later["log"] >= 1
             assert later["alive"] == "daemon teleopd0: alive" and later["conn"] == "live"
