@@ -66,7 +66,8 @@ def test_unauthenticated_peers_cannot_connect(tmp_path, certs, mtls_router, tmp_
 def test_roles_with_the_real_daemon(tmp_path, certs, mtls_router):
     endpoint = mtls_router
     daemon_zenoh = local_config("client-mtls.json5", tmp_path, endpoint=endpoint, certs=certs, role="daemon")
-    d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{endpoint}"]\nconfig_file = "{daemon_zenoh}"\n')
+    d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{endpoint}"]\nconfig_file = "{daemon_zenoh}"\n'
+                         "[[bindings]]\n[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n")
     sessions = {role: node(tmp_path, certs, endpoint, role) for role in ("sensor", "dashboard", "robot")}
     sensor, dashboard, robot = sessions["sensor"], sessions["dashboard"], sessions["robot"]
     stranger = node(tmp_path, certs, endpoint, "robot")  # a valid cert of a role that must not publish frames

@@ -21,6 +21,10 @@ from teleopd.service import Notifier, config_changes
 from .conftest import ROOT, client_session, free_port
 
 
+# The hand model (shipped) loads before READY=1; the gesture stage is off so the test needs no other weights.
+BINDING = "[[bindings]]\n[bindings.gesture]\nenabled = false\n"
+
+
 class NotifySocket:
     """What systemd listens on: a datagram socket; collects every message the daemon sends."""
 
@@ -102,7 +106,7 @@ def test_repeat_filter_limits_floods_and_reports_the_count():
 def test_notify_watchdog_reload_and_stop(tmp_path):
     notify = NotifySocket(tmp_path / "notify")
     config = tmp_path / "teleopd.toml"
-    config.write_text("status_period_s = 1.0\n")
+    config.write_text("status_period_s = 1.0\n" + BINDING)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     log = tmp_path / "daemon.log"
     env = {**os.environ, "NOTIFY_SOCKET": str(notify.path), "WATCHDOG_USEC": "400000", "PYTHONUNBUFFERED": "1"}
@@ -121,7 +125,7 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         notify.collect(lambda m: sum("WATCHDOG" in x for x in m) >= 5)
 
         # SIGHUP with a bad file: rejected, the running config stays, the daemon keeps serving.
-        config.write_text("status_period_s = 'soon'\n")
+        config.write_text("status_period_s = 'soon'\n" + BINDING)
         proc.send_signal(signal.SIGHUP)
         _wait_log(log, "reload rejected")
         assert "status_period_s" in log.read_text()
@@ -129,7 +133,7 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         assert notify.count("RELOADING") == 0
 
         # SIGHUP with a good change: RELOADING=1, then READY=1 again with the new config in effect.
-        config.write_text("status_period_s = 0.5\n")
+        config.write_text("status_period_s = 0.5\n" + BINDING)
         proc.send_signal(signal.SIGHUP)
         notify.collect(lambda m: any("RELOADING" in x for x in m) and sum("READY" in x for x in m) >= 2)
         reloading = next(x for x in notify.messages if "RELOADING" in x)
