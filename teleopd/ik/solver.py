@@ -31,6 +31,8 @@ except ImportError:  # pragma: no cover - scipy is optional
 ROTATION_DOWN = np.diag([1.0, -1.0, -1.0])
 LIBRARY_SIZE = 8000  # random poses kept for seeding cold starts (~50 ms to build, 1 MB)
 NEAREST_SEEDS = 8  # library poses tried first on a cold start
+SEED_POOL = 4  # ...chosen among the NEAREST_SEEDS * SEED_POOL nearest,
+SEED_SPREAD = 1.0  # ...each differing from the others by more than this on some joint (rad)
 
 
 @dataclass(frozen=True)
@@ -145,8 +147,17 @@ class Solver:
             v[3:] = -(self.cfg.orientation_weight**2) * r_goal.reshape(9)
         cost = lib_features @ v
         cost += lib_sq
-        idx = np.argpartition(cost, k)[:k]
-        return [lib_q[i] for i in idx[np.argsort(cost[idx])]]
+        pool = min(len(cost) - 1, k * SEED_POOL)
+        idx = np.argpartition(cost, pool)[:pool]
+        seeds: list[np.ndarray] = []
+        for i in idx[np.argsort(cost[idx])]:
+            # Why: neighbours of a seed that fails (a limit, a bad branch) tend to fail the same way;
+            # seeds that differ in joint space give the restarts a real second chance.
+            if all(np.max(np.abs(lib_q[i] - s)) > SEED_SPREAD for s in seeds):
+                seeds.append(lib_q[i])
+                if len(seeds) == k:
+                    break
+        return seeds
 
     def _descend(self, q: np.ndarray, p_goal: np.ndarray, r_goal: np.ndarray | None, max_iter: int) -> IKResult:
         model, data, fid = self.model, self.data, self.frame_id
