@@ -336,6 +336,7 @@ class Dashboard:
         self.hub.clients.add(client)
         self.hub.greet(client)
         pump = client.task = asyncio.create_task(client.pump())
+        link = asyncio.create_task(self._link_report(client))
         try:
             async for msg in ws:  # the page sends nothing that matters; this only notices the close
                 if msg.type == WSMsgType.ERROR:
@@ -343,7 +344,16 @@ class Dashboard:
         finally:
             self.hub.clients.discard(client)
             pump.cancel()
+            link.cancel()
         return ws
+
+    @staticmethod
+    async def _link_report(client: Client, period_s: float = 2.0) -> None:
+        """Tell the page how many views it was sent and how many were dropped for it (it is the slow one)."""
+        while True:
+            await asyncio.sleep(period_s)
+            client.offer("link", json.dumps({"kind": "link", "sent": client.sent,
+                                             "dropped": sum(client.dropped.values())}))
 
 
 def parse_http(text: str) -> tuple[str, int]:

@@ -373,6 +373,10 @@ const handlers = {
     $("arm-info").textContent = `${m.name} · ${movable} movable joints · from the daemon`;
     dirty.add(armView);
   },
+  link(m) {
+    const el = $("link");
+    el.textContent = m.dropped ? `${m.dropped} of ${m.sent + m.dropped} views dropped for this browser` : "";
+  },
   urdf_missing(m) {
     if (!teleop.model) $("arm-info").textContent = `waiting for URDF (${m.error})`;
   },
