@@ -146,10 +146,11 @@ def _path(robot, frames, speed=0.8, dt=1 / 30):
     return c + a * np.sin(speed / a * t + phase)
 
 
-@pytest.mark.parametrize("name", ["default", "ur5", "panda", "z1"])
+@pytest.mark.parametrize("name", ["default", "ur5", "panda", "z1", "xarm7", "so100"])
 @pytest.mark.parametrize("six_d", [False, True])
 def test_warm_path_is_accurate_continuous_and_does_not_drift(name, six_d):
     robot, solver = _arm(name)
+    six_d = six_d and not robot.position_only  # SO-100: 5 joints, position only
     path = _path(robot, 300)
     q = path[0]
     for q_ref in path:
