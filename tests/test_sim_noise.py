@@ -50,3 +50,14 @@ def test_edges_drop_out_at_about_the_configured_rate():
     assert abs(np.mean(drops) - 0.3) < 0.05
     interior = apply_noise(z, s, rng)[:, 10:90]
     assert (interior > 0).all()
+
+
+def test_noise_is_partly_spatially_correlated():
+    s = Sensor(edge_dropout_p=0.0, hole_p=0.0)
+    mm = apply_noise(np.full((240, 320), 2.5, np.float32), s, np.random.default_rng(0)).astype(float) - 2500
+    lag1 = np.corrcoef(mm[:, :-1].ravel(), mm[:, 1:].ravel())[0, 1]
+    far = np.corrcoef(mm[:, :-8].ravel(), mm[:, 8:].ravel())[0, 1]
+    assert 0.15 < lag1 < 0.6 and abs(far) < 0.05
+    white = apply_noise(np.full((240, 320), 2.5, np.float32), Sensor(noise_corr=0.0, hole_p=0.0),
+                        np.random.default_rng(0)).astype(float)
+    assert abs(np.corrcoef(white[:, :-1].ravel(), white[:, 1:].ravel())[0, 1]) < 0.05

@@ -8,7 +8,8 @@ Applied in this order, every parameter in `Sensor`:
 2. Lateral edge jitter: pixels at a depth edge take a random 8-neighbour's depth, so silhouettes
    wander by about a pixel from frame to frame.
 3. Axial noise and disparity quantization: z + N(0, s²) is converted to disparity f·b/z, rounded
-   to 1/8 px and back. s is chosen so the total spread (noise plus quantization, s² + q²/12 with q
+   to 1/8 px and back. Half of the noise variance is spatially smooth over ~1.5 px (block matching
+   makes neighbouring pixels err together), half is white. s is chosen so the total spread (noise plus quantization, s² + q²/12 with q
    the depth quantum) equals sigma_z = 1.2 mm + 1.9 mm·(z − 0.4 m)²/m² (Nguyen, Izadi & Lovell 2012).
 4. Dropouts (0 = no reading): edge pixels with edge_dropout_p, structures at most thin_px wide
    across a depth edge (distant fingers) with thin_dropout_p, random isolated holes, and anything
@@ -22,21 +23,40 @@ import numpy as np
 from .sensor import Sensor
 
 
-_BANK_SIZE = 1 << 22
-_bank: np.ndarray | None = None
+_BANK_SIDE = 2048
+_banks: dict[tuple[float, float], np.ndarray] = {}
 
 
-def _normals(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
-    """Standard normals for one image: a random window of a fixed bank (drawing afresh costs ~3 ms
-    per VGA frame; a window at a random offset is as good for pixel noise)."""
-    global _bank
-    n = shape[0] * shape[1]
-    if n > _BANK_SIZE // 2:
+def noise_bank(corr: float, corr_px: float) -> np.ndarray:
+    """A fixed 2048×2048 field of unit-variance noise: a fraction `corr` of the variance is smooth
+    over ~corr_px pixels (Kinect v1 matches 9×9 blocks, so neighbouring depths err together), the
+    rest is white. Cached; deterministic."""
+    key = (float(corr), float(corr_px))
+    if key not in _banks:
+        import cv2
+
+        g = np.random.default_rng(0x5EED)
+        white = g.standard_normal((_BANK_SIDE, _BANK_SIDE), dtype=np.float32)
+        field = white
+        if corr > 0 and corr_px > 0:
+            smooth = cv2.GaussianBlur(g.standard_normal((_BANK_SIDE, _BANK_SIDE), dtype=np.float32), (0, 0), corr_px)
+            smooth /= smooth.std()
+            field = np.float32(np.sqrt(1 - corr)) * white + np.float32(np.sqrt(corr)) * smooth
+        field.setflags(write=False)
+        _banks[key] = field
+    return _banks[key]
+
+
+def _normals(rng: np.random.Generator, shape: tuple[int, int], sensor: Sensor) -> np.ndarray:
+    """Unit-variance noise for one image: a window at a random offset of the fixed bank (drawing
+    307k normals afresh costs ~3 ms per VGA frame)."""
+    h, w = shape
+    if h > _BANK_SIDE or w > _BANK_SIDE:
         return rng.standard_normal(shape, dtype=np.float32)
-    if _bank is None:
-        _bank = np.random.default_rng(0x5EED).standard_normal(_BANK_SIZE, dtype=np.float32)
-    off = int(rng.integers(0, _BANK_SIZE - n))
-    return _bank[off: off + n].reshape(shape)
+    bank = noise_bank(sensor.noise_corr, sensor.noise_corr_px)
+    oy = int(rng.integers(0, _BANK_SIDE - h + 1))
+    ox = int(rng.integers(0, _BANK_SIDE - w + 1))
+    return bank[oy:oy + h, ox:ox + w]
 
 
 BIG = np.float32(1e3)  # stands for "no surface" inside the model (finite, so arithmetic stays cheap)
@@ -113,7 +133,7 @@ def apply_noise(z: np.ndarray, sensor: Sensor, rng: np.random.Generator) -> np.n
     q2 *= q2
     var = sig * sig - q2 * np.float32(1.0 / 12.0)
     np.maximum(var, np.float32(0.0), out=var)
-    zn = zz + np.sqrt(var) * _normals(rng, (h, w))
+    zn = zz + np.sqrt(var) * _normals(rng, (h, w), sensor)
     np.maximum(zn, np.float32(0.05), out=zn)
     disp = np.rint(fb * sub / zn)  # disparity in 1/8 px units
     np.maximum(disp, np.float32(1.0), out=disp)

@@ -34,6 +34,8 @@ class Sensor:
     sigma_a_mm: float = 1.2
     sigma_b_mm: float = 1.9
     sigma_z0_m: float = 0.4
+    noise_corr: float = 0.5  # fraction of the axial noise variance that is spatially correlated
+    noise_corr_px: float = 1.5  # its correlation length (Gaussian sigma, px)
     edge_rel_jump: float = 0.03  # a neighbour step > this fraction of z is a depth edge
     edge_jitter_p: float = 0.5  # edge pixel takes a random neighbour's value (lateral noise ~1 px)
     edge_dropout_p: float = 0.3  # edge pixel reads 0
