@@ -236,13 +236,13 @@ class Solver:
             q_clip = np.minimum(np.maximum(q_new, lower), upper)
             outside = q_new - q_clip
             if outside @ outside > 0.0:  # (cheaper than (q_clip != q_new).any() on 6-7 joints)
-                blocked = outside != 0.0
+                keep = outside == 0.0
                 # Box constraint: joints that would leave their range are frozen at the bound and the
                 # step is recomputed with the others, so the task keeps progressing (no stall at limits).
-                J = J * ~blocked
-                posture = posture * ~blocked
-                dq = self._step(J, e, posture, damping, eye) * ~blocked
-                dq += np.where(blocked, q_clip - q, 0.0)
+                if posture is not self._zeros:
+                    posture = posture * keep
+                dq = self._step(J * keep, e, posture, damping, eye)
+                dq = np.where(keep, dq, q_clip - q)
                 q_clip = np.minimum(np.maximum(q + dq, lower), upper)
             q = q_clip
         q = best_q
