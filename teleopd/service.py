@@ -120,6 +120,13 @@ def describe(status: dict) -> str:
             f"overwritten={c['frames_overwritten']} decode errors={c['decode_errors_total']}")
 
 
+def describe_daemon(daemon) -> str:
+    try:
+        return describe(daemon.status())
+    except AttributeError:  # between a reload's stop and the new runtime's start
+        return "reloading"
+
+
 def config_changes(old: Config, new: Config) -> list[str]:
     """Dotted keys whose value differs between two configs (what a reload would change)."""
     changes: list[str] = []
@@ -145,7 +152,9 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
     A reload validates the new file first: a bad file is logged and the running config is kept, so a typo
     never takes a working cell down. A good one with changes closes the Zenoh session and opens it again
     with the new config (sessions, models and URDFs are reloaded; pipeline state such as the hand filter
-    restarts; the arm sees a short gap in commands, which a driver treats like any stale input).
+    restarts; the arm sees a short gap in commands, which a driver treats like any stale input). If the new
+    config passes the checks but cannot start (a model or URDF file that does not load), the daemon goes
+    back to the config it was running.
     """
     from .daemon import Daemon
 
@@ -182,30 +191,43 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
     loop.add_signal_handler(signal.SIGHUP, on_hup)
     keepalive: asyncio.Task | None = None
 
+    started = False  # whether the current Daemon reached on_ready (a reload that fails before falls back)
+
     def on_ready() -> None:
-        nonlocal keepalive
+        nonlocal keepalive, started
+        started = True
         c = daemon.config
         notifier.ready(f"ready: {len(c.bindings)} binding(s) "
                        + ", ".join(f"{b.sensor_id}->{b.robot_id}" for b in c.bindings)
                        + f", prefix {c.zenoh.prefix}, mode {c.zenoh.mode}")
         if keepalive is None:
-            keepalive = loop.create_task(notifier.keepalive(lambda: describe(daemon.status())), name="watchdog")
+            keepalive = loop.create_task(notifier.keepalive(lambda: describe_daemon(daemon)), name="watchdog")
 
     async def announce_stop(d: Daemon) -> None:
         await d.stop_event.wait()
         if not reload_requested:
             notifier.stopping()  # before the sessions close, so `systemctl status` shows "deactivating"
 
+    previous: Config | None = None  # the config that last served, while a reload is starting
     try:
         while True:
-            reload_requested = False
+            reload_requested, started = False, False
             announcer = loop.create_task(announce_stop(daemon), name="announce-stop")
             try:
                 await daemon.run(on_ready=on_ready)
+            except Exception as e:
+                if previous is None or started:
+                    raise
+                log.error("reload failed while starting (%s: %s); going back to the previous config",
+                          type(e).__name__, e)
+                config, previous = previous, None
+                daemon = Daemon(config)
+                continue
             finally:
                 announcer.cancel()
             if not reload_requested:
                 break
+            previous = daemon.config
             daemon = Daemon(config)
             # Daemon.run replaces these handlers; until it does, a SIGTERM must still reach the new daemon.
             for sig in (signal.SIGTERM, signal.SIGINT):

@@ -138,15 +138,23 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         notify.collect(lambda m: any("RELOADING" in x for x in m) and sum("READY" in x for x in m) >= 2)
         reloading = next(x for x in notify.messages if "RELOADING" in x)
         assert int(reloading["MONOTONIC_USEC"]) > 0
-        deadline = time.monotonic() + 20
-        while _served_config(s).get("status_period_s") != 0.5:
-            assert time.monotonic() < deadline, "the reloaded config is never served"
-            time.sleep(0.2)
+        _wait_served(s, "status_period_s", 0.5)
         assert "reload: 1 change(s): status_period_s" in log.read_text()
 
         # SIGHUP with the same file again: nothing restarts.
         proc.send_signal(signal.SIGHUP)
         _wait_log(log, "config unchanged")
+
+        # SIGHUP with a file that passes the checks but cannot start (no such URDF): back to the running config.
+        good = config.read_text()
+        config.write_text("status_period_s = 2.0\n" + BINDING + '[bindings.robot]\nurdf = "/nonexistent/arm.urdf"\n')
+        readies = notify.count("READY")
+        proc.send_signal(signal.SIGHUP)
+        _wait_log(log, "going back to the previous config")
+        notify.collect(lambda m: sum("READY" in x for x in m) > readies)
+        _wait_served(s, "status_period_s", 0.5)
+        assert proc.poll() is None
+        config.write_text(good)
 
         # SIGTERM: STOPPING=1, clean exit, token gone.
         t0 = time.monotonic()
@@ -184,6 +192,14 @@ def _served_config(session) -> dict:
         if reply.ok is not None:
             return json.loads(reply.ok.payload.to_bytes())
     return {}
+
+
+def _wait_served(session, key: str, value, timeout: float = 20.0) -> None:
+    """Until the config queryable serves `value` (the client reconnects to the reopened session first)."""
+    deadline = time.monotonic() + timeout
+    while (served := _served_config(session).get(key)) != value:
+        assert time.monotonic() < deadline, f"config never served {key}={value!r} (last: {served!r})"
+        time.sleep(0.2)
 
 
 def _wait_log(path: Path, text: str, timeout: float = 20.0) -> None:
