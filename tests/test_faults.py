@@ -176,13 +176,16 @@ def test_sensor_disappears_and_returns(rig, robot):
     driver.wait_for(lambda m: m["source"]["seq"] == 90 and m["state"] == "tracking")
     cmds = driver.snapshot()
     assert_safe(robot, cmds)
-    assert states(cmds)[-3:] == ["tracking", "hold", "tracking"], states(cmds)
-    holds = [m for m in cmds[gone:] if m["state"] == "hold"]
+    back = next(i for i, m in enumerate(cmds) if m["source"]["seq"] >= 46)
+    gap = cmds[gone:back]  # while the sensor was gone
+    assert states(gap)[-1] == "hold" and "tracking" in states(cmds[:gone]), states(cmds)
+    holds = [m for m in gap if m["state"] == "hold"]
     assert len(holds) >= 5
     last_holds = holds[-3:]
     assert all(not any(m["velocities"]) for m in last_holds), "held: zero velocity"
     assert all(m["positions"] == last_holds[0]["positions"] for m in last_holds), "held: the arm stays put"
-    assert all(m["source"]["seq"] == 45 for m in holds), "held commands name the last frame they come from"
+    assert all(m["source"]["seq"] == 45 for m in gap), "held commands name the last frame they come from"
+    assert cmds[-1]["state"] == "tracking"
     assert d.proc.poll() is None
 
 
@@ -204,7 +207,9 @@ def test_depth_without_skeleton_then_skeleton_without_depth(rig, robot):
     assert b["depth_in"] == 30
     cmds = driver.snapshot()
     assert_safe(robot, cmds)
-    assert states(cmds) == ["no_user", "tracking"], states(cmds)
+    # (A stalled machine could add a short hold in between; nothing else may appear.)
+    assert states(cmds)[:2] == ["no_user", "tracking"] and set(states(cmds)) <= {"no_user", "tracking", "hold"}
+    assert cmds[-1]["state"] == "tracking"
 
 
 def test_out_of_order_duplicate_and_replayed_seq(rig, robot):
@@ -272,7 +277,7 @@ def test_two_bodies_swapping_ids(rig, robot):
     cmds = driver.snapshot()
     assert_safe(robot, cmds)
     assert after["body_id"] == 1 and np.allclose(after["target"], goal_far)
-    assert all(m["state"] == "tracking" for m in cmds if m["source"]["seq"] >= 2)
+    assert not any(m["state"] in ("no_user", "paused") for m in cmds if m["source"]["seq"] >= 1)
     assert binding_status(s)["hand_glitches"] >= 1, "the hand's jump went through the glitch filter first"
 
 

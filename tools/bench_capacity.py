@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import resource
 import sys
@@ -79,7 +80,7 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
         "daemon_cpu_pct": 100 * (cpu1 - cpu0) / wall, "daemon_cpu_pct_per_stream": 100 * (cpu1 - cpu0) / wall / n_streams,
         "bench_cpu_pct": 100 * (self1 - self0) / wall, "sensor_late_frames": sensor.late,
         "rss_mb_idle": round(rss_idle, 1), "rss_mb": round(rss, 1),
-        "decode_errors": status["counters"]["decode_errors_total"],
+        "decode_errors": status["counters"]["decode_errors_total"], "load1": round(os.getloadavg()[0], 2),
     }
 
 
@@ -92,7 +93,7 @@ def line(r: dict) -> str:
     return (f"{r['streams']:2d} stream(s) @ {r['fps']:.0f} fps: p50 {lat['p50']:6.2f} ms  p99 {lat['p99']:6.2f} ms  "
             f"max {lat['max']:7.2f} ms  delivered {100 * r['delivered']:5.1f}%  daemon CPU {r['daemon_cpu_pct']:5.1f}% "
             f"({r['daemon_cpu_pct_per_stream']:.1f}%/stream)  bench CPU {r['bench_cpu_pct']:.0f}%  RSS {r['rss_mb']:.0f} MiB"
-            f"  sensor late {r['sensor_late_frames']}")
+            f"  sensor late {r['sensor_late_frames']}  load {r['load1']}")
 
 
 def plot(streams: list[dict], rates: list[dict], path: Path) -> None:
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=8.0, help="measured streaming time per point")
     parser.add_argument("--warmup", type=float, default=2.0)
-    parser.add_argument("--max-streams", type=int, default=8)
+    parser.add_argument("--max-streams", type=int, default=12)
     parser.add_argument("--rates", default="30,60,90,120,180,240", help="single-stream frame rates to try")
     parser.add_argument("--min-delivered", type=float, default=0.99, help="fraction of frames that must get a command")
     parser.add_argument("--disable", default="", help="stages to turn off, e.g. gesture or hand,gesture (stages "
@@ -196,10 +197,10 @@ def markdown(r: dict, command: str, plot_path: str) -> str:
         return "\n".join(
             f"| {p['streams']} | {p['fps']:.0f} | {p['latency_ms']['p50']:.2f} | {p['latency_ms']['p99']:.2f} | "
             f"{p['latency_ms']['max']:.2f} | {100 * p['delivered']:.1f} | {p['daemon_cpu_pct']:.0f} | "
-            f"{p['daemon_cpu_pct_per_stream']:.1f} | {p['bench_cpu_pct']:.0f} | {p['rss_mb']:.0f} |" for p in points)
+            f"{p['daemon_cpu_pct_per_stream']:.1f} | {p['bench_cpu_pct']:.0f} | {p['rss_mb']:.0f} | {p['load1']} |" for p in points)
 
     head = ("| streams | fps | p50 ms | p99 ms | max ms | answered % | daemon CPU % | CPU %/stream | sensor+consumer "
-            "CPU % | daemon RSS MiB |\n|---|---|---|---|---|---|---|---|---|---|\n")
+            "CPU % | daemon RSS MiB | load avg (1 min) |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
     rel = Path(plot_path).resolve()
     try:
         rel = rel.relative_to(harness.ROOT / "docs")

@@ -148,6 +148,9 @@ def trends(samples: list[dict]) -> dict:
     return {
         "rss_slope_mb_per_min": round(slope, 3), "rss_first_mb": float(rss[0]), "rss_last_mb": float(rss[-1]),
         "rss_max_mb": float(rss.max()),
+        # Medians of the first and last thirds: a transient allocation spike does not read as a trend.
+        "rss_first_third_mb": round(float(np.median(rss[:third])), 2),
+        "rss_last_third_mb": round(float(np.median(rss[-third:])), 2),
         "p50_first_third_ms": round(float(np.median(p50[:third])), 3),
         "p50_last_third_ms": round(float(np.median(p50[-third:])), 3),
         "p99_first_third_ms": round(float(np.median(p99[:third])), 3),
@@ -163,7 +166,8 @@ def verdict(r: dict) -> dict[str, bool]:
         "daemon exited cleanly": r["daemon_exit_code"] == 0,
     }
     if r.get("rss_slope_mb_per_min") is not None:
-        checks["RSS flat (|slope| < 0.5 MiB/min)"] = abs(r["rss_slope_mb_per_min"]) < 0.5
+        growth = r["rss_last_third_mb"] - r["rss_first_third_mb"]
+        checks[f"RSS flat (median of the last third - first third = {growth:+.1f} MiB, limit ±5 MiB)"] = abs(growth) < 5.0
         checks["latency flat (last-third p50 within 1.5x of first-third)"] = (
             r["p50_last_third_ms"] <= 1.5 * r["p50_first_third_ms"] + 0.5)
     return checks
@@ -206,8 +210,9 @@ process, the daemon a subprocess{f"; plus a consumer subscribed to `{r['stalled_
 {chr(10).join(f"- {'PASS' if ok else 'FAIL'}: {name}" for name, ok in checks.items())}
 
 Whole run: {lat['n']} frames, p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms, max {lat['max']:.2f} ms (sensor put → JointCommand).
-RSS {r['rss_first_mb']} → {r['rss_last_mb']} MiB (max {r.get('rss_max_mb')}), slope {r['rss_slope_mb_per_min']} MiB/min
-(least squares, first sample excluded). p50 first third {r['p50_first_third_ms']} ms → last third {r['p50_last_third_ms']} ms;
+RSS {r['rss_first_mb']} → {r['rss_last_mb']} MiB (max {r.get('rss_max_mb')}); medians of the first and last thirds
+{r['rss_first_third_mb']} → {r['rss_last_third_mb']} MiB; least-squares slope {r['rss_slope_mb_per_min']} MiB/min (first sample
+excluded; one transient sample moves it). p50 first third {r['p50_first_third_ms']} ms → last third {r['p50_last_third_ms']} ms;
 p99 {r['p99_first_third_ms']} → {r['p99_last_third_ms']} ms. Decode errors {r['decode_errors']}; sensor slots missed by the
 sensor itself {r['sensor_late']}.
 
@@ -256,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.from_json:
         r = json.loads(Path(args.from_json).read_text())
+        r.update(trends(r["samples"]))
     else:
         stages_off, notes = harness.stage_toml(args.disable)
         for note in notes:
