@@ -14,7 +14,7 @@ from ..ik.model import Robot
 from ..ik.solver import IKResult, Solver
 from ..mapping import DegenerateSkeleton, hand_goal
 from ..pipeline import Frame
-from ..safety import MotionLimiter
+from ..safety import MotionCommand, MotionLimiter
 
 
 class ArmStage:
@@ -86,12 +86,18 @@ class ArmStage:
         frame.outputs.extend(self._commands(cmd, frame.now_s))
 
     def idle(self, now_s: float) -> list[tuple[str, dict]]:
-        """Between frames: keep publishing at the frame rate so drivers see `hold`, not silence."""
+        """Input stale past hold_after_ms: keep publishing at the frame rate so drivers see `hold`, not silence."""
         if now_s - self._last_publish_s < self._min_period_s:
             return []
+        if self._stamp_s is None:  # no frame yet: the arm rests where it is, the limiter's clock not started
+            return self._commands(MotionCommand(self.limiter.q.copy(), np.zeros_like(self.limiter.q),
+                                                self.limiter.state), now_s)
+        if (now_s - self._stamp_local_s) * 1e3 <= self.binding.safety.hold_after_ms:
+            # A late frame is not yet stale input: leave the limiter alone, so the commands depend on
+            # the frames alone (a replay reproduces them whatever the scheduling jitter).
+            return []
         cmd = self.limiter.step(self._clock(None, now_s))
-        if cmd.state != "tracking":
-            self.engaged = False
+        self.engaged = False
         return self._commands(cmd, now_s)
 
     def _solve(self) -> np.ndarray:
