@@ -111,7 +111,7 @@ class Solver:
         best: IKResult | None = None
         iterations = 0
         for seed in self._cold_starts(p_goal, r_goal):
-            trial = self._descend(seed.copy(), p_goal, r_goal, self.cfg.max_iterations)
+            trial = self._descend(seed.copy(), p_goal, r_goal, self.cfg.max_iterations, cold=True)
             iterations += trial.iterations
             if best is None or (trial.reachable, -trial.error_m) > (best.reachable, -best.error_m):
                 best = trial
@@ -162,7 +162,9 @@ class Solver:
                     break
         return [candidates[i] for i in chosen]
 
-    def _descend(self, q: np.ndarray, p_goal: np.ndarray, r_goal: np.ndarray | None, max_iter: int) -> IKResult:
+    def _descend(
+        self, q: np.ndarray, p_goal: np.ndarray, r_goal: np.ndarray | None, max_iter: int, cold: bool = False
+    ) -> IKResult:
         model, data, fid = self.model, self.data, self.frame_id
         lower, upper, neutral = self.lower, self.upper, self.neutral
         cfg = self.cfg
@@ -174,6 +176,7 @@ class Solver:
         prev_cost = math.inf
         one_dof = self.robot.nq == 1
         clamp = self._error_clamp
+        abort_at = 5 if cold else -1
         eye = self._eye6 if six_d else self._eye3
         best_q, best_cost = q, math.inf
         err_m = err_rad = math.inf
@@ -192,14 +195,16 @@ class Solver:
             else:
                 err_rad = 0.0
                 cost = err_m
+            if it == 0:
+                first_cost = cost
             if cost < best_cost - 1e-9:
                 best_q, best_cost, best_it = q, cost, it
             elif it - best_it >= self._patience:
                 break  # no progress for a while: the goal is out of reach, keep the closest pose
             if err_m <= tol_m and err_rad <= tol_rad:
                 return IKResult(q, True, err_m, err_rad, it)
-            if it >= max_iter:
-                break
+            if it >= max_iter or (it == abort_at and cost > 0.1 * first_cost):
+                break  # (a cold seed that has not cut its error tenfold in 5 iterations rarely converges)
             if cost > 0.5 * prev_cost:
                 # Why: damping leaks the posture step into the task (by ~damping/sigma^2); near a singularity
                 # that leak stalls convergence short of the tolerance, so the posture yields to the task.
