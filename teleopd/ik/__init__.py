@@ -1,4 +1,10 @@
-"""Inverse kinematics: robot model loading (Pinocchio) and a warm-started damped least-squares solver."""
+"""Inverse kinematics: robot model loading (Pinocchio) and a warm-started damped least-squares solver.
+
+    robot = Robot.load(urdf_path_or_None, "tool0")          # or Robot.from_config(binding.robot)
+    solver = Solver(robot, binding.ik)
+    result = solver.solve(target_xyz, q_warm)               # q_warm=None: cold start with restarts
+    result.q, result.reachable, result.error_m              # q always within robot.lower/upper
+"""
 
 from teleopd.ik.model import Robot, RobotModelError
 from teleopd.ik.solver import IKResult, Solver, orientation_goal
