@@ -4,7 +4,8 @@ Keys (prefix from the Zenoh config): <prefix>/sensor/<sensor_id>/depth, /skeleto
 capture's three messages share seq and stamp_ns; seq counts every frame of the scenario, so frames
 a 'dropouts' scenario never publishes show up as seq gaps (their truth is still published, with
 dropout = true). Rendering runs in a worker thread one frame ahead, paced to wall-clock time; if
-rendering falls behind, frames go out as fast as they are made and the lag is logged.
+rendering falls behind (one frame costs 11–18 ms of CPU, more on a loaded machine), every frame is
+still published, as fast as it is made — the scenario plays slower — and the achieved rate is logged.
 """
 
 from __future__ import annotations
@@ -40,11 +41,15 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
     tune_allocator()
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            loop.add_signal_handler(sig, stop.set)
-        except (NotImplementedError, RuntimeError):  # not the main thread (tests): rely on cancellation
-            pass
+
+    def on_signals() -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, stop.set)
+            except (NotImplementedError, RuntimeError):  # not the main thread: rely on cancellation
+                pass
+
+    on_signals()
     sensor = Sensor()
     fps = float(args.fps)
     period = 1.0 / fps
@@ -52,6 +57,7 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
     frames = play(args.scenario, int(args.seed), sensor, fps)
     pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-render")
     session = open_session(zcfg)
+    on_signals()  # again: opening a Zenoh session may install its own handlers
     pubs = []
     sent = late = 0
     try:
@@ -64,6 +70,7 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
         t0 = time.monotonic()
         due = t0
         seq = 0
+        last_report, last_sent = t0, 0
         pending = loop.run_in_executor(pool, next, frames, None)
         while not stop.is_set():
             item = await pending
@@ -89,6 +96,12 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
             pub_truth.put(gt)
             sent += 1
             due += period
+            if time.monotonic() - last_report >= 10.0:
+                rate = (sent - last_sent) / (time.monotonic() - last_report)
+                if rate < 0.9 * fps:
+                    log.warning("sim: rendering keeps %.1f of %.1f fps (CPU-bound; the scenario plays slower, "
+                                "no frame is dropped)", rate, fps)
+                last_report, last_sent = time.monotonic(), sent
             if args.seconds and time.monotonic() - t0 >= float(args.seconds):
                 break
         pending.cancel()
