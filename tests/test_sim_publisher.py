@@ -105,3 +105,23 @@ def test_sim_publishes_valid_depth_skeleton_and_truth_over_zenoh():
         ids = [b["body_id"] for b in skel[s]["bodies"]]
         assert (t["body_id"] in ids) if t["body_id"] >= 0 else True
         assert t["hand"] in ("open", "closed") and t["users"] == 1 and len(t["joints"]) == 20
+
+
+def test_sim_exits_cleanly_on_sigterm():
+    import signal
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "teleopd", "sim", "--scenario", "mix", "-m", "peer", "-l", f"tcp/127.0.0.1:{_free_port()}"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        for line in proc.stdout:  # wait until it is publishing
+            if "sim: scenario mix" in line:
+                break
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=30)
+        assert proc.returncode == 0, out
+        assert "published" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
