@@ -41,7 +41,12 @@ def run(conf: zenoh.Config, stop: threading.Event | None = None, notifier: Notif
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: stop.set())
-    session = zenoh.open(conf)
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as e:  # a port in use, a missing certificate: one line, not a traceback
+        log.error("router cannot start: %s", e)
+        notifier.close()
+        return 1
     try:
         listen = json.loads(conf.get_json("listen/endpoints"))
         if isinstance(listen, dict):  # the built-in default is per mode
