@@ -1,6 +1,6 @@
 """Small Zenoh nodes the multi-host test runs inside network namespaces (`python -m tests.netns_nodes ...`).
 
-sensor ENDPOINT:  a sensor host publishing SkeletonFrames at 30 Hz (a standing user moving the right hand).
+sensor ENDPOINT [SENSOR_ID]: a sensor host publishing SkeletonFrames at 30 Hz (a user moving the right hand).
 observe ENDPOINT: a dashboard host printing one JSON line per JointCommand / GripperCommand / Status received.
 Both are clients of the router at ENDPOINT, stop on SIGTERM and always close their session.
 """
@@ -29,10 +29,10 @@ def _session(endpoint: str) -> zenoh.Session:
     return zenoh.open(conf)
 
 
-def sensor(endpoint: str, stop: threading.Event) -> None:
+def sensor(endpoint: str, stop: threading.Event, sensor_id: str = "kinect0") -> None:
     session = _session(endpoint)
     try:
-        pub = session.declare_publisher("teleop/sensor/kinect0/skeleton",
+        pub = session.declare_publisher(f"teleop/sensor/{sensor_id}/skeleton",
                                         encoding=zenoh.Encoding(messages.encoding("teleop.SkeletonFrame")))
         seq, t0 = 0, time.monotonic()
         while not stop.wait(1 / 30):
@@ -41,13 +41,13 @@ def sensor(endpoint: str, stop: threading.Event) -> None:
             joints = dict(STANDING)
             x, y, z = STANDING["hand_right"]
             joints["hand_right"] = (x + 0.05 * math.sin(t), y + 0.05 * math.cos(t), z)
-            pub.put(messages.encode(skeleton(seq, joints)))
+            pub.put(messages.encode(skeleton(seq, joints, sensor_id=sensor_id)))
         pub.undeclare()
     finally:
         session.close()
 
 
-def observe(endpoint: str, stop: threading.Event) -> None:
+def observe(endpoint: str, stop: threading.Event, _unused: str = "") -> None:
     session = _session(endpoint)
     lock = threading.Lock()
 
@@ -63,17 +63,19 @@ def observe(endpoint: str, stop: threading.Event) -> None:
             emit("invalid", {"error": str(e)})
             return
         if msg["schema"] == "teleop.JointCommand":
-            emit("joints", {"state": msg["state"], "seq": msg["seq"], "source_seq": msg["source"]["seq"]})
+            emit("joints", {"robot_id": msg["robot_id"], "state": msg["state"], "seq": msg["seq"],
+                            "source_seq": msg["source"]["seq"]})
         elif msg["schema"] == "teleop.GripperCommand":
-            emit("gripper", {"command": msg["command"], "state": msg.get("state")})
+            emit("gripper", {"robot_id": msg["robot_id"], "command": msg["command"], "state": msg.get("state")})
         elif msg["schema"] == "teleop.Status":
-            b = msg["bindings"][0]
-            emit("status", {"skeletons_in": b["skeletons_in"], "processed": b["frames_processed"],
-                            "input_age_ms": b["input_age_ms"], "state": b.get("state"), "last_seq": b["last_seq"]})
+            for b in msg["bindings"]:  # one line per binding
+                emit("status", {"robot_id": b["robot_id"], "skeletons_in": b["skeletons_in"],
+                                "processed": b["frames_processed"], "input_age_ms": b["input_age_ms"],
+                                "state": b.get("state"), "last_seq": b["last_seq"]})
 
     try:
         subs = [session.declare_subscriber(k, on_sample) for k in
-                ("teleop/robot/arm0/joints", "teleop/robot/arm0/gripper", "teleop/daemon/*/status")]
+                ("teleop/robot/*/joints", "teleop/robot/*/gripper", "teleop/daemon/*/status")]
         emit("ready", {})
         stop.wait()
         for s in subs:
@@ -83,11 +85,11 @@ def observe(endpoint: str, stop: threading.Event) -> None:
 
 
 def main() -> int:
-    role, endpoint = sys.argv[1], sys.argv[2]
+    role, endpoint, *rest = sys.argv[1:]
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    {"sensor": sensor, "observe": observe}[role](endpoint, stop)
+    {"sensor": sensor, "observe": observe}[role](endpoint, stop, *rest)
     return 0
 
 

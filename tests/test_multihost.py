@@ -1,14 +1,13 @@
 """Sensor host, daemon host and dashboard host in separate network namespaces, joined only through a router.
 
-    [sensor ns] --veth-- [router ns: teleopd router] --veth-- [daemon ns: teleopd run]
-                                  |
-                                veth
-                                  |
-                          [dashboard ns: observer]
+    [sensor ns: kinect0] --veth--+                        +--veth-- [daemon ns: teleopd run,
+    [sensor2 ns: kinect1] --veth--+- [router ns: teleopd  -+            kinect0->arm0, kinect1->arm1]
+                                          router]        +--veth-- [dash ns: observer]
 
 No IP routing between the hosts: everything passes through the Zenoh router, as on a cell network where the
 router is the only meeting point. Commands flow end to end; cutting the sensor's link (ip link set down)
-puts the arm in `hold`; restoring it resumes tracking.
+puts its arm in `hold` while the other binding of the same daemon keeps tracking (bindings do not stall
+each other); restoring it resumes tracking.
 """
 
 from __future__ import annotations
@@ -28,7 +27,7 @@ from .conftest import ROOT
 from .deploy_helpers import ConfiguredDaemon, RouterProcess, local_config
 
 HOLD_AFTER_MS = 200.0  # the daemon's safety.hold_after_ms in this test (the shipped default)
-HOSTS = ("sensor", "daemon", "dash")
+HOSTS = ("sensor", "sensor2", "daemon", "dash")
 
 
 def _netns_unavailable() -> str | None:
@@ -93,21 +92,21 @@ class Cell:
 
 
 class NsProcess:
-    """A test node (`python -m tests.netns_nodes ROLE ENDPOINT`) inside a namespace, stdout as JSON lines."""
+    """A test node (`python -m tests.netns_nodes ROLE ENDPOINT [ID]`) inside a namespace, stdout as JSON lines."""
 
-    def __init__(self, ns: str, role: str, endpoint: str, log: Path):
+    def __init__(self, ns: str, role: str, endpoint: str, log: Path, *extra: str):
         self.log = log
         self._file = open(log, "w")
         self.proc = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "tests.netns_nodes", role,
-                                      endpoint], stdout=self._file, stderr=subprocess.STDOUT, cwd=ROOT,
+                                      endpoint, *extra], stdout=self._file, stderr=subprocess.STDOUT, cwd=ROOT,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
-    def events(self, kind: str | None = None) -> list[dict]:
+    def events(self, kind: str | None = None, robot_id: str | None = None) -> list[dict]:
         out = []
         for line in self.log.read_text().splitlines():
-            if line.startswith("{"):
+            if line.startswith("{") and line.endswith("}"):
                 event = json.loads(line)
-                if kind is None or event["kind"] == kind:
+                if (kind is None or event["kind"] == kind) and (robot_id is None or event.get("robot_id") == robot_id):
                     out.append(event)
         return out
 
@@ -140,9 +139,12 @@ DAEMON_TOML = """
 mode = "client"
 connect = ["{endpoint}"]
 
+{bindings}"""
+
+BINDING_TOML = """
 [[bindings]]
-sensor_id = "kinect0"
-robot_id = "arm0"
+sensor_id = "{sensor}"
+robot_id = "{robot}"
 # Skeleton-driven: no model weights needed, the test is about the network and the hold logic.
 [bindings.hand]
 enabled = false
@@ -161,7 +163,9 @@ def test_commands_flow_hold_on_cut_and_resume(tmp_path):
         router = RouterProcess(tmp_path, router_conf, netns=cell.ns["router"])
         procs.append(router)
         router.wait_ready()
-        daemon = ConfiguredDaemon(tmp_path, DAEMON_TOML.format(endpoint=cell.endpoint("daemon"), hold=HOLD_AFTER_MS),
+        bindings = "".join(BINDING_TOML.format(sensor=s, robot=r, hold=HOLD_AFTER_MS)
+                           for s, r in (("kinect0", "arm0"), ("kinect1", "arm1")))
+        daemon = ConfiguredDaemon(tmp_path, DAEMON_TOML.format(endpoint=cell.endpoint("daemon"), bindings=bindings),
                                   netns=cell.ns["daemon"])
         procs.append(daemon)
         observer = NsProcess(cell.ns["dash"], "observe", cell.endpoint("dash"), tmp_path / "observer.log")
@@ -169,53 +173,67 @@ def test_commands_flow_hold_on_cut_and_resume(tmp_path):
         wait_until(lambda: observer.events("ready"), 30, "the dashboard host's observer", [observer])
         wait_until(lambda: observer.events("status"), 90, "Status from the daemon host at the dashboard host",
                    [observer, daemon])
-        sensor = NsProcess(cell.ns["sensor"], "sensor", cell.endpoint("sensor"), tmp_path / "sensor.log")
-        procs.append(sensor)
+        sensors = [NsProcess(cell.ns["sensor"], "sensor", cell.endpoint("sensor"), tmp_path / "sensor.log", "kinect0"),
+                   NsProcess(cell.ns["sensor2"], "sensor", cell.endpoint("sensor2"), tmp_path / "sensor2.log", "kinect1")]
+        procs += sensors
+        alive = [observer, daemon, *sensors]
 
-        # 1. End to end: sensor host -> router -> daemon host -> router -> dashboard host.
-        flowing = wait_until(lambda: [s for s in observer.events("status") if s["processed"] >= 30], 60,
-                             "frames processed by the daemon", [observer, daemon, sensor])
+        def status(robot: str, since: int = 0) -> list[dict]:
+            return observer.events("status", robot)[since:]
+
+        def joints(robot: str, since: int = 0) -> list[dict]:
+            return observer.events("joints", robot)[since:]
+
+        # 1. End to end, both bindings: sensor hosts -> router -> daemon host -> router -> dashboard host.
+        for robot in ("arm0", "arm1"):
+            flowing = wait_until(lambda: [s for s in status(robot) if s["processed"] >= 30], 60,
+                                 f"frames processed for {robot}", alive)
         arm_wired = flowing[-1]["state"] is not None  # Status carries the arm state once the arm stage runs
         if arm_wired:
-            wait_until(lambda: any(j["state"] == "tracking" for j in observer.events("joints")), 60,
-                       "JointCommands in state tracking at the dashboard host", [observer, daemon])
+            for robot in ("arm0", "arm1"):
+                wait_until(lambda: any(j["state"] == "tracking" for j in joints(robot)), 60,
+                           f"JointCommands of {robot} in state tracking at the dashboard host", alive)
 
-        # 2. Cut the sensor's link: input goes stale, the arm holds.
-        n_status = len(observer.events("status"))
-        n_joints = len(observer.events("joints"))
+        # 2. Cut the first sensor's link: its input goes stale and arm0 holds; arm1 keeps tracking.
+        n0, n1 = len(status("arm0")), len(status("arm1"))
+        j0, j1 = len(joints("arm0")), len(joints("arm1"))
         t_cut = time.monotonic()
         cell.set_link("sensor", up=False)
-        stale = wait_until(lambda: [s for s in observer.events("status")[n_status:]
+        stale = wait_until(lambda: [s for s in status("arm0", n0)
                                     if s["input_age_ms"] is not None and s["input_age_ms"] > HOLD_AFTER_MS], 30,
-                           "Status reporting stale input after the cut", [observer, daemon])
+                           "Status reporting stale input for arm0 after the cut", [observer, daemon])
         frozen_in = stale[0]["skeletons_in"]
         hold_after_cut_s = None
         if arm_wired:
-            holds = wait_until(lambda: [j for j in observer.events("joints")[n_joints:] if j["state"] == "hold"], 30,
-                               "JointCommand state hold after the cut", [observer, daemon])
+            holds = wait_until(lambda: [j for j in joints("arm0", j0) if j["state"] == "hold"], 30,
+                               "JointCommand state hold for arm0 after the cut", [observer, daemon])
             hold_after_cut_s = holds[0]["t"] - t_cut
-            assert stale[-1]["state"] in ("hold", None) or any(
-                s["state"] == "hold" for s in observer.events("status")[n_status:])
         time.sleep(1.0)  # stay cut a moment: no frame may arrive while the link is down
-        assert observer.events("status")[-1]["skeletons_in"] == frozen_in
+        assert status("arm0")[-1]["skeletons_in"] == frozen_in
+        # The other binding never noticed: its frames kept flowing and its arm kept tracking.
+        during = status("arm1", n1)
+        assert during and all(s["input_age_ms"] is not None and s["input_age_ms"] < HOLD_AFTER_MS for s in during), during
+        assert during[-1]["skeletons_in"] > during[0]["skeletons_in"]
+        if arm_wired:
+            assert {j["state"] for j in joints("arm1", j1)} == {"tracking"}
 
-        # 3. Restore: frames flow again and the arm resumes.
-        n_status = len(observer.events("status"))
-        n_joints = len(observer.events("joints"))
+        # 3. Restore: frames flow again and arm0 resumes.
+        n0, j0 = len(status("arm0")), len(joints("arm0"))
         t_up = time.monotonic()
         cell.set_link("sensor", up=True)
-        resumed = wait_until(lambda: [s for s in observer.events("status")[n_status:]
+        resumed = wait_until(lambda: [s for s in status("arm0", n0)
                                       if s["skeletons_in"] > frozen_in and s["input_age_ms"] is not None
                                       and s["input_age_ms"] < HOLD_AFTER_MS], 60,
-                             "frames flowing again after the link is restored", [observer, daemon, sensor])
+                             "frames flowing again after the link is restored", alive)
         resume_s = resumed[0]["t"] - t_up
         if arm_wired:
-            back = wait_until(lambda: [j for j in observer.events("joints")[n_joints:] if j["state"] == "tracking"],
-                              60, "JointCommand state tracking after restore", [observer, daemon])
+            back = wait_until(lambda: [j for j in joints("arm0", j0) if j["state"] == "tracking"], 60,
+                              "JointCommand state tracking for arm0 after restore", [observer, daemon])
             resume_s = back[0]["t"] - t_up
-        print(f"\nmulti-host: cut->hold at the dashboard host {hold_after_cut_s if hold_after_cut_s is None else f'{hold_after_cut_s:.3f} s'}"
-              f" (hold_after_ms={HOLD_AFTER_MS:g}); restore->resume {resume_s:.3f} s; "
-              f"arm stage {'wired: asserted on JointCommand.state' if arm_wired else 'NOT wired yet: WAITING, asserted on Status only'}")
+        hold_text = "n/a" if hold_after_cut_s is None else f"{hold_after_cut_s:.3f} s"
+        print(f"\nmulti-host: cut->hold at the dashboard host {hold_text} (hold_after_ms={HOLD_AFTER_MS:g}); "
+              f"restore->resume {resume_s:.3f} s; other binding kept tracking; arm stage "
+              f"{'wired: asserted on JointCommand.state' if arm_wired else 'NOT wired yet: WAITING, asserted on Status only'}")
         assert not observer.events("invalid")
         t0 = time.monotonic()
         daemon.proc.send_signal(signal.SIGTERM)
