@@ -13,7 +13,7 @@ _SYSLOG_PRIORITY = {logging.DEBUG: 7, logging.INFO: 6, logging.WARNING: 4, loggi
 
 
 class RepeatFilter(logging.Filter):
-    """Passes the first record of each (logger, message template) per window; counts the rest.
+    """Passes the first warning/error of each (logger, message template) per window; counts the rest.
 
     The next record that passes says how many were suppressed, so a flood (a stranger publishing garbage at
     1 kHz, a sensor flapping) costs one line per window instead of filling the journal.
@@ -28,8 +28,8 @@ class RepeatFilter(logging.Filter):
         self._suppressed: dict[tuple[str, str], int] = {}
 
     def filter(self, record: logging.LogRecord) -> bool:
-        if record.name == "teleopd.service":
-            return True  # lifecycle lines (ready, reload, stop) are rare and must never be hidden
+        if record.levelno < logging.WARNING or record.name == "teleopd.service":
+            return True  # floods are warnings and errors; info lines (ready, reload, stop) and debug pass
         key = (record.name, str(record.msg))
         now = self._clock()
         with self._lock:

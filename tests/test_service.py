@@ -97,6 +97,8 @@ def test_repeat_filter_limits_floods_and_reports_the_count():
     assert f.filter(rec("rejected message on %s", "a"))
     assert not any(f.filter(rec("rejected message on %s", "b")) for _ in range(99))
     assert f.filter(rec("another event"))  # a different event is not held back by the flood
+    info = logging.LogRecord("teleopd", logging.INFO, __file__, 1, "ready: %s", ("x",), None)
+    assert all(f.filter(info) for _ in range(3))  # info lines (lifecycle) are never limited
     clock[0] = 5.1
     r = rec("rejected message on %s", "c")
     assert f.filter(r)
