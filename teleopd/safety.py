@@ -27,6 +27,7 @@ from teleopd.ik.model import Robot
 
 STATES = ("no_user", "tracking", "paused", "hold")
 MAX_DT_S = 0.1  # a longer gap between steps (a stalled loop, a clock jump) is treated as this long
+MIN_DT_S = 1e-4  # steps closer than this are the same instant
 GLITCH_CONFIRM_FRAMES = 3  # a jumped hand that stays put this many frames is a real move, not a glitch
 
 
@@ -179,17 +180,20 @@ class MotionLimiter:
         self._goal_velocity = (self.goal - previous) / dt if dt > 0 else np.zeros_like(previous)
 
     def _advance(self, dt: float) -> None:
-        if dt <= 0:
-            return
+        if dt < MIN_DT_S:
+            return  # the same instant: nothing moves (dividing by a tiny dt would only amplify roundoff)
         a, vmax = self.max_acceleration, self.max_velocity
         # Track the goal's own motion plus a closing speed that can still stop at the goal:
         # no lag at constant goal speed, no overshoot when the goal stops.
         error = self.goal - self.q - self._goal_velocity * dt
-        closing = np.sign(error) * np.minimum(np.abs(error) / dt, np.sqrt(2.0 * a * np.abs(error)))
+        closing = np.sign(error) * np.minimum(np.abs(error) / dt, _stoppable(np.abs(error), a, dt))
         v = np.clip(self._goal_velocity + closing, -vmax, vmax)
         v = np.clip(v, self.qd - a * dt, self.qd + a * dt)
+        # Never faster towards a joint limit than lets the joint stop before it (a goal moving into
+        # the limit would otherwise be followed into it, and the clamp would brake beyond `a`).
+        v = np.clip(v, -_stoppable(self.q - self.lower, a, dt), _stoppable(self.upper - self.q, a, dt))
         q = self._clamp(self.q + v * dt)
-        qd = (q - self.q) / dt
+        qd = np.clip((q - self.q) / dt, -vmax, vmax)  # (the clip only removes float roundoff)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):  # pragma: no cover - defensive
             q, qd = self.q, np.zeros_like(self.q)
         self.q, self.qd = q, qd
@@ -198,3 +202,13 @@ class MotionLimiter:
 
     def _clamp(self, q: np.ndarray) -> np.ndarray:
         return np.minimum(np.maximum(q, self.lower), self.upper)
+
+
+def _stoppable(distance: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
+    """Largest speed at which moving one step of dt still leaves room to stop within `distance`.
+
+    v dt + v^2 / (2a) <= d: the discrete-time braking bound (the continuous sqrt(2 a d) overshoots
+    by up to v dt at long frames).
+    """
+    a_dt = a * dt
+    return np.sqrt(a_dt * a_dt + 2.0 * a * np.maximum(distance, 0.0)) - a_dt

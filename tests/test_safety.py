@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from teleopd.config import SafetyConfig
@@ -39,6 +39,13 @@ frames = st.tuples(
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(frames, min_size=1, max_size=80), st.floats(0.1, 1.0), st.floats(1.0, 50.0))
+# Found by hypothesis: a long frame towards a goal near a joint limit, then hold (braking must be
+# discrete-time correct); and a step 60 ns after another (roundoff must not exceed the velocity limit).
+@example([(0.25, [0.0, 0.0, 0.0, 0.0, 2.0, 0.0], "tracking", None), (0.125, None, None, None),
+          (0.0625, None, None, None), (0.25, None, None, None), (0.25, None, None, None)], 1.0, 11.0)
+@example([(0.25, [0.0] * 6, "tracking", None), (5.960464477539063e-08, None, None, None)], 0.18753676890344187, 9.0)
+@example([(0.0, [0.0] * 6, "tracking", None), (5.960464477539063e-08, None, None, None), (0.0625, None, None, None)],
+         0.25, 14.0)  # fmt: skip
 def test_output_always_within_position_velocity_and_acceleration_limits(seq, vscale, accel):
     lim = _limiter(velocity_scale=vscale, max_acceleration=accel)
     now = 0.0
