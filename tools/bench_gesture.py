@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 
@@ -20,7 +21,7 @@ from teleopd.gesture.recognizer import GestureRecognizer
 
 def stats(samples: list[float]) -> str:
     a = np.asarray(samples) * 1e3
-    return f"median {np.median(a):.2f} ms, p95 {np.percentile(a, 95):.2f} ms, mean {a.mean():.2f} ± {a.std():.2f} ms"
+    return f"{np.median(a):.2f} | {np.percentile(a, 95):.2f} | {a.mean():.2f} ± {a.std():.2f}"
 
 
 def main() -> None:
@@ -40,18 +41,30 @@ def main() -> None:
     push, window = [], []
     for i in range(cfg.window_frames + 10):  # fill the window
         rec.imager.push(frames[i % len(frames)], k, joints)
+    push_cpu, window_cpu = [], []
+    load0 = os.getloadavg()
     for i in range(args.windows):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         rec.imager.push(frames[i % len(frames)], k, joints)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         rec.classify()  # motion image (eq. 1 over the window) + Sobel + MCCNN forward
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.thread_time()
         push.append(t1 - t0)
         window.append(t2 - t1)
-    print(f"CPU: {platform.processor() or platform.machine()}, torch threads {args.threads}, "
-          f"window {cfg.window_frames} frames, 640×480 depth")
-    print(f"per frame (body crop + difference): {stats(push)}")
-    print(f"per window (motion image + MCCNN):  {stats(window)}")
+        push_cpu.append(c1 - c0)
+        window_cpu.append(c2 - c1)
+    load1 = os.getloadavg()
+    print(f"Command: `.venv/bin/python tools/bench_gesture.py --windows {args.windows} --threads {args.threads}`")
+    print(f"CPU: {platform.processor() or platform.machine()} ({os.cpu_count()} cores shared by the team), "
+          f"torch {torch.__version__}, {args.threads} thread(s); load average {load0[0]:.2f} at start, "
+          f"{load1[0]:.2f} at the end; window t = {cfg.window_frames} frames, 640×480 depth input")
+    print()
+    print("| step | clock | median ms | p95 ms | mean ± std ms |")
+    print("|---|---|---|---|---|")
+    print(f"| per used frame: body crop + difference | wall | {stats(push)} |")
+    print(f"| per used frame: body crop + difference | thread CPU | {stats(push_cpu)} |")
+    print(f"| per window: motion image (eq. 1) + Sobel + MCCNN | wall | {stats(window)} |")
+    print(f"| per window: motion image (eq. 1) + Sobel + MCCNN | thread CPU | {stats(window_cpu)} |")
 
 
 if __name__ == "__main__":

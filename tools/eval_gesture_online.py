@@ -1,10 +1,16 @@
 """Online gesture recognition on continuous simulated streams: Levenshtein accuracy, idle triggers, delay.
 
-    .venv/bin/python tools/eval_gesture_online.py --subjects 9,10,11 --gestures 10 --idle-seconds 30
+    .venv/bin/python tools/eval_gesture_online.py --subjects 7,8,9 --gestures 10 --idle-seconds 30
+    .venv/bin/python tools/eval_gesture_online.py --scenario gestures --seeds 0-4   # teleopd.sim.scenarios
 
 Each subject performs `--gestures` random commands with 1.5–4 s idle gaps, then stands idle for
 `--idle-seconds` (a fresh seed: none of these performances was trained on). Every frame goes through
 the GestureRecognizer exactly as in the daemon (depth + skeleton + stamp).
+
+--scenario gestures plays the simulator's own `gestures` scenario instead (teleopd.sim.scenarios: the
+six gestures in random order with only 0.5–1.0 s of standing between them, a random subject), every
+frame at 30 fps through the recognizer with the configured frame_step, followed by the `idle` scenario's
+standing (at most its 10 s).
 """
 
 from __future__ import annotations
@@ -52,21 +58,84 @@ def run_stream(rec: GestureRecognizer, plan: StreamPlan, seed: int, step: int, l
     return events, spent, n
 
 
+def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None):
+    """Events, segments, duration, push seconds and frames of scenario `gestures` (+ idle) at 30 fps."""
+    from itertools import islice
+
+    from teleopd.sim.scenarios import play
+
+    sensor = Sensor()
+    rec.reset()
+    events, segs = [], []
+    spent, n, cur = 0.0, 0, None
+    streams = [play("gestures", seed, sensor), islice(play("idle", seed, sensor), int(min(idle_s, 10.0) * FPS))]
+    stamp = 0.0
+    for stream in streams:
+        for frame, truth, step in stream:
+            stamp = n / FPS
+            label = truth["gesture"]
+            if label != "stand" and (cur is None or cur[0] != label):
+                cur = [label, stamp, stamp]
+                segs.append(cur)
+            elif label != "stand":
+                cur[2] = stamp
+            else:
+                cur = None
+            joints = frame.bodies[0]["joints"] if frame.bodies and not step.skip else None
+            t0 = time.perf_counter()
+            r = rec.push(frame.depth, sensor.intrinsics, joints, stamp)
+            spent += time.perf_counter() - t0
+            n += 1
+            if r is not None:
+                events.append((r.label, r.stamp_s, r.confidence))
+                if log:
+                    log(f"  {stamp:7.2f}s event {r.label} ({r.confidence:.2f}); truth now {label}")
+        rec.reset()  # the idle scenario is a new scene with a new user
+    return events, [Segment(*s) for s in segs], n / FPS, spent, n
+
+
+def grid(model: gm.MCCNN, cfg: GestureConfig, traces, tail: float) -> list[dict]:
+    """Re-score the recorded window probabilities under other event-logic settings (no re-rendering)."""
+    rows = []
+    for th in (0.6, 0.7, 0.8, 0.9, 0.95, 0.98):
+        for cons in (1, 2, 3, 4):
+            for refr in (0.8, 1.2, 1.5, 2.0):
+                c = replace(cfg, threshold=th, consecutive=cons, refractory_s=refr, frame_step=1)
+                total = None
+                for trace, segs, dur in traces:
+                    r = GestureRecognizer(model, c)
+                    ev = [(e.label, e.stamp_s) for st, p in trace if (e := r.decide(p, st)) is not None]
+                    sc = score_stream(segs, ev, dur, tail)
+                    total = sc if total is None else total + sc
+                rows.append({"threshold": th, "consecutive": cons, "refractory_s": refr,
+                             "accuracy": total.accuracy, "false_per_min": total.false_per_min,
+                             "delay_median_s": float(np.median(total.delays_s)) if total.delays_s else None})
+    rows.sort(key=lambda r: (-r["accuracy"], r["false_per_min"]))
+    for r in rows[:12]:
+        print(f"grid: th {r['threshold']:.2f} cons {r['consecutive']} refr {r['refractory_s']:.1f}: "
+              f"acc {100 * r['accuracy']:.1f}% false/min {r['false_per_min']:.2f} delay {r['delay_median_s']}")
+    return rows
+
+
 def with_idle_tail(plan: StreamPlan, idle_s: float) -> StreamPlan:
     return replace(plan, duration_s=plan.duration_s + idle_s)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--subjects", default="9,10,11")
+    ap.add_argument("--subjects", default="7,8,9")
     ap.add_argument("--gestures", type=int, default=10)
     ap.add_argument("--idle-seconds", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=EVAL_SEED)
+    ap.add_argument("--scenario", choices=["", "gestures"], default="")
+    ap.add_argument("--seeds", default="0-4", help="scenario seeds (with --scenario)")
     ap.add_argument("--model", default="")
     ap.add_argument("--threshold", type=float, default=None)
     ap.add_argument("--consecutive", type=int, default=None)
     ap.add_argument("--refractory", type=float, default=None)
     ap.add_argument("--json", default="", help="write the summary here")
+    ap.add_argument("--grid", action="store_true",
+                    help="also replay the recorded window scores with other threshold/consecutive/refractory")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -76,19 +145,39 @@ def main() -> None:
     cfg = replace(cfg, **over)
     step = cfg.frame_step
     rec = GestureRecognizer(gm.load(args.model), replace(cfg, frame_step=1))
+    rec.trace = []
+    traces = []  # per stream: (trace, segments, duration)
     window_s = cfg.window_frames * step / FPS
     tail = window_s + 0.5  # a gesture stays in the window this long after it ends
     total = None
     per = []
     frames = 0
     spent = 0.0
-    for sid in (int(s) for s in args.subjects.split(",")):
+    if args.scenario:
+        rec_s = GestureRecognizer(gm.load(args.model), cfg)  # every frame, the daemon's frame_step
+        rec_s.trace = []
+        lo, _, hi = args.seeds.partition("-")
+        for seed in range(int(lo), int(hi or lo) + 1):
+            rec_s.trace.clear()
+            events, segs, dur, dt, n = run_scenario(rec_s, seed, args.idle_seconds, print if args.verbose else None)
+            traces.append((list(rec_s.trace), segs, dur))
+            frames += n // step
+            spent += dt
+            sc = score_stream(segs, [(lab, t) for lab, t, _ in events], dur, tail)
+            total = sc if total is None else total + sc
+            per.append({"seed": seed, "truth": [s.label for s in segs], "events": [e[0] for e in events],
+                        "accuracy": sc.accuracy, "false": sc.false_triggers, "idle_s": sc.idle_s})
+            print(f"seed {seed}: accuracy {100 * sc.accuracy:.1f}%  false {sc.false_triggers} in {sc.idle_s:.0f}s idle  "
+                  f"truth {[s.label for s in segs]} events {[e[0] for e in events]}", flush=True)
+    for sid in (int(s) for s in args.subjects.split(",") if s and not args.scenario):
         plan = with_idle_tail(plan_stream(args.seed, sid, args.gestures), args.idle_seconds)
         segs = [Segment(lab, s, e) for lab, s, e in plan.segments()]
         log = print if args.verbose else None
         if log:
             log(f"subject {sid}: " + ", ".join(f"{s.label}@{s.start_s:.1f}-{s.end_s:.1f}" for s in segs))
+        rec.trace.clear()
         events, dt, n = run_stream(rec, plan, args.seed, step, log)
+        traces.append((list(rec.trace), segs, plan.duration_s))
         frames += n
         spent += dt
         sc = score_stream(segs, [(lab, t) for lab, t, _ in events], plan.duration_s, tail)
@@ -112,6 +201,8 @@ def main() -> None:
         "per_subject": per, "command": " ".join(sys.argv),
     }
     print(json.dumps({k: v for k, v in summary.items() if k != "per_subject"}, indent=1))
+    if args.grid:
+        summary["grid"] = grid(rec.model, cfg, traces, tail)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=1))
 

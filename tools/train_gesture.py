@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -47,7 +48,7 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
     from teleopd.gesture.streams import COMMANDS, FPS, plan_stream, render_stream
     from teleopd.sim import Sensor
 
-    out = CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}.npz"
+    out = CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}_v2.npz"
     if out.exists():
         return out
     plan = plan_stream(seed, subject, per_class * len(COMMANDS), idle_s=(1.0, 3.0))
@@ -97,7 +98,7 @@ def label_windows(data, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED):
     xs, ys, ss = [], [], []
     for sid in ids:
-        with np.load(CACHE / f"subject{sid:03d}_s{seed}_n{per_class}_k{STEP}.npz") as d:
+        with np.load(CACHE / f"subject{sid:03d}_s{seed}_n{per_class}_k{STEP}_v2.npz") as d:
             x, y, _ = label_windows(d, t)
         xs.append(x)
         ys.append(y)
@@ -164,13 +165,52 @@ def recognition_time(model: gm.MCCNN, x: np.ndarray, n: int = 200) -> tuple[floa
     return float(np.mean(times)), float(np.std(times))
 
 
+def write_card(summary: dict, run0: dict, command: str) -> None:
+    """weights/MODEL_CARD.md from the numbers of this very fit."""
+    f0 = run0["f"]
+    rows = "\n".join(f"| {c} | {100 * v:.1f} |" for c, v in zip(gm.CLASSES, f0))
+    text = f"""# Gesture model card: `mccnn.safetensors`
+
+**What**: paper 2's multi-channel CNN (teleopd.gesture.model.MCCNN: motion image, Sobel-x, Sobel-y
+channels; per channel conv 20×5×5 → max-pool 5 → tanh → conv 50×4×4 → max-pool 5 → tanh, 3×3 maps;
+hidden 500 tanh; logistic regression over {", ".join(gm.CLASSES)}). Input: one 100×100 uint8 motion
+image (teleopd.gesture.motion, memory t = {summary["memory"]} frames at 15 fps = {summary["memory"] / 15:.1f} s).
+The architecture is stored in the file's metadata and checked at load (`ArchitectureError`).
+
+**Trained on**: simulated depth streams only (teleopd.sim: ray-cast Kinect v1 with its noise and
+skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 0.6–1.6× speed,
+0.7–1.3× amplitude), subjects {summary["train_subjects"]} (seeded identities of
+teleopd.gesture.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py.
+SGD, learning rate {summary["lr"]}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
+±4 px shift augmentation, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
+
+**Held-out subjects** {summary["test_subjects"]} (never seen in training), this model (run 0):
+macro F {100 * run0["macro_f"]:.2f}%.
+
+| class | F (%) |
+|---|---|
+{rows}
+
+Over {summary["runs"]} runs (seeds {SEED}..{SEED + summary["runs"] - 1}, same split): macro F
+{100 * summary["macro_f_mean"]:.2f} ± {100 * summary["macro_f_std"]:.2f}%.
+
+**Reproduce**: `{command}` (after `tools/train_gesture.py render`, see its docstring).
+
+**Limits**: synthetic people and sensor only; right-handed performances; users roughly facing the
+sensor (yaw within ±29°) at 1.6–3.4 m; one user in the crop. Real Kinect data, left-handed users or
+other gesture styles are untested. A misrecognition can only pause/resume/toggle mode (never move
+the arm), see the daemon's gesture bindings.
+"""
+    (gm.SHIPPED.parent / "MODEL_CARD.md").write_text(text)
+
+
 def fit(args) -> None:
     torch.set_num_threads(args.threads)
     test_ids = _ids(args.test_subjects)
     train_ids = [s for s in _ids(args.subjects) if s not in test_ids]
     xte, yte, _ = load_subjects(test_ids, args.memory, args.per_class)
     x_all, y_all, s_all = load_subjects(train_ids, args.memory, args.per_class)
-    print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
+    print(flush=True); print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
           f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
     runs = []
     cm_total = np.zeros((6, 6), np.int64)
@@ -213,6 +253,7 @@ def fit(args) -> None:
         card["macro_f_run0"] = runs[0]["macro_f"]
         card["seed"] = SEED
         gm.save(shipped, gm.SHIPPED, card=card)
+        write_card(summary, runs[0], " ".join(sys.argv))
         print(f"shipped {gm.SHIPPED}")
 
 

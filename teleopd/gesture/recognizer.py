@@ -42,6 +42,7 @@ class GestureRecognizer:
         # the start of several gestures.
         self.min_fill = max(1, int(0.8 * self.cfg.window_frames))
         self.scores: dict[str, float] = {}  # the last window's class probabilities (for status/debug)
+        self.trace: list[tuple[float, np.ndarray]] | None = None  # set to a list to record (stamp, probs)
         self._frames = 0  # frames used since the window (re)started
         self._seen = 0  # frames pushed, used or not
         self._streak_label: str | None = None
@@ -76,6 +77,13 @@ class GestureRecognizer:
         if self.imager.filled < self.min_fill or self._frames % self.cfg.stride_frames:
             return None
         probs = self.classify()
+        if self.trace is not None:
+            self.trace.append((stamp_s, probs))
+        return self._decide(probs, stamp_s)
+
+    def decide(self, probs: np.ndarray, stamp_s: float) -> GestureResult | None:
+        """The event logic alone, on one window's class probabilities (replays of recorded traces)."""
+        self.scores = {c: float(p) for c, p in zip(self.model.classes, probs, strict=True)}
         return self._decide(probs, stamp_s)
 
     def classify(self) -> np.ndarray:

@@ -42,10 +42,33 @@ class StreamPlan:
     scene: Scene
     items: tuple[tuple[float, GestureSpec | None], ...]  # (start second, gesture) ; None = idle filler
     duration_s: float
+    bases: tuple[Pose, ...] = ()  # where the user stands for each item; they drift there while idle
+
+    def base_at(self, t: float) -> Pose:
+        """The standing pose at time t: fixed during a gesture, drifting smoothly between gestures."""
+        if not self.bases:
+            return self.base
+        segs = self.segments()
+        for k, (_, start, _) in enumerate(segs):
+            if t < start:
+                if k == 0:
+                    return self.bases[0]
+                prev_end = segs[k - 1][2]
+                # move during the middle 60% of the gap: still at both ends, as people settle
+                u = min(max((t - prev_end) / max(start - prev_end, 1e-6) * 1 / 0.6 - 0.2 / 0.6, 0.0), 1.0)
+                return _lerp_pose(self.bases[k - 1], self.bases[k], u * u * (3 - 2 * u))
+            if t <= segs[k][2]:
+                return self.bases[k]
+        return self.bases[-1]
 
     def segments(self) -> list[tuple[str, float, float]]:
         """(label, start_s, end_s) of every performed gesture."""
         return [(g.label, t, t + g.duration) for t, g in self.items if g is not None]
+
+
+def _lerp_pose(a: Pose, b: Pose, w: float) -> Pose:
+    return replace(a, x=a.x + w * (b.x - a.x), z=a.z + w * (b.z - a.z), yaw=a.yaw + w * (b.yaw - a.yaw),
+                   lean=a.lean + w * (b.lean - a.lean))
 
 
 def plan_stream(
@@ -67,13 +90,19 @@ def plan_stream(
         side_wall_x=float(rng.choice([-1, 1]) * rng.uniform(1.6, 2.5)) if rng.random() < 0.3 else None,
     )
     items: list[tuple[float, GestureSpec | None]] = []
+    bases: list[Pose] = []
     t = float(rng.uniform(*idle_s))
     order = [labels[i % len(labels)] for i in rng.permutation(max(n_gestures, len(labels)))][:n_gestures]
     for label in order:
         spec = GestureSpec.sample(rng, label)
         items.append((t, spec))
+        # between gestures the user turns and shifts a little: each gesture is seen from its own view
+        bases.append(replace(base, x=base.x + float(rng.uniform(-0.15, 0.15)),
+                             z=float(np.clip(base.z + rng.uniform(-0.2, 0.2), 1.7, 3.5)),
+                             yaw=float(np.clip(base.yaw + rng.uniform(-0.3, 0.3), -0.6, 0.6)),
+                             lean=float(rng.uniform(0.0, 0.1))))
         t += spec.duration + float(rng.uniform(*idle_s))
-    return StreamPlan(subject, base, scene, tuple(items), t)
+    return StreamPlan(subject, bases[0] if bases else base, scene, tuple(items), t, tuple(bases))
 
 
 def _stand_spec(seed: int) -> GestureSpec:
@@ -116,18 +145,23 @@ def render_stream(
         while k < len(segments) and t > segments[k][2]:
             k += 1
         active = k < len(segments) and segments[k][1] <= t <= segments[k][2]
+        base = plan.base_at(t)
         if active:
             spec = next(g for s, g in plan.items if g is not None and s == segments[k][1])
-            pose, _ = gesture_pose(plan.subject, plan.base, spec, t - segments[k][1])
+            pose, _ = gesture_pose(plan.subject, base, spec, t - segments[k][1])
             # the idle sway goes on under the gesture, so the body is never perfectly still
-            sway, _ = gesture_pose(plan.subject, plan.base, stand, t)
+            sway, _ = gesture_pose(plan.subject, base, stand, t)
             pose = replace(pose, x=sway.x, lean=sway.lean, left=sway.left)
         else:
-            pose, _ = gesture_pose(plan.subject, plan.base, stand, t)
+            pose, _ = gesture_pose(plan.subject, base, stand, t)
         scene = replace(plan.scene, people=[Person(plan.subject, pose)])
         if body_only and roi is None:
-            joints0 = scene.people_in_camera(solids=False)[0][0]
-            roi = body_roi(joints0, sensor)
+            rois = []
+            for b in plan.bases or (plan.base,):
+                joints0 = replace(plan.scene, people=[Person(plan.subject, b)]).people_in_camera(solids=False)[0][0]
+                rois.append(body_roi(joints0, sensor))
+            r = np.array(rois)
+            roi = (int(r[:, 0].min()), int(r[:, 1].min()), int(r[:, 2].max()), int(r[:, 3].max()))
         frame = render_frame(scene, sensor, rng, skeleton=tracker, background=background, roi=roi)
         depth = frame.depth
         if roi is not None:

@@ -30,6 +30,7 @@ def train(
     momentum: float = 0.9,
     batch: int = 16,
     seed: int = 0,
+    shift: int = 4,
     progress: bool = True,
 ) -> TrainResult:
     """SGD on cross-entropy of the logistic-regression output (paper 2: learning rate 0.01)."""
@@ -52,11 +53,11 @@ def train(
         total = 0.0
         for i in range(0, len(x), batch):
             idx = torch.from_numpy(order[i:i + batch])
-            loss = F.cross_entropy(model(x[idx]), y[idx])
+            loss = F.cross_entropy(model(_shifted(x[idx], shift, rng)), y[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
             if bar is not None:
                 bar.update(len(idx))
         losses.append(total / len(x))
@@ -66,6 +67,16 @@ def train(
         bar.close()
     model.eval()
     return TrainResult(model, time.perf_counter() - t0, losses)
+
+
+def _shifted(x: torch.Tensor, shift: int, rng: np.random.Generator) -> torch.Tensor:
+    """Each image moved by up to ±shift pixels (zero fill): the skeleton's box is never exact."""
+    if shift <= 0:
+        return x
+    b, _, h, w = x.shape
+    padded = F.pad(x, (shift, shift, shift, shift))
+    offs = rng.integers(0, 2 * shift + 1, size=(b, 2))
+    return torch.stack([padded[i, :, dy:dy + h, dx:dx + w] for i, (dy, dx) in enumerate(offs)])
 
 
 def confusion(model: gm.MCCNN, images: np.ndarray, labels: np.ndarray, batch: int = 64) -> np.ndarray:
