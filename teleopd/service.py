@@ -200,7 +200,7 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
         notifier.ready(f"ready: {len(c.bindings)} binding(s) "
                        + ", ".join(f"{b.sensor_id}->{b.robot_id}" for b in c.bindings)
                        + f", prefix {c.zenoh.prefix}, mode {c.zenoh.mode}")
-        if keepalive is None:
+        if keepalive is None and notifier.enabled:
             keepalive = loop.create_task(notifier.keepalive(lambda: describe_daemon(daemon)), name="watchdog")
 
     async def announce_stop(d: Daemon) -> None:
