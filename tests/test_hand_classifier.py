@@ -52,3 +52,37 @@ def test_representation_must_match_the_config(tmp_path):
     clf.check(HandConfig(representation="segmented"))
     with pytest.raises(HandModelError, match="segmented"):
         clf.check(HandConfig(representation="binarized"))
+    with pytest.raises(HandModelError, match="crop_k = 62"):
+        clf.check(HandConfig(representation="segmented", crop_k=80.0))
+
+
+# --- the shipped model on fresh synthetic subjects -------------------------------------------------
+
+FLOOR = 0.80  # held-out accuracy floor for 200 fresh crops (measured: see docs/results/hand.md)
+
+
+def test_shipped_model_loads_and_matches_its_card():
+    clf = HandClassifier.load()
+    assert DEFAULT_WEIGHTS.is_file() and clf.path == str(DEFAULT_WEIGHTS)
+    card = (DEFAULT_WEIGHTS.parent / "MODEL_CARD.md").read_text()
+    assert clf.config.label() in card and clf.representation in card
+    clf.check(HandConfig())  # the default config preprocesses as the shipped model expects
+
+
+def test_shipped_model_accuracy_on_fresh_subjects(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    from make_hand_dataset import generate
+
+    from teleopd.hand import dataset
+
+    # Seed 12345: subjects never used in training (the shipped model saw dataset seed 0 and scenario seeds).
+    data = generate(subjects=5, per_subject=40, seed=12345, progress=False)
+    np.savez(tmp_path / "fresh.npz", **data)
+    clf = HandClassifier.load()
+    d = dataset.load(tmp_path / "fresh.npz", HandConfig(representation=clf.representation))
+    p = clf.predict_batch(d["image"][d["ok"]])
+    acc = float(((p >= 0.5) == d["label"][d["ok"]]).mean())
+    assert acc >= FLOOR, f"shipped model: {acc:.3f} on 200 fresh crops"

@@ -8,6 +8,7 @@ Frames are rendered by teleopd.sim (pick_and_place, seed 0), so the crop sees re
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -45,12 +46,15 @@ def main() -> None:
         body = next((b for b in frame.bodies if b["body_id"] == gt["body_id"]), None)
         if body and i % 10 == 0:
             scenes.append((frame.depth, body["joints"]["hand_right"]))
-    full, crop_t, cnn_t = [], [], []
+    full, full_cpu, crop_t, cnn_t = [], [], [], []
+    load0 = os.getloadavg()
     for k in range(args.frames + 100):
         depth, joint = scenes[k % len(scenes)]
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         crop, p = classify_hand(clf, depth, intr, joint, cfg)
         t1 = time.perf_counter()
+        c1 = time.thread_time()
         c = crop_hand(depth, intr, joint, cfg)
         t2 = time.perf_counter()
         if c.ok:
@@ -58,14 +62,17 @@ def main() -> None:
         t3 = time.perf_counter()
         if k >= 100:  # warm-up
             full.append(t1 - t0)
+            full_cpu.append(c1 - c0)
             crop_t.append(t2 - t1)
             if c.ok:
                 cnn_t.append(t3 - t2)
     print(f"CPU: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
           f"model {clf.config.label()} ({clf.representation}), {len(scenes)} distinct 640×480 frames")
-    print(f"crop + CNN (classify_hand): {stats(full)}")
-    print(f"crop only:                  {stats(crop_t)}")
-    print(f"CNN only (predict):         {stats(cnn_t)}")
+    print(f"load average {load0[0]:.2f} at start, {os.getloadavg()[0]:.2f} at the end (2 cores shared by the team)")
+    print(f"crop + CNN (classify_hand), wall: {stats(full)}")
+    print(f"crop + CNN (classify_hand), thread CPU time: {stats(full_cpu)}")
+    print(f"crop only, wall: {stats(crop_t)}")
+    print(f"CNN only (predict), wall: {stats(cnn_t)}")
 
 
 if __name__ == "__main__":

@@ -4,17 +4,17 @@
     .venv/bin/python tools/eval_hand_filters.py --tune-seeds 100-109  # pick the LLR parameters on other seeds
 
 Each sequence is teleopd.sim's `pick_and_place` scenario (~200 frames at 30 fps): it is rendered,
-every frame goes through the daemon's own crop + shipped CNN (`classify_hand`), and the filters run
-on the resulting p_closed stream. Scoring follows paper 1 §4.3: transition frames (the hand
+every frame goes through the daemon's own crop (`crop_hand`, cached in --cache) and the CNN, and
+the filters run on the resulting p_closed stream. Scoring follows paper 1 §4.3: transition frames (the hand
 closing/opening, truth kind "half") are ignored; the paper's Q-consecutive filter is also scored
 with its Q-frame allowance after each change, as the paper does. Our filter is scored strictly
 (no allowance). The mean switch delay is measured from the first clear frame of the new state.
-Per-frame probabilities are cached in --cache so re-scoring is instant.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import sys
@@ -27,7 +27,8 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from teleopd.config import HandConfig  # noqa: E402
-from teleopd.hand.classifier import HandClassifier, classify_hand  # noqa: E402
+from teleopd.hand.classifier import HandClassifier  # noqa: E402
+from teleopd.hand.crop import SIDE, crop_hand  # noqa: E402
 from teleopd.hand.filters import ConsecutiveFilter, LlrFilter, PerFrameFilter, run  # noqa: E402
 from teleopd.hand.scoring import score_sequence  # noqa: E402
 
@@ -42,42 +43,50 @@ def parse_seeds(text: str) -> list[int]:
     return [int(s) for s in text.split(",") if s]
 
 
-def classify_sequence(clf: HandClassifier, cfg: HandConfig, seed: int) -> dict[str, np.ndarray]:
-    """Render pick_and_place(seed) and classify every frame; NaN p_closed = unknown."""
+def render_sequence(cfg: HandConfig, seed: int) -> dict[str, np.ndarray]:
+    """Render pick_and_place(seed) and crop every frame with the daemon's crop (both representations)."""
     from teleopd.sim import Sensor
     from teleopd.sim.scenarios import play
 
     intrinsics = Sensor().intrinsics
-    p, truth, transition, kinds = [], [], [], []
+    reps = ("binarized", "segmented")
+    cfgs = {rep: dataclasses.replace(cfg, representation=rep) for rep in reps}
+    images = {rep: [] for rep in reps}
+    ok, truth, transition, kinds = [], [], [], []
     for frame, gt, _step in play("pick_and_place", seed=seed):
         body = next((b for b in frame.bodies if b["body_id"] == gt["body_id"]), None)
         joint = body["joints"][f"hand_{cfg.side}"] if body else None
-        _, pc = classify_hand(clf, frame.depth, intrinsics, joint, cfg)
-        p.append(np.nan if pc is None else pc)
+        for rep in reps:
+            crop = crop_hand(frame.depth, intrinsics, joint, cfgs[rep])
+            images[rep].append(crop.image if crop.ok else np.zeros((SIDE, SIDE), np.float32))
+        ok.append(crop.ok)
         truth.append({"open": 0, "closed": 1}.get(gt["hand"], -1))
         transition.append(bool(gt["transition"]))
         kinds.append(gt["hand_pose"])
     closed_kind = "thumb_straight" if "thumb_straight" in kinds else "fist"
-    return {"p": np.array(p, np.float32), "truth": np.array(truth, np.int8),
-            "transition": np.array(transition, bool), "closed_kind": np.array(closed_kind)}
+    return {"binarized": np.array(images["binarized"], np.float16),
+            "segmented": np.array(images["segmented"], np.float16), "ok": np.array(ok),
+            "truth": np.array(truth, np.int8), "transition": np.array(transition, bool),
+            "closed_kind": np.array(closed_kind)}
 
 
 def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig) -> dict[int, dict]:
-    """Per-seed arrays, from the cache when the same model produced them."""
+    """Per-seed crops (rendered once, cached in `cache`) classified by `model`: p is NaN when unknown."""
     store: dict[str, np.ndarray] = dict(np.load(cache, allow_pickle=False)) if cache.exists() else {}
-    clf = None
-    out = {}
-    tag = model or "shipped"
-    missing = [s for s in seeds if f"{tag}|{s}|p" not in store]
-    for s in tqdm(missing, desc="render+classify", unit="seq"):
-        clf = clf or HandClassifier.load(model or None)
-        for k, v in classify_sequence(clf, cfg, s).items():
-            store[f"{tag}|{s}|{k}"] = v
+    missing = [s for s in seeds if f"{s}|ok" not in store]
+    for s in tqdm(missing, desc="render+crop", unit="seq"):
+        for k, v in render_sequence(cfg, s).items():
+            store[f"{s}|{k}"] = v
     if missing:
         cache.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(cache, **store)
+    clf = HandClassifier.load(model or None)
+    out = {}
     for s in seeds:
-        out[s] = {k: store[f"{tag}|{s}|{k}"] for k in ("p", "truth", "transition", "closed_kind")}
+        d = {k: store[f"{s}|{k}"] for k in ("ok", "truth", "transition", "closed_kind")}
+        p = clf.predict_batch(store[f"{s}|{clf.representation}"].astype(np.float32))
+        d["p"] = np.where(d["ok"], p, np.nan).astype(np.float32)
+        out[s] = d
     return out
 
 
@@ -126,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threshold", type=float, default=HandConfig().llr_threshold)
     ap.add_argument("--clip", type=float, default=HandConfig().llr_clip)
     ap.add_argument("--max-delay-ms", type=float, default=150.0)
-    ap.add_argument("--cache", default="data/hand_pnp_probs.npz")
+    ap.add_argument("--cache", default="data/hand_pnp_eval.npz", help="rendered crops of the sequences")
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)

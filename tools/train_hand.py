@@ -53,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--crop-k", type=float, default=HandConfig().crop_k, help="K of L = K/d (the stored windows allow <= 93)")
     ap.add_argument("--threshold-mm", type=float, default=HandConfig().threshold_mm, help="T of D_min + T")
     ap.add_argument("--extra", action="append", default=[],
-                    help="more training crops from tools/make_hand_scenario_crops.py (repeatable)")
+                    help="more training data (repeatable): tools/make_hand_scenario_crops.py output, or a "
+                         "make_hand_dataset.py file of another seed (other people; all of it is used for training)")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=2e-3)
@@ -74,8 +75,14 @@ def main(argv: list[str] | None = None) -> int:
     x_train, y_train = data["image"][train], data["label"][train]
     for path in args.extra:
         with np.load(path) as z:
-            x_train = np.concatenate([x_train, z[f"image_{args.representation}"].astype(np.float32)])
-            y_train = np.concatenate([y_train, z["label"]])
+            is_crop_dataset = "crops" in z.files
+            if not is_crop_dataset:  # tools/make_hand_scenario_crops.py output
+                x_train = np.concatenate([x_train, z[f"image_{args.representation}"].astype(np.float32)])
+                y_train = np.concatenate([y_train, z["label"]])
+        if is_crop_dataset:  # another make_hand_dataset.py seed: other people, every subject is training data
+            extra = dataset.load(path, cfg, progress=True)
+            x_train = np.concatenate([x_train, extra["image"][extra["ok"]]])
+            y_train = np.concatenate([y_train, extra["label"][extra["ok"]]])
     model = train_model(arch, x_train, y_train, budget, desc=arch.label())
     p = predict(model, data["image"][test])
     metrics = {

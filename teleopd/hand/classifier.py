@@ -108,6 +108,13 @@ class HandClassifier:
         if cfg.representation != self.representation:
             raise HandModelError(f"{self.path}: model was trained on {self.representation} crops, "
                                  f"hand.representation is {cfg.representation!r}")
+        # K and T change what a crop looks like (scale, how much forearm survives): a silent
+        # mismatch would only show as a worse accuracy, so it is an error too.
+        for key, trained, configured in (("crop_k", self.crop_k, cfg.crop_k),
+                                         ("threshold_mm", self.threshold_mm, cfg.threshold_mm)):
+            if abs(trained - configured) > 1e-6:
+                raise HandModelError(f"{self.path}: model was trained with {key} = {trained:g}, "
+                                     f"hand.{key} is {configured:g} (retrain, or point hand.model elsewhere)")
 
     @torch.inference_mode()
     def predict(self, image: np.ndarray) -> float:
