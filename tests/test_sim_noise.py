@@ -61,3 +61,16 @@ def test_noise_is_partly_spatially_correlated():
     white = apply_noise(np.full((240, 320), 2.5, np.float32), Sensor(noise_corr=0.0, hole_p=0.0),
                         np.random.default_rng(0)).astype(float)
     assert abs(np.corrcoef(white[:, :-1].ravel(), white[:, 1:].ravel())[0, 1]) < 0.05
+
+
+def test_gap_fill_merges_narrow_gaps_only():
+    z = np.full((40, 60), 3.0, np.float32)
+    z[:, 10:20] = 2.0
+    z[:, 22:32] = 2.0  # a 2 px gap between two foreground bars
+    z[:, 40:50] = 2.0  # 8 px away from the second bar
+    s = Sensor(gap_fill_px=3, edge_jitter_p=0.0, edge_dropout_p=0.0, hole_p=0.0, noise_corr=0.0)
+    mm = apply_noise(z, s, np.random.default_rng(0))
+    assert (np.abs(mm[5:35, 20:22].astype(int) - 2000) < 30).all()  # filled with foreground
+    assert (np.abs(mm[5:35, 34:38].astype(int) - 2000) > 300).all()  # a wide gap stays background (or shadow)
+    off = apply_noise(z, Sensor(edge_jitter_p=0.0, edge_dropout_p=0.0, hole_p=0.0), np.random.default_rng(0))
+    assert not (np.abs(off[5:35, 20:22].astype(int) - 2000) < 30).all()

@@ -1,6 +1,8 @@
 """Kinect v1 sensor model: ideal depth (metres) to a mono16 millimetre image with its artefacts.
 
 Applied in this order, every parameter in `Sensor`:
+0. (optional, gap_fill_px > 1) foreground fattening: narrow background gaps between foreground
+   parts (between spread fingers) fill with foreground depth, as block matching does.
 1. IR shadow: a surface point the projector cannot see (another surface in front of it on the
    projector's ray, same image row since the baseline is horizontal) gets no reading. The band it
    leaves beside a foreground edge is f·b·(1/z_fg − 1/z_bg) px wide, on the side away from the
@@ -104,10 +106,22 @@ def thin_pixels(z: np.ndarray, idx: np.ndarray, rel: float) -> np.ndarray:
     return out
 
 
+def fill_gaps(z: np.ndarray, px: int) -> np.ndarray:
+    """Grey closing of disparity with a px×px square: narrow background gaps take the depth of the
+    foreground around them (block-matching fattening); z finite (BIG = nothing)."""
+    import cv2
+
+    near = np.float32(1.0) / z
+    near = cv2.morphologyEx(near, cv2.MORPH_CLOSE, np.ones((px, px), np.uint8))
+    return np.float32(1.0) / near
+
+
 def apply_noise(z: np.ndarray, sensor: Sensor, rng: np.random.Generator) -> np.ndarray:
     """uint16 millimetre image from ideal depth z (metres, float32, inf = nothing)."""
     h, w = z.shape
     zf = np.minimum(z, BIG)
+    if sensor.gap_fill_px > 1:
+        zf = fill_gaps(zf, sensor.gap_fill_px)
     shadow = shadow_mask(zf, sensor)
     edges = edge_mask(zf, sensor.edge_rel_jump)
     eidx = np.flatnonzero(edges)

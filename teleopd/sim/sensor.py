@@ -36,6 +36,10 @@ class Sensor:
     sigma_z0_m: float = 0.4
     noise_corr: float = 0.5  # fraction of the axial noise variance that is spatially correlated
     noise_corr_px: float = 1.5  # its correlation length (Gaussian sigma, px)
+    # Block matching fattens the foreground: background gaps narrower than this (px) between
+    # foreground parts fill with foreground depth (grey closing of disparity). 0 = off (the default,
+    # because the shipped models were trained without it); 3 merges spread fingers beyond ~3 m.
+    gap_fill_px: int = 0
     edge_rel_jump: float = 0.03  # a neighbour step > this fraction of z is a depth edge
     edge_jitter_p: float = 0.5  # edge pixel takes a random neighbour's value (lateral noise ~1 px)
     edge_dropout_p: float = 0.3  # edge pixel reads 0
