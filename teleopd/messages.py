@@ -215,7 +215,7 @@ RECORDS: dict[str, Checker] = {
     "teleop.GroundTruth": _record(
         {"sensor_id": _str, **STAMPED, "scenario": _str, "body_id": _int(-1, 2**31 - 1),
          "hand": _enum(*HAND_STATES), "gesture": _enum(*GESTURES), "joints": _map(VEC3, 64)},
-        {"hand_pose": _str, "transition": _bool, "gesture_phase": PROB, "users": _int(0, 64)},
+        {"hand_pose": _str, "transition": _bool, "gesture_phase": PROB, "users": _int(0, 64), "dropout": _bool},
     ),
 }
 
