@@ -90,9 +90,37 @@ def write_section(text: str, name: str, title: str, body: str) -> str:
     return text.rstrip() + "\n" + heading + block + "\n"
 
 
+def place_machine(text: str, body: str) -> str:
+    """The machine table right under the title (and intro), wherever an earlier run had put it."""
+    block = f"<!-- bench:machine -->\n{body.rstrip()}\n<!-- /bench:machine -->"
+    text = re.sub(r"\n*<!-- bench:machine -->.*?<!-- /bench:machine -->\n*", "\n\n", text, flags=re.S)
+    if not text.startswith("# Benchmarks"):
+        text = HEADER + "\n" + text
+    title, _, rest = text.partition("\n")
+    intro = HEADER.partition("\n")[2].strip()
+    rest = rest.strip()
+    if intro in rest:  # keep the intro first, then the machine
+        rest = rest.replace(intro, "", 1).strip()
+    return f"{title}\n\n{intro}\n\n{block}\n\n{rest}\n"
+
+
+def update_doc(name: str, title: str, body: str) -> None:
+    """Read-modify-write one section, so edits others make to the file meanwhile survive."""
+    text = DOC.read_text() if DOC.exists() else HEADER
+    text = place_machine(text, body) if name == "machine" else write_section(text, name, title, body)
+    DOC.write_text(text)
+
+
 def run_tool(script: Path, args: list[str], timeout: float) -> tuple[str, float]:
-    """Run one benchmark; its section body (markdown if it writes one, else its stdout) and the wall time."""
-    supports_md = "--markdown" in script.read_text()
+    """Run one benchmark; its section body (markdown if it writes one, else its stdout) and the wall time.
+
+    A tool that maintains its own block (`--update-benchmarks`, e.g. bench_ik) is asked to, and its
+    body is returned empty: bench_all then leaves its section alone."""
+    source = script.read_text()
+    supports_md = "--markdown" in source
+    self_updating = "--update-benchmarks" in source
+    if self_updating:
+        args = [*args, "--update-benchmarks"]
     with tempfile.NamedTemporaryFile("r", suffix=".md") as md_file:
         cmd = [sys.executable, str(script), *args, *(["--markdown", md_file.name] if supports_md else [])]
         shown = " ".join([".venv/bin/python", f"tools/{script.name}", *args])
@@ -110,6 +138,8 @@ def run_tool(script: Path, args: list[str], timeout: float) -> tuple[str, float]
             return (f"`{shown}` failed ({rc}) on the last run; its previous figures are gone.\n\n"
                     f"```\n{(out + err)[-2000:]}\n```\n"), wall
         body = Path(md_file.name).read_text() if supports_md else ""
+    if self_updating:
+        return "", wall
     if not body.strip():
         body = f"Command: `{shown}` ({wall:.0f} s)\n\n```\n{out.strip()}\n```\n"
     return body, wall
@@ -126,8 +156,10 @@ def main() -> int:
     only = set(args.only.split(",")) if args.only else None
     skip = set(filter(None, args.skip.split(",")))
 
-    text = DOC.read_text() if DOC.exists() else HEADER
-    text = write_section(text, "machine", "", versions_table())
+    if args.dry_run:
+        print(versions_table())
+    else:
+        update_doc("machine", "", versions_table())
     failures = 0
     for name, title, script_name, quick_args in TOOLS:
         script = ROOT / "tools" / script_name
@@ -138,15 +170,15 @@ def main() -> int:
             continue
         print(f"[bench_all] {script_name} ...", flush=True)
         body, wall = run_tool(script, quick_args if args.quick else [], args.timeout)
-        failures += "failed (" in body.splitlines()[0]
+        failures += bool(body) and "failed (" in body.splitlines()[0]
         print(f"[bench_all] {script_name}: {wall:.0f} s", flush=True)
-        text = write_section(text, name, title, body)
-        if not args.dry_run:
-            DOC.write_text(text)  # after every tool, so a later failure keeps what was measured
-    if args.dry_run:
-        print(text)
-    else:
-        DOC.write_text(text)
+        if not body:  # the tool wrote its own block
+            continue
+        if args.dry_run:
+            print(body)
+        else:
+            update_doc(name, title, body)  # after every tool, so a later failure keeps what was measured
+    if not args.dry_run:
         print(f"[bench_all] wrote {DOC.relative_to(ROOT)}")
     return 1 if failures else 0
 

@@ -129,8 +129,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=8.0, help="measured streaming time per point")
     parser.add_argument("--warmup", type=float, default=2.0)
-    parser.add_argument("--max-streams", type=int, default=12)
-    parser.add_argument("--rates", default="30,60,90,120,180,240", help="single-stream frame rates to try")
+    parser.add_argument("--max-streams", type=int, default=24)
+    parser.add_argument("--rates", default="30,60,120,180,240,300,400", help="single-stream frame rates to try")
     parser.add_argument("--min-delivered", type=float, default=0.99, help="fraction of frames that must get a command")
     parser.add_argument("--disable", default="", help="stages to turn off, e.g. gesture or hand,gesture (stages "
                         "whose shipped model does not load are off anyway, and the report says so)")
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> dict:
     for note in notes:
         print(f"note: {note}")
     args.config = stages_off + args.config
-    counts = [n for n in (1, 2, 3, 4, 5, 6, 8, 10, 12, 16) if n <= args.max_streams]
+    counts = [n for n in (1, 2, 3, 4, 6, 8, 12, 16, 20, 24, 32) if n <= args.max_streams]
     streams, rates = [], []
     failed_in_a_row = 0
     for n in counts:
