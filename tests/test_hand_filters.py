@@ -76,3 +76,22 @@ def test_llr_beats_consecutive_on_a_noisy_pick_and_place():
 def test_make_filter_rejects_unknown():
     with pytest.raises(ValueError):
         make_filter("kalman")
+
+
+def test_scoring_ignores_transitions_and_counts_delay_and_spurious():
+    from teleopd.hand.scoring import score_sequence
+
+    truth = np.array(stream((OPEN, 30), (CLOSED, 60), (OPEN, 30)))
+    transition = np.zeros(truth.size, bool)
+    transition[25:30] = transition[85:90] = True  # the hand is closing / opening
+    truth[27:30] = CLOSED  # the label flips mid-transition (curl >= 0.5)
+    out = np.roll(truth, 6)  # an output 6 frames behind the label
+    out[:6] = OPEN
+    out[50] = OPEN  # one blip
+    s = score_sequence(truth, transition, out, fps=30.0)
+    assert s.scored_frames == truth.size - 10
+    assert s.delays_ms == (100.0, 200.0) and s.label_delays_ms == (200.0, 200.0)
+    assert s.spurious_switches == 2 and s.missed_switches == 0
+    assert s.accuracy == pytest.approx(1 - 10 / 110)  # 3 + 6 late scored frames + the blip
+    # The paper's allowance forgives the late frames, not the blip.
+    assert score_sequence(truth, transition, out, 30.0, allowance=15).accuracy == pytest.approx(1 - 1 / 110)

@@ -113,7 +113,12 @@ def score_all(seqs: dict[int, dict], q: int, threshold: float, clip: float) -> d
 
 
 def tune(seqs: dict[int, dict], max_delay_ms: float) -> tuple[float, float, list]:
-    """LLR (threshold, clip) with the best mean accuracy whose mean delay stays under max_delay_ms."""
+    """LLR (threshold, clip) chosen on tuning sequences by a fixed rule.
+
+    Among settings with no spurious switch (a gripper that opens by itself drops the object) and a
+    mean delay <= max_delay_ms: the highest accuracy; within 0.1 point of it, the highest threshold
+    (most evidence per switch, the most robust to a CNN that is wrong for a few frames in a row).
+    """
     grid = []
     for t, c in itertools.product((1.5, 2, 3, 4, 5, 6, 8, 10), (0.75, 1, 1.5, 2, 3, 4)):
         rows = score_all(seqs, 15, t, c)[f"LLR (T={t:g}, clip={c:g}) strict"]
@@ -121,8 +126,9 @@ def tune(seqs: dict[int, dict], max_delay_ms: float) -> tuple[float, float, list
         delay = float(np.nanmean([r.mean_delay_ms for r in rows]))
         spur = float(np.mean([r.spurious_per_min for r in rows]))
         grid.append((t, c, acc, delay, spur))
-    ok = [g for g in grid if g[3] <= max_delay_ms] or grid
-    best = max(ok, key=lambda g: (round(g[2], 4), -g[4], -g[3]))
+    ok = [g for g in grid if g[3] <= max_delay_ms and g[4] == 0] or [g for g in grid if g[3] <= max_delay_ms] or grid
+    top = max(g[2] for g in ok)
+    best = max((g for g in ok if g[2] >= top - 0.001), key=lambda g: (g[0], -g[3]))
     return best[0], best[1], grid
 
 
@@ -172,15 +178,19 @@ def main(argv: list[str] | None = None) -> int:
     summary([i for i, s in enumerate(seeds) if str(seqs[s]["closed_kind"]) == "thumb_straight"],
             "thumb-straight sequences")
     print()
-    print("| filter | mean switch delay | missed switches | spurious switches / min |")
-    print("|---|---|---|---|")
+    print("| filter | mean switch delay (from first clear frame) | (from the truth label flip) | missed switches "
+          "| spurious switches / min |")
+    print("|---|---|---|---|---|")
     result = {"seeds": seeds, "threshold": args.threshold, "clip": args.clip, "q": args.q, "filters": {}}
     for n in names:
         rows = scores[n]
         delays = [d for r in rows for d in r.delays_ms]
+        flips = [d for r in rows for d in r.label_delays_ms]
         spur = sum(r.spurious_switches for r in rows) / sum(r.minutes for r in rows)
-        print(f"| {n} | {np.mean(delays):.0f} ms | {sum(r.missed_switches for r in rows)} | {spur:.2f} |")
+        print(f"| {n} | {np.mean(delays):.0f} ms | {np.mean(flips):.0f} ms | {sum(r.missed_switches for r in rows)} "
+              f"| {spur:.2f} |")
         result["filters"][n] = {"accuracy": [r.accuracy for r in rows], "delay_ms": float(np.mean(delays)),
+                                "label_delay_ms": float(np.mean(flips)),
                                 "missed": sum(r.missed_switches for r in rows), "spurious_per_min": spur}
     per_frame = np.concatenate([seqs[s]["p"] for s in seeds])
     print(f"\nunknown frames (no crop): {int(np.isnan(per_frame).sum())} of {len(per_frame)}")

@@ -14,6 +14,7 @@ class SequenceScore:
     accuracy: float  # correct / scored frames (transition and unknown-truth frames are not scored)
     scored_frames: int
     delays_ms: tuple[float, ...]  # per true state change: first output of the new state − its first clear frame
+    label_delays_ms: tuple[float, ...]  # the same, from the frame the truth label flips (mid-transition)
     missed_switches: int  # true changes the output never followed before the next change
     spurious_switches: int  # output changes that follow no true change
     minutes: float
@@ -59,14 +60,16 @@ def score_sequence(truth: np.ndarray, transition: np.ndarray, states: np.ndarray
             window = np.zeros_like(scored)
             window[s1: s1 + allowance] = True
             ok |= window & scored & (states == prev)
-    delays, missed, matched = [], 0, 0
+    delays, label_delays, missed, matched = [], [], 0, 0
     for k in range(1, len(segs)):
         start_prev_end = segs[k - 1][1]  # the output may follow from the end of the previous clear run
         new, first_clear = segs[k][2], segs[k][0]
         horizon = segs[k + 1][0] if k + 1 < len(segs) else len(states)
         hit = np.flatnonzero(states[start_prev_end:horizon] == new)
+        flip = start_prev_end + int(np.flatnonzero(truth[start_prev_end:] == new)[0])
         if hit.size:
             delays.append((start_prev_end + int(hit[0]) - first_clear) * 1000.0 / fps)
+            label_delays.append((start_prev_end + int(hit[0]) - flip) * 1000.0 / fps)
             matched += 1
         else:
             missed += 1
@@ -76,5 +79,5 @@ def score_sequence(truth: np.ndarray, transition: np.ndarray, states: np.ndarray
     initial_wrong = int(bool(segs) and states[first] != segs[0][2])
     spurious = max(0, switches - matched - initial_wrong)
     n = int(scored.sum())
-    return SequenceScore(float(ok.sum() / n) if n else float("nan"), n, tuple(delays), missed, spurious,
+    return SequenceScore(float(ok.sum() / n) if n else float("nan"), n, tuple(delays), tuple(label_delays), missed, spurious,
                          len(states) / fps / 60.0)
