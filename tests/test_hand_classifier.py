@@ -86,3 +86,13 @@ def test_shipped_model_accuracy_on_fresh_subjects(tmp_path):
     p = clf.predict_batch(d["image"][d["ok"]])
     acc = float(((p >= 0.5) == d["label"][d["ok"]]).mean())
     assert acc >= FLOOR, f"shipped model: {acc:.3f} on 200 fresh crops"
+
+
+def test_fast_single_image_path_equals_the_model():
+    torch.manual_seed(1)
+    for cfg in (SMALL, HandNetConfig(c=2, f=(5, 3), s=8, u=2, n=(80, 120))):  # odd map sides: floor pooling
+        model = HandNet(cfg).eval()
+        clf = HandClassifier(model, "binarized", 62.0, 150.0)
+        imgs = np.random.default_rng(2).random((8, 50, 50), dtype=np.float32)
+        single = [clf.predict(im) for im in imgs]
+        assert single == pytest.approx(list(clf.predict_batch(imgs)), abs=1e-5)

@@ -55,24 +55,25 @@ def main() -> None:
         crop, p = classify_hand(clf, depth, intr, joint, cfg)
         t1 = time.perf_counter()
         c1 = time.thread_time()
+        c1b = time.thread_time()
         c = crop_hand(depth, intr, joint, cfg)
-        t2 = time.perf_counter()
+        c2 = time.thread_time()
         if c.ok:
             clf.predict(c.image)
-        t3 = time.perf_counter()
+        c3 = time.thread_time()
         if k >= 100:  # warm-up
             full.append(t1 - t0)
             full_cpu.append(c1 - c0)
-            crop_t.append(t2 - t1)
+            crop_t.append(c2 - c1b)
             if c.ok:
-                cnn_t.append(t3 - t2)
+                cnn_t.append(c3 - c2)
     print(f"CPU: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
           f"model {clf.config.label()} ({clf.representation}), {len(scenes)} distinct 640×480 frames")
     print(f"load average {load0[0]:.2f} at start, {os.getloadavg()[0]:.2f} at the end (2 cores shared by the team)")
     print(f"crop + CNN (classify_hand), wall: {stats(full)}")
     print(f"crop + CNN (classify_hand), thread CPU time: {stats(full_cpu)}")
-    print(f"crop only, wall: {stats(crop_t)}")
-    print(f"CNN only (predict), wall: {stats(cnn_t)}")
+    print(f"crop only, thread CPU time: {stats(crop_t)}")
+    print(f"CNN only (predict), thread CPU time: {stats(cnn_t)}")
 
 
 if __name__ == "__main__":

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import copy
 import json
+import math
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -49,16 +52,15 @@ class HandClassifier:
 
     def __init__(self, model: HandNet, representation: str, crop_k: float, threshold_mm: float,
                  metadata: Mapping[str, str] | None = None, path: str = "") -> None:
-        # channels_last lets oneDNN pick its direct kernels: ~30% faster for one 50×50 image.
-        self.model = model.eval().to(memory_format=torch.channels_last)
+        self.model = model.eval()
         for p in self.model.parameters():
             p.requires_grad_(False)
+        self._single = _fast_single_image(self.model)
         self.representation = representation
         self.crop_k = crop_k
         self.threshold_mm = threshold_mm
         self.metadata = dict(metadata or {})
         self.path = path
-        self._x = torch.zeros(1, 1, SIDE, SIDE).contiguous(memory_format=torch.channels_last)  # reused
 
     @classmethod
     def load(cls, path: str | Path | None = None, threads: int | None = 1) -> "HandClassifier":
@@ -119,11 +121,12 @@ class HandClassifier:
     @torch.inference_mode()
     def predict(self, image: np.ndarray) -> float:
         """p_closed of one (50, 50) float32 crop."""
-        self._x[0, 0].copy_(torch.from_numpy(np.ascontiguousarray(image, dtype=np.float32)))
-        logits = self.model(self._x)[0]
-        if len(logits) == 2:  # two-class softmax = sigmoid of the logit difference
-            return float(torch.sigmoid(logits[1] - logits[0]))
-        return float(torch.softmax(logits, 0)[1])
+        x = torch.from_numpy(np.ascontiguousarray(image, dtype=np.float32)).view(1, 1, SIDE, SIDE)
+        logits = self._single(x)[0].tolist()
+        # softmax(logits)[1], stable: exp(l1 - m) / sum exp(l - m)
+        m = max(logits)
+        e = [math.exp(v - m) for v in logits]
+        return e[1] / sum(e)
 
     @torch.inference_mode()
     def predict_batch(self, images: np.ndarray, batch: int = 512) -> np.ndarray:
@@ -131,6 +134,30 @@ class HandClassifier:
         x = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32)).reshape(-1, 1, SIDE, SIDE)
         out = [torch.softmax(self.model(x[i: i + batch]), 1)[:, 1] for i in range(0, len(x), batch)]
         return torch.cat(out).numpy() if out else np.zeros(0, np.float32)
+
+
+class _MaxPool2x2(torch.nn.Module):
+    """MaxPool2d(2) (floor mode) as two strided maxima: ~10× faster than the ATen kernel on one small image."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[2] // 2 * 2, x.shape[3] // 2 * 2
+        x = x[:, :, :h, :w]
+        x = torch.maximum(x[:, :, 0::2], x[:, :, 1::2])
+        return torch.maximum(x[..., 0::2], x[..., 1::2])
+
+
+def _fast_single_image(model: HandNet) -> torch.nn.Module:
+    """The same network for batch 1: strided pooling, traced and frozen (~0.35 ms instead of ~0.55 ms)."""
+    fast = copy.deepcopy(model).eval()
+    for i, layer in enumerate(fast.layers):
+        if isinstance(layer, torch.nn.MaxPool2d):
+            fast.layers[i] = _MaxPool2x2()
+    try:
+        with torch.inference_mode(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # TorchScript still works in torch 2.13
+            return torch.jit.freeze(torch.jit.trace(fast, torch.zeros(1, 1, SIDE, SIDE)))
+    except Exception:  # pragma: no cover - TorchScript unavailable: the eager copy is still exact
+        return fast
 
 
 def classify_hand(
