@@ -52,3 +52,9 @@ def test_save_load_roundtrip_and_mismatch(tmp_path):
     save_file(tensors, str(p), metadata={"architecture": "something.else", "version": "9"})
     with pytest.raises(gm.ArchitectureError, match="something.else"):
         gm.load(p)
+
+
+def test_strided_pool_equals_maxpool():
+    x = torch.randn(2, 20, 96, 96)
+    assert torch.equal(gm.StridedMaxPool(5)(x), torch.nn.functional.max_pool2d(x, 5))
+    assert gm.StridedMaxPool(5)(torch.randn(1, 50, 16, 16)).shape == (1, 50, 3, 3)

@@ -75,7 +75,7 @@ def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None):
             stamp = n / FPS
             label = truth["gesture"]
             if label != "stand" and (cur is None or cur[0] != label):
-                cur = [label, stamp, stamp]
+                cur = [str(label), stamp, stamp]
                 segs.append(cur)
             elif label != "stand":
                 cur[2] = stamp

@@ -29,6 +29,7 @@ CACHE = ROOT / "data" / "gesture"
 STEP = 2  # the motion representation runs at 15 fps (GestureConfig.frame_step)
 MEMORIES = (23, 30, 45)  # memory sizes t stored per window, in used frames (1.5, 2, 3 s)
 STRIDE = 2  # a window every STRIDE used frames
+VERSION = "_v2"  # stream plan version in the cache names
 SEED = 20260613
 
 
@@ -48,7 +49,7 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
     from teleopd.gesture.streams import COMMANDS, FPS, plan_stream, render_stream
     from teleopd.sim import Sensor
 
-    out = CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}_v2.npz"
+    out = CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}{VERSION}.npz"
     if out.exists():
         return out
     plan = plan_stream(seed, subject, per_class * len(COMMANDS), idle_s=(1.0, 3.0))
@@ -98,7 +99,7 @@ def label_windows(data, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED):
     xs, ys, ss = [], [], []
     for sid in ids:
-        with np.load(CACHE / f"subject{sid:03d}_s{seed}_n{per_class}_k{STEP}_v2.npz") as d:
+        with np.load(CACHE / f"subject{sid:03d}_s{seed}_n{per_class}_k{STEP}{VERSION}.npz") as d:
             x, y, _ = label_windows(d, t)
         xs.append(x)
         ys.append(y)
@@ -207,7 +208,8 @@ the arm), see the daemon's gesture bindings.
 def fit(args) -> None:
     torch.set_num_threads(args.threads)
     test_ids = _ids(args.test_subjects)
-    train_ids = [s for s in _ids(args.subjects) if s not in test_ids]
+    have = lambda s: (CACHE / f"subject{s:03d}_s{SEED}_n{args.per_class}_k{STEP}{VERSION}.npz").exists()  # noqa: E731
+    train_ids = [s for s in _ids(args.subjects) if s not in test_ids and have(s)]
     xte, yte, _ = load_subjects(test_ids, args.memory, args.per_class)
     x_all, y_all, s_all = load_subjects(train_ids, args.memory, args.per_class)
     print(flush=True); print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
@@ -257,6 +259,49 @@ def fit(args) -> None:
         print(f"shipped {gm.SHIPPED}")
 
 
+def eval_clips(args) -> None:
+    """The shipped model on tools/make_gesture_dataset.py clips (the paper's protocol: one clip, one label)."""
+    from tqdm import tqdm
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    from make_gesture_dataset import decode
+
+    from teleopd.gesture.motion import MotionImager
+
+    torch.set_num_threads(args.threads)
+    model = gm.load(args.model)
+    with np.load(args.clips) as z:  # read each array once (NpzFile decompresses on every access)
+        d = {k: z[k] for k in ("frames", "skeleton", "clip_start", "clip_len", "label", "z_ref_m", "intrinsics",
+                               "gesture_names", "joint_names")}
+    names = [str(n) for n in d["gesture_names"]]
+    t = int(model_memory(args.model))
+    images, labels = [], []
+    for c in tqdm(range(len(d["label"])), desc="clips", mininterval=10):
+        a, n = int(d["clip_start"][c]), int(d["clip_len"][c])
+        depth = decode(d["frames"][a:a + n], float(d["z_ref_m"][c]))
+        imager = MotionImager(t)
+        for i in range(0, n, STEP):  # 15 fps like the recognizer
+            sk = d["skeleton"][a + i]
+            joints = None if np.isnan(sk).any() else {j: sk[k].tolist() for k, j in enumerate(d["joint_names"])}
+            imager.push(depth[i], tuple(float(v) for v in d["intrinsics"][c]), joints)
+        images.append(imager.image())
+        labels.append(gm.CLASSES.index(names[int(d["label"][c])]))
+    cm = confusion(model, np.stack(images), np.asarray(labels))
+    f = f_scores(cm)
+    out = {"clips": args.clips, "n": len(labels), "memory": t, "macro_f": float(f.mean()),
+           "f": dict(zip(gm.CLASSES, map(float, f))), "confusion": cm.tolist(), "command": " ".join(sys.argv)}
+    print(json.dumps(out, indent=1))
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+def model_memory(path: str) -> int:
+    """Memory size t a shipped model was trained with (model card), default the config's."""
+    from teleopd.config import GestureConfig
+
+    return int(gm.card(path).get("memory", GestureConfig().window_frames))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -274,8 +319,15 @@ def main() -> None:
     f.add_argument("--momentum", type=float, default=0.9)
     f.add_argument("--threads", type=int, default=1)
     f.add_argument("--ship", action="store_true", help="write figures and ship run 0's weights")
+    c = sub.add_parser("clips", help="evaluate a model on make_gesture_dataset.py clips")
+    c.add_argument("--clips", default=str(ROOT / "data" / "gestures_s1.npz"))
+    c.add_argument("--model", default="")
+    c.add_argument("--threads", type=int, default=1)
+    c.add_argument("--json", default="")
     args = ap.parse_args()
-    if args.cmd == "render":
+    if args.cmd == "clips":
+        eval_clips(args)
+    elif args.cmd == "render":
         torch.set_num_threads(1)
         for sid in _ids(args.subjects):
             print(render_subject(sid, args.per_class))

@@ -1,0 +1,76 @@
+"""Shipped gesture model and online recognizer on a fresh simulated stream of a held-out subject."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from teleopd.config import GestureConfig
+from teleopd.gesture import model as gm
+from teleopd.gesture.recognizer import GestureRecognizer
+from teleopd.gesture.streams import FPS, plan_stream, render_stream
+from teleopd.gesture.training import coverage
+from teleopd.gesture.motion import MotionImager
+from teleopd.sim import Sensor
+
+HELD_OUT = 9  # a subject the shipped model was not trained on (see MODEL_CARD.md)
+SEED = 4242  # not a training seed: fresh performances
+
+
+@pytest.fixture(scope="module")
+def stream():
+    """Five commands (one each) with idle gaps, then 8 s idle; rendered at the recognizer's 15 fps."""
+    plan = plan_stream(SEED, HELD_OUT, 5, idle_s=(2.5, 3.0))
+    plan = replace(plan, duration_s=plan.duration_s + 8.0)
+    cfg = GestureConfig()
+    sensor = Sensor()
+    frames = list(render_stream(plan, SEED, sensor, step=cfg.frame_step))
+    return plan, frames, sensor
+
+
+def test_shipped_model_above_floor_on_fresh_windows(stream):
+    plan, frames, sensor = stream
+    model = gm.load()
+    cfg = GestureConfig()
+    t = cfg.window_frames
+    imager = MotionImager(t)
+    segs = [(round(s * FPS / cfg.frame_step), round(e * FPS / cfg.frame_step), gm.CLASSES.index(lab))
+            for lab, s, e in plan.segments()]
+    images, labels = [], []
+    for k, f in enumerate(frames):
+        imager.push(f.depth, sensor.intrinsics, f.joints)
+        if imager.filled < t:
+            continue
+        for s, e, lab in segs:
+            if 0 <= k - e <= 4 and coverage(s, e, k, t) >= 0.7:  # windows just after a gesture ends
+                images.append(imager.image())
+                labels.append(lab)
+        if all(coverage(s, e, k, t) == 0 for s, e, _ in segs) and k % 5 == 0:
+            images.append(imager.image())
+            labels.append(gm.CLASSES.index("stand"))
+    pred = gm.predict_proba(model, np.stack(images)).argmax(1)
+    accuracy = float(np.mean(pred == np.asarray(labels)))
+    assert len(set(labels)) == 6
+    assert accuracy >= 0.8, accuracy
+
+
+def test_recognizer_one_event_per_gesture_none_when_idle(stream):
+    plan, frames, sensor = stream
+    cfg = GestureConfig()
+    rec = GestureRecognizer(gm.load(), replace(cfg, frame_step=1))  # frames are already every frame_step-th
+    events = [r for f in frames if (r := rec.push(f.depth, sensor.intrinsics, f.joints, f.stamp_s)) is not None]
+    segs = plan.segments()
+    window_s = cfg.window_frames * cfg.frame_step / FPS
+    last_end = segs[-1][2]
+    assert not [e for e in events if e.stamp_s > last_end + window_s + 0.5], "event during the idle tail"
+    per_segment = [[e for e in events if s <= e.stamp_s <= end + window_s + 0.5] for _, s, end in segs]
+    assert sum(map(len, per_segment)) == len(events), "event while idle between gestures"
+    assert all(len(p) <= 1 for p in per_segment), "more than one event for one gesture"
+    correct = sum(len(p) == 1 and p[0].label == lab for p, (lab, _, _) in zip(per_segment, segs))
+    assert correct >= 4, [(lab, [e.label for e in p]) for p, (lab, _, _) in zip(per_segment, segs)]
+
+
+def test_recognizer_ignores_frames_without_body():
+    rec = GestureRecognizer(gm.load(), GestureConfig())
+    depth = np.zeros((480, 640), np.uint16)
+    assert all(rec.push(depth, (580.0, 580.0, 319.5, 239.5), None, i / 30) is None for i in range(90))
