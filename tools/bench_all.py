@@ -31,7 +31,7 @@ TOOLS = [
     ("hand", "Hand", "bench_hand.py", []),
     ("gesture", "Gesture", "bench_gesture.py", []),
     ("e2e", "End to end", "bench_e2e.py", ["--seconds", "4", "--rounds", "2"]),
-    ("capacity", "Capacity", "bench_capacity.py", ["--seconds", "4", "--max-streams", "4"]),
+    ("capacity", "Capacity", "bench_capacity.py", ["--seconds", "4", "--max-streams", "4", "--repeat", "1"]),
     ("stages", "Stages", "bench_stages.py", ["--frames", "100"]),
 ]
 HEADER = """# Benchmarks

@@ -84,6 +84,21 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
     }
 
 
+def aggregate(runs: list[dict]) -> dict:
+    """One point from several passes: medians of every figure (RSS: the largest), and the spread kept."""
+    med = lambda key: float(np.median([r[key] for r in runs]))  # noqa: E731
+    lat = {k: float(np.median([r["latency_ms"][k] for r in runs])) for k in ("p50", "p99", "max")}
+    lat["n"] = int(sum(r["latency_ms"]["n"] for r in runs))
+    return {
+        **runs[0], "latency_ms": lat, "delivered": med("delivered"), "daemon_cpu_pct": med("daemon_cpu_pct"),
+        "daemon_cpu_pct_per_stream": med("daemon_cpu_pct_per_stream"), "bench_cpu_pct": med("bench_cpu_pct"),
+        "rss_mb": max(r["rss_mb"] for r in runs), "load1": med("load1"), "passes": len(runs),
+        "p99_passes": [round(r["latency_ms"]["p99"], 2) for r in runs],
+        "delivered_passes": [round(100 * r["delivered"], 1) for r in runs],
+        "sensor_late_frames": int(sum(r["sensor_late_frames"] for r in runs)),
+    }
+
+
 def sustained(r: dict, min_delivered: float) -> bool:
     return r["latency_ms"]["n"] > 0 and r["latency_ms"]["p99"] <= FRAME_MS and r["delivered"] >= min_delivered
 
@@ -127,8 +142,9 @@ def plot(streams: list[dict], rates: list[dict], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=8.0, help="measured streaming time per point")
+    parser.add_argument("--seconds", type=float, default=6.0, help="measured streaming time per point")
     parser.add_argument("--warmup", type=float, default=2.0)
+    parser.add_argument("--repeat", type=int, default=3, help="passes over the same points; medians reported")
     parser.add_argument("--max-streams", type=int, default=24)
     parser.add_argument("--rates", default="30,60,120,180,240,300,400", help="single-stream frame rates to try")
     parser.add_argument("--min-delivered", type=float, default=0.99, help="fraction of frames that must get a command")
@@ -146,23 +162,32 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"note: {note}")
     args.config = stages_off + args.config
     counts = [n for n in (1, 2, 3, 4, 6, 8, 12, 16, 20, 24, 32) if n <= args.max_streams]
-    streams, rates = [], []
-    failed_in_a_row = 0
-    for n in counts:
-        r = measure(n, 30.0, args.seconds, args.warmup, args.config, args.source)
-        streams.append(r)
-        print(line(r), flush=True)
-        failed_in_a_row = 0 if sustained(r, args.min_delivered) else failed_in_a_row + 1
-        if failed_in_a_row >= 2:  # two points past the knee say enough
-            break
-    failed_in_a_row = 0
-    for fps in [float(x) for x in args.rates.split(",")]:
-        r = measure(1, fps, args.seconds, args.warmup, args.config, args.source)
-        rates.append(r)
-        print(line(r), flush=True)
-        failed_in_a_row = 0 if sustained(r, args.min_delivered) else failed_in_a_row + 1
-        if failed_in_a_row >= 2:
-            break
+    fps_list = [float(x) for x in args.rates.split(",")]
+
+    def sweep(points: list[tuple[int, float]], stop_early: bool) -> list[dict]:
+        out, failed_in_a_row = [], 0
+        for n, fps in points:
+            r = measure(n, fps, args.seconds, args.warmup, args.config, args.source)
+            out.append(r)
+            print(line(r), flush=True)
+            failed_in_a_row = 0 if sustained(r, args.min_delivered) else failed_in_a_row + 1
+            if stop_early and failed_in_a_row >= 2:  # two points past the knee say enough
+                break
+        return out
+
+    # The first pass finds the knee; further passes (--repeat) measure the same points again, and every
+    # figure below is the median over the passes, so one noisy moment on the shared machine moves none.
+    runs_streams = [sweep([(n, 30.0) for n in counts], True)]
+    runs_rates = [sweep([(1, f) for f in fps_list], True)]
+    for _ in range(args.repeat - 1):
+        runs_streams.append(sweep([(r["streams"], 30.0) for r in runs_streams[0]], False))
+        runs_rates.append(sweep([(1, r["fps"]) for r in runs_rates[0]], False))
+    streams = [aggregate([run[i] for run in runs_streams]) for i in range(len(runs_streams[0]))]
+    rates = [aggregate([run[i] for run in runs_rates]) for i in range(len(runs_rates[0]))]
+    if args.repeat > 1:
+        print("medians over passes:")
+        for r in streams + rates:
+            print(line(r), flush=True)
     ok_streams = [r["streams"] for r in streams if sustained(r, args.min_delivered)]
     ok_rates = [r["fps"] for r in rates if sustained(r, args.min_delivered)]
     # "Most streams sustained": the largest N such that every N' <= N was sustained too.
@@ -197,17 +222,24 @@ def markdown(r: dict, command: str, plot_path: str) -> str:
         return "\n".join(
             f"| {p['streams']} | {p['fps']:.0f} | {p['latency_ms']['p50']:.2f} | {p['latency_ms']['p99']:.2f} | "
             f"{p['latency_ms']['max']:.2f} | {100 * p['delivered']:.1f} | {p['daemon_cpu_pct']:.0f} | "
-            f"{p['daemon_cpu_pct_per_stream']:.1f} | {p['bench_cpu_pct']:.0f} | {p['rss_mb']:.0f} | {p['load1']} |" for p in points)
+            f"{p['daemon_cpu_pct_per_stream']:.1f} | {p['bench_cpu_pct']:.0f} | {p['rss_mb']:.0f} | {p['load1']} | "
+            f"{p.get('p99_passes', '')} / {p.get('delivered_passes', '')} |" for p in points)
 
     head = ("| streams | fps | p50 ms | p99 ms | max ms | answered % | daemon CPU % | CPU %/stream | sensor+consumer "
-            "CPU % | daemon RSS MiB | load avg (1 min) |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "CPU % | daemon RSS MiB | load avg (1 min) | per pass: p99 ms / answered % |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     rel = Path(plot_path).resolve()
     try:
         rel = rel.relative_to(harness.ROOT / "docs")
     except ValueError:
         pass
+    per_stream = [p["daemon_cpu_pct_per_stream"] for p in r["sweep_streams"] if p["streams"] >= 4]
+    cpu_note = (f" The daemon's own CPU per stream at ≥ 4 streams is {min(per_stream):.1f}–{max(per_stream):.1f} % of one"
+                f" core, so one core's worth of daemon CPU carries about {100 / np.median(per_stream):.0f} streams"
+                " when nothing else competes for it." if per_stream else "")
     return f"""Command: `.venv/bin/python {command}` (a fresh daemon per point; sensor and consumer in the bench
-process; CPU % is of one core, from /proc; criterion: {r['criterion']}).
+process; CPU % is of one core, from /proc; every figure is the median over {r['sweep_streams'][0].get('passes', 1)}
+passes over the same points; criterion: {r['criterion']}).{cpu_note}
 
 **{r['max_streams_sustained']} stream(s) at 30 fps sustained** (goal ≥ 4); a single stream sustained up to
 **{r['max_fps_sustained']:.0f} fps**.
