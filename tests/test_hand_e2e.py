@@ -1,0 +1,71 @@
+"""The simulator's pick-and-place through the real daemon: the gripper command follows the true hand state."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+
+import numpy as np
+
+from teleopd import messages
+
+from .conftest import ROOT, client_session
+
+ALLOWANCE_FRAMES = 15  # after a true transition the command may lag (paper 1 scores its filter so)
+FLOOR = 0.90  # agreement on scored frames; the shipped model's measured figures are in docs/results/hand.md
+
+
+def test_gripper_follows_ground_truth(daemon):
+    d = daemon("[[bindings]]\n[bindings.gesture]\nenabled = false\n")
+    s = client_session(d.endpoint)
+    truth: dict[int, dict] = {}
+    gripper: dict[int, str] = {}
+    hand_states: list[dict] = []
+    lock = threading.Lock()
+
+    def on_truth(sample):
+        m = messages.decode(sample.payload.to_bytes(), expect="teleop.GroundTruth")
+        with lock:
+            truth[m["seq"]] = m
+
+    def on_gripper(sample):
+        m = messages.decode(sample.payload.to_bytes(), expect="teleop.GripperCommand")
+        if m.get("state") == "tracking":
+            with lock:
+                gripper[m["source"]["seq"]] = m["command"]
+
+    def on_hand(sample):
+        with lock:
+            hand_states.append(messages.decode(sample.payload.to_bytes(), expect="teleop.HandState"))
+
+    subs = [s.declare_subscriber("teleop/sensor/kinect0/truth", on_truth),
+            s.declare_subscriber("teleop/robot/arm0/gripper", on_gripper),
+            s.declare_subscriber("teleop/sensor/kinect0/hand", on_hand)]
+    try:
+        d.wait_ready(s)
+        sim = subprocess.run(
+            [sys.executable, "-m", "teleopd", "sim", "--scenario", "pick_and_place", "--seed", "11",
+             "-e", d.endpoint, "--log-level", "warning"],
+            cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert sim.returncode == 0, sim.stderr
+        with lock:
+            seqs = sorted(gripper)
+            assert len(seqs) >= 100, f"only {len(seqs)} gripper commands answered sensor frames"
+            assert hand_states and all(h["hand"] == "right" for h in hand_states)
+            labels = np.array([truth[q]["hand"] for q in seqs])
+            transitions = np.array([truth[q].get("transition", False) for q in seqs])
+            commands = np.array([gripper[q] for q in seqs])
+        # Ignore transition frames and the allowance after each change of the true state.
+        scored = ~transitions & (labels != "unknown")
+        change = np.flatnonzero(labels[1:] != labels[:-1]) + 1
+        for c in change:
+            scored[c: c + ALLOWANCE_FRAMES] = False
+        agreement = float(np.mean(commands[scored] == labels[scored]))
+        print(f"gripper agrees with ground truth on {agreement:.1%} of {scored.sum()} scored frames")
+        assert set(labels[scored]) == {"open", "closed"}, "the scenario closes and opens the hand"
+        assert agreement >= FLOOR
+    finally:
+        for sub in subs:
+            sub.undeclare()
+        s.close()
