@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import torch
+
 from ..config import BindingConfig
 from ..pipeline import Stage
 
@@ -13,6 +15,9 @@ def build_stages(binding: BindingConfig) -> list[Stage]:
     from .hand import HandStage
     from .user import UserStage
 
+    # Batch-1 inference per frame: extra intra-op threads only add overhead, and on a busy host their
+    # spin-waits turn a 1 ms CNN call into hundreds of milliseconds (measured on the gesture stage).
+    torch.set_num_threads(1)
     stages: list[Stage] = [UserStage()]
     if binding.hand.enabled:
         stages.append(HandStage(binding))
