@@ -7,6 +7,7 @@ from teleopd.config import HandConfig
 from teleopd.hand.crop import SIDE, crop_hand, project
 
 K = {"fx": 580.0, "fy": 580.0, "cx": 319.5, "cy": 239.5}
+BIN = HandConfig(representation="binarized")
 
 
 def scene(hand_uv=(400, 200), hand_mm=2000, half=20, wall_mm=3500):
@@ -38,7 +39,7 @@ def test_nearer_hand_gets_a_larger_window():
 
 
 def test_binarized_keeps_only_the_nearest_slab():
-    crop = crop_hand(scene(half=15), K, joint_at(400, 200, 2.0))  # patch 30 px inside a 62 px window
+    crop = crop_hand(scene(half=15), K, joint_at(400, 200, 2.0), BIN)  # patch 30 px inside a 62 px window
     img = crop.image
     assert set(np.unique(img[[0, -1], :])) == {0.0}  # wall is background
     assert img[SIDE // 2, SIDE // 2] == 1.0
@@ -55,7 +56,7 @@ def test_segmented_encodes_relative_depth():
 
 
 def test_border_hand_is_zero_padded():
-    crop = crop_hand(scene(hand_uv=(5, 3)), K, joint_at(5, 3, 2.0))
+    crop = crop_hand(scene(hand_uv=(5, 3)), K, joint_at(5, 3, 2.0), BIN)
     assert crop.ok and crop.box[0] < 0 and crop.box[1] < 0
     assert crop.image[:10, :10].max() == 0.0  # padding outside the image is background
     assert crop.image[SIDE // 2, SIDE // 2] == 1.0
@@ -85,7 +86,7 @@ def test_unknown_reasons(depth_mm, joint, reason):
 
 
 def test_mono8_for_debug_publishing():
-    m = crop_hand(scene(), K, joint_at(400, 200, 2.0)).mono8()
+    m = crop_hand(scene(), K, joint_at(400, 200, 2.0), BIN).mono8()
     assert m.dtype == np.uint8 and m.shape == (SIDE, SIDE) and m.max() == 255
 
 
@@ -123,7 +124,7 @@ def test_crop_on_rendered_frames_frames_the_true_hand(rendered):
     assert len(rendered) >= 6
     for frame, gt in rendered:
         hand = frame.joints[0]["hand_right"]
-        crop = crop_hand(frame.depth, intr, hand)
+        crop = crop_hand(frame.depth, intr, hand, BIN)
         assert crop.ok, crop.reason
         u, v = project(hand, intr)
         x0, y0, x1, y1 = crop.box

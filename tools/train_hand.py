@@ -54,13 +54,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threshold-mm", type=float, default=HandConfig().threshold_mm, help="T of D_min + T")
     ap.add_argument("--extra", action="append", default=[],
                     help="more training data (repeatable): tools/make_hand_scenario_crops.py output, or a "
-                         "make_hand_dataset.py file of another seed (other people; all of it is used for training)")
+                         "make_hand_dataset.py file of another seed (other people; its train split is used)")
+    ap.add_argument("--also-test", action="append", default=[],
+                    help="also report accuracy on the test split of these make_hand_dataset.py files")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--max-train", type=int, default=0, help="subsample the training set (0 = all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--init", default="", help="fine-tune from these .safetensors (same architecture)")
     ap.add_argument("--out", default="", help="write .safetensors here")
     ap.add_argument("--json", default="", help="write the metrics here")
     args = ap.parse_args(argv)
@@ -79,11 +82,19 @@ def main(argv: list[str] | None = None) -> int:
             if not is_crop_dataset:  # tools/make_hand_scenario_crops.py output
                 x_train = np.concatenate([x_train, z[f"image_{args.representation}"].astype(np.float32)])
                 y_train = np.concatenate([y_train, z["label"]])
-        if is_crop_dataset:  # another make_hand_dataset.py seed: other people, every subject is training data
+        if is_crop_dataset:  # another make_hand_dataset.py seed: other people; its test subjects stay out
             extra = dataset.load(path, cfg, progress=True)
-            x_train = np.concatenate([x_train, extra["image"][extra["ok"]]])
-            y_train = np.concatenate([y_train, extra["label"][extra["ok"]]])
-    model = train_model(arch, x_train, y_train, budget, desc=arch.label())
+            keep = extra["ok"] & (extra["split"] == 0)
+            x_train = np.concatenate([x_train, extra["image"][keep]])
+            y_train = np.concatenate([y_train, extra["label"][keep]])
+    init = None
+    if args.init:
+        from teleopd.hand.classifier import HandClassifier
+
+        init = HandClassifier.load(args.init).model
+        if init.config != arch:
+            raise SystemExit(f"--init {args.init} is {init.config.label()}, --arch is {arch.label()}")
+    model = train_model(arch, x_train, y_train, budget, desc=arch.label(), init=init)
     p = predict(model, data["image"][test])
     metrics = {
         "arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
@@ -91,8 +102,15 @@ def main(argv: list[str] | None = None) -> int:
         "train_samples": int(min(len(y_train), args.max_train or len(y_train))), "extra": args.extra,
         "test_subjects": sorted(int(s) for s in np.unique(data["subject"][test])),
         "per_kind": per_kind(p, data, test), "unknown_crops": int((~data["ok"]).sum()),
-        "budget": dataclasses.asdict(budget), "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),
+        "budget": dataclasses.asdict(budget), "init": args.init, "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),
     }
+    for path in args.also_test:
+        other = dataset.load(path, cfg)
+        m = (other["split"] == 1) & other["ok"]
+        po = predict(model, other["image"][m])
+        metrics.setdefault("also_test", {})[str(path)] = {
+            "accuracy": accuracy(po, other["label"][m]), "samples": int(m.sum()),
+            "per_kind": per_kind(po, other, m)}
     print(json.dumps(metrics, indent=1))
     if args.out:
         save_weights(model, args.out, args.representation, cfg.crop_k, cfg.threshold_mm,

@@ -54,8 +54,8 @@ def _augment(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
 
 
 def train_model(config: HandNetConfig, images: np.ndarray, labels: np.ndarray, budget: TrainBudget = TrainBudget(),
-                progress: bool = True, desc: str = "train") -> HandNet:
-    """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels."""
+                progress: bool = True, desc: str = "train", init: HandNet | None = None) -> HandNet:
+    """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels (from `init`'s weights if given)."""
     seed_everything(budget.seed)
     gen = torch.Generator().manual_seed(budget.seed)
     if budget.max_train and len(images) > budget.max_train:
@@ -64,6 +64,8 @@ def train_model(config: HandNetConfig, images: np.ndarray, labels: np.ndarray, b
     x = torch.from_numpy(np.ascontiguousarray(images, np.float32)).unsqueeze(1)
     y = torch.from_numpy(np.asarray(labels, np.int64))
     model = HandNet(config)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     opt = torch.optim.Adam(model.parameters(), lr=budget.lr)
     steps = budget.epochs * math.ceil(len(x) / budget.batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=budget.lr, total_steps=max(steps, 1))
