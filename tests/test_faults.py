@@ -289,7 +289,9 @@ def test_two_bodies_swapping_ids(rig, robot):
 
 def test_consumer_that_never_reads(rig, robot, tmp_path):
     """A subscriber to everything (600 kB depth frames included) whose callback blocks forever: the daemon and
-    the real driver carry on. (Its link stalls; Zenoh drops the sensor's frames to it, not to the daemon.)"""
+    the real driver carry on. (Its link stalls; Zenoh drops the sensor's frames to it, not to the daemon.)
+    After minutes the stalled link's buffers fill and the BLOCK command publishers stall the daemon for 5 s:
+    too long for CI; measured by `tools/soak.py --stalled-subscriber` (docs/RELIABILITY.md)."""
     d, s, sensor, driver = rig
     lazy = subprocess.Popen([sys.executable, "-c", NEVER_READS, d.endpoint], stdout=subprocess.PIPE, text=True)
     try:
