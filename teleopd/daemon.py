@@ -104,8 +104,7 @@ class BindingRuntime:
             now_s=time.monotonic(), bodies=bodies_from_skeleton(skeleton),
             depth=depth["depth"] if depth else None, intrinsics=depth["intrinsics"] if depth else None,
         )
-        self.pipeline.run(frame)
-        self._publish(frame.outputs)
+        self.pipeline.run(frame, self._publish)
         self.processed += 1
         self.last_seq, self.last_recv_ns = frame.seq, recv_ns
         self.e2e.add((time.monotonic_ns() - recv_ns) / 1e6)

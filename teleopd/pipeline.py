@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -37,17 +37,20 @@ class Stage(Protocol):
 
 
 class Pipeline:
-    """Runs stages in order, timing each."""
+    """Runs stages in order, timing each, and hands each stage's messages to `publish` as soon as it is done."""
 
     def __init__(self, stages: list[Stage]):
         self.stages = stages
         self.latency = {s.name: LatencyWindow() for s in stages}
 
-    def run(self, frame: Frame) -> Frame:
+    def run(self, frame: Frame, publish: Callable[[list[tuple[str, dict]]], None]) -> Frame:
         for stage in self.stages:
             t0 = time.perf_counter()
             stage.run(frame)
             self.latency[stage.name].add((time.perf_counter() - t0) * 1e3)
+            if frame.outputs:
+                publish(frame.outputs)
+                frame.outputs = []
         return frame
 
 

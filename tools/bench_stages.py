@@ -172,16 +172,13 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         from teleopd.stages import build_stages
 
-        import inspect
-
-        params = inspect.signature(build_stages).parameters  # (binding) now; (binding, prefix) before
-        pipeline = Pipeline(build_stages(full_cfg, "teleop") if len(params) > 1 else build_stages(full_cfg))
+        pipeline = Pipeline(build_stages(full_cfg))
 
         def whole(i):
             d, s = decoded[i % n]
             f = Frame(sensor_id="kinect0", seq=i, stamp_ns=s["stamp_ns"], recv_ns=0, now_s=i / 30,
                       bodies=bodies_from_skeleton(s), depth=d["depth"], intrinsics=d["intrinsics"])
-            pipeline.run(f)
+            pipeline.run(f, lambda outputs: None)  # messages built, not published
 
         stages[f"whole pipeline ({', '.join(st.name for st in pipeline.stages)}; no decode/publish)"] = whole
     except Exception as e:

@@ -35,8 +35,10 @@ class ArmStage:
         self.target = self.robot.fk(self.limiter.q)[0]
         self.ik: IKResult | None = None
         self.engaged = False  # IK warm-starts from its own last solution only while tracking continuously
-        self.gripper = "open"
+        self.gripper = "open"  # the filtered hand state, set by GripperStage; kept while nobody is tracked
         self.p_closed = 0.0
+        self._stamp_ns = 0
+        self._state = self.limiter.state
         self.body_id = -1
         self.rejected: Counter[str] = Counter()  # skeletons the mapping refused, by reason
         self._min_period_s = 1.0 / binding.safety.publish_rate_hz
@@ -58,11 +60,7 @@ class ArmStage:
 
     def run(self, frame: Frame) -> None:
         t = self._clock(frame, frame.now_s)
-        self._apply(frame.results.get("gesture_action"))
         self.source = {"sensor_id": frame.sensor_id, "seq": frame.seq, "stamp_ns": frame.stamp_ns}
-        hand = frame.results.get("hand")
-        if hand is not None:
-            self.gripper, self.p_closed = hand.filtered, hand.p_closed
         self.body_id = -1 if frame.body_id is None else frame.body_id
         if frame.body_id is None:
             self.engaged = False
@@ -83,22 +81,22 @@ class ArmStage:
                     q_goal = self._solve()
                     cmd = self.limiter.step(t, q_goal, "tracking", hand=joints[f"hand_{self.side}"])
                     self.engaged = cmd.state == "tracking"
-        frame.outputs.extend(self._commands(cmd, frame.now_s))
+        frame.outputs.append(self._joint_command(cmd, frame.now_s))
 
     def idle(self, now_s: float) -> list[tuple[str, dict]]:
         """Input stale past hold_after_ms: keep publishing at the frame rate so drivers see `hold`, not silence."""
         if now_s - self._last_publish_s < self._min_period_s:
             return []
         if self._stamp_s is None:  # no frame yet: the arm rests where it is, the limiter's clock not started
-            return self._commands(MotionCommand(self.limiter.q.copy(), np.zeros_like(self.limiter.q),
-                                                self.limiter.state), now_s)
+            rest = MotionCommand(self.limiter.q.copy(), np.zeros_like(self.limiter.q), self.limiter.state)
+            return [self._joint_command(rest, now_s), self.gripper_command()]
         if (now_s - self._stamp_local_s) * 1e3 <= self.binding.safety.hold_after_ms:
             # A late frame is not yet stale input: leave the limiter alone, so the commands depend on
             # the frames alone (a replay reproduces them whatever the scheduling jitter).
             return []
         cmd = self.limiter.step(self._clock(None, now_s))
         self.engaged = False
-        return self._commands(cmd, now_s)
+        return [self._joint_command(cmd, now_s), self.gripper_command()]
 
     def _solve(self) -> np.ndarray:
         # Warm from the last solution while tracking; on (re-)engaging, from where the arm is now, so
@@ -112,7 +110,8 @@ class ArmStage:
         self.ik = result
         return result.q
 
-    def _apply(self, action: str | None) -> None:
+    def apply(self, action: str) -> None:
+        """A gesture's bound action; it shows in the next JointCommand. None of them moves the arm."""
         if action == "pause":
             self.paused = True
         elif action == "resume":
@@ -120,21 +119,25 @@ class ArmStage:
         elif action == "toggle_mode":
             self.mode = "mirror" if self.mode == "direct" else "direct"
 
-    def _commands(self, cmd, now_s: float) -> list[tuple[str, dict]]:
+    def _joint_command(self, cmd: MotionCommand, now_s: float) -> tuple[str, dict]:
         self.seq += 1
         self._last_publish_s = now_s
-        stamp_ns = time.time_ns()
-        robot_id = self.binding.robot_id
+        self._stamp_ns = time.time_ns()
+        self._state = cmd.state
         joints = messages.make(
-            "teleop.JointCommand", robot_id=robot_id, seq=self.seq, stamp_ns=stamp_ns, source=self.source,
+            "teleop.JointCommand", robot_id=self.binding.robot_id, seq=self.seq, stamp_ns=self._stamp_ns,
+            source=self.source,
             names=self.robot.joint_names, positions=[float(x) for x in cmd.q], velocities=[float(x) for x in cmd.qd],
             target=[float(x) for x in self.target], reachable=bool(self.ik.reachable) if self.ik else False,
             ik_error_m=float(self.ik.error_m) if self.ik else 0.0, mode=self.mode, state=cmd.state,
             body_id=self.body_id)
-        gripper = messages.make(
-            "teleop.GripperCommand", robot_id=robot_id, seq=self.seq, stamp_ns=stamp_ns, source=self.source,
-            command=self.gripper, p_closed=float(self.p_closed), state=cmd.state)
-        return [("joints", joints), ("gripper", gripper)]
+        return ("joints", joints)
+
+    def gripper_command(self) -> tuple[str, dict]:
+        """The GripperCommand beside the last JointCommand (same seq, source and state)."""
+        return ("gripper", messages.make(
+            "teleop.GripperCommand", robot_id=self.binding.robot_id, seq=self.seq, stamp_ns=self._stamp_ns,
+            source=self.source, command=self.gripper, p_closed=float(self.p_closed), state=self._state))
 
     def queryables(self) -> list[tuple[str, object]]:
         """The URDF for dashboards: <prefix>/robot/<robot_id>/urdf."""
@@ -149,3 +152,18 @@ class ArmStage:
         return {"state": self.limiter.state, "mode": self.mode, "paused": self.paused,
                 "hand_glitches": self.limiter.glitches, "skeletons_rejected": dict(self.rejected),
                 "ik_reachable": bool(self.ik.reachable) if self.ik else None}
+
+
+class GripperStage:
+    """After the hand stage: the GripperCommand of this frame follows its filtered hand state."""
+
+    name = "gripper"
+
+    def __init__(self, arm: ArmStage):
+        self.arm = arm
+
+    def run(self, frame: Frame) -> None:
+        hand = frame.results.get("hand")
+        if hand is not None:
+            self.arm.gripper, self.arm.p_closed = hand.filtered, hand.p_closed
+        frame.outputs.append(self.arm.gripper_command())

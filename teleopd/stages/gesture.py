@@ -9,6 +9,7 @@ from ..config import BindingConfig
 from ..gesture import model as gesture_model
 from ..gesture.recognizer import GestureRecognizer
 from ..pipeline import Frame
+from .arm import ArmStage
 
 
 @lru_cache(maxsize=None)
@@ -22,8 +23,9 @@ class GestureStage:
 
     name = "gesture"
 
-    def __init__(self, binding: BindingConfig):
+    def __init__(self, binding: BindingConfig, arm: ArmStage):
         self.cfg = binding.gesture
+        self.arm = arm
         self.recognizer = GestureRecognizer(load_model(self.cfg.model), self.cfg)
         self._body_id: int | None = None
         self.last_label: str | None = None
@@ -40,7 +42,7 @@ class GestureStage:
             return
         action = self.cfg.bindings.get(result.label, "none")
         self.last_label = result.label
-        frame.results["gesture_action"] = action
+        self.arm.apply(action)
         frame.outputs.append(("gesture", messages.make(
             "teleop.GestureEvent", sensor_id=frame.sensor_id, seq=frame.seq, stamp_ns=frame.stamp_ns,
             body_id=frame.body_id, label=result.label, confidence=result.confidence,
