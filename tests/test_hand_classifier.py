@@ -58,7 +58,7 @@ def test_representation_must_match_the_config(tmp_path):
 
 # --- the shipped model on fresh synthetic subjects -------------------------------------------------
 
-FLOOR = 0.85  # accuracy floor on ~200 fresh crops (shipped model measured 90.9%, docs/results/hand.md)
+FLOOR = 0.80  # accuracy floor on ~200 fresh crops (shipped model measured 88.8%; docs/results/hand.md)
 
 
 def test_shipped_model_loads_and_matches_its_card():

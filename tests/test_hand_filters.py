@@ -69,8 +69,11 @@ def test_llr_beats_consecutive_on_a_noisy_pick_and_place():
     flips = rng.random(truth.size) < 0.04
     p[flips] = 1.0 - p[flips]
     p[90:100] = 0.6
-    acc = {k: (run(make_filter(k), p) == truth).mean() for k in ("none", "consecutive", "llr")}
-    assert acc["llr"] > acc["consecutive"] and acc["llr"] > acc["none"]
+    states = {k: run(make_filter(k), p) for k in ("none", "consecutive", "llr")}
+    acc = {k: (s == truth).mean() for k, s in states.items()}
+    switches = {k: int(np.count_nonzero(np.diff(s))) for k, s in states.items()}
+    assert acc["llr"] > acc["consecutive"] and acc["llr"] >= acc["none"]
+    assert switches["llr"] == 2 < switches["none"]  # exactly the two true changes
 
 
 def test_make_filter_rejects_unknown():

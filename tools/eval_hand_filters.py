@@ -97,6 +97,7 @@ def filters(q: int, threshold: float, clip: float) -> dict[str, tuple]:
         f"Q={q} (paper, {q}-frame allowance)": (lambda: ConsecutiveFilter(q), q),
         f"Q={q} strict": (lambda: ConsecutiveFilter(q), 0),
         f"LLR (T={threshold:g}, clip={clip:g}) strict": (lambda: LlrFilter(threshold, clip), 0),
+        f"LLR (T={threshold:g}, clip={clip:g}), {q}-frame allowance": (lambda: LlrFilter(threshold, clip), q),
     }
 
 
