@@ -260,7 +260,9 @@ def test_clock_jumps_in_stamp_ns(rig, robot):
     # depth frames go unpaired, beside the ones whose skeleton was overwritten.
     assert b["depth_unpaired"] <= b["frames_overwritten"] + 10, b
     tracked = [m for m in cmds if m["state"] == "tracking"]
-    assert {m["source"]["seq"] for m in tracked} >= {20, 40, 60, 70, 80, 90}
+    followed = {m["source"]["seq"] for m in tracked}
+    for seqs, _ in jumps:  # the arm followed frames of every segment (some may be overwritten, not all)
+        assert followed & set(seqs), (seqs, sorted(followed))
     assert last["reachable"]
 
 
