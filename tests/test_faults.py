@@ -278,7 +278,7 @@ def test_two_bodies_swapping_ids(rig, robot):
     goal_far = hand_goal(far, MappingConfig(), "right", "mirror")
     assert np.linalg.norm(goal_near - goal_far) > 0.05
     sensor.stream(range(1, 31), joints=None, bodies={1: near, 2: far})
-    before = driver.wait_for(lambda m: m["source"]["seq"] == 30)
+    before = driver.wait_for(lambda m: m["source"]["seq"] == 30)  # the newest frame: never overwritten
     assert before["body_id"] == 1 and np.allclose(before["target"], goal_near)  # the nearer person is chosen
     sensor.stream(range(31, 91), bodies={2: near, 1: far})  # ids swapped
     after = driver.wait_for(lambda m: m["source"]["seq"] == 90)
