@@ -64,8 +64,8 @@ class GestureConfig:
     frame_step: int = 2  # use every this many frames: the motion representation runs at 15 fps of 30
     window_frames: int = 30  # sliding window (memory size t) in used frames: 2 s at 15 fps
     stride_frames: int = 1  # classify every this many used frames
-    threshold: float = 0.9  # minimum class probability to emit a GestureEvent
-    consecutive: int = 2  # agreeing windows needed before emitting
+    threshold: float = 0.95  # minimum class probability to emit a GestureEvent
+    consecutive: int = 3  # agreeing windows (at 15 Hz) needed before emitting
     refractory_s: float = 1.5  # no new event for this long after one
     # gesture label -> action ("pause", "resume", "toggle_mode", "none")
     bindings: dict[str, str] = field(default_factory=lambda: {"stop": "pause", "circle": "resume"})

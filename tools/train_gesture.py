@@ -182,7 +182,7 @@ The architecture is stored in the file's metadata and checked at load (`Architec
 skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 0.6–1.6× speed,
 0.7–1.3× amplitude), subjects {summary["train_subjects"]} (seeded identities of
 teleopd.gesture.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py.
-SGD, learning rate {summary["lr"]}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
+SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") else ""}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
 ±4 px shift augmentation, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
 
 **Held-out subjects** {summary["test_subjects"]} (never seen in training), this model (run 0):
@@ -214,48 +214,63 @@ def fit(args) -> None:
     x_all, y_all, s_all = load_subjects(train_ids, args.memory, args.per_class)
     print(flush=True); print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
           f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
-    runs = []
-    cm_total = np.zeros((6, 6), np.int64)
-    shipped = None
-    for run in range(args.runs):
+    run_ids = [args.run_index] if args.run_index >= 0 else list(range(args.runs))
+    for run in run_ids:
         rng = np.random.default_rng(SEED + run)
         x, y = balance_stand(x_all, y_all, rng)
-        res = train(x, y, epochs=args.epochs, seed=SEED + run, lr=args.lr, momentum=args.momentum)
+        res = train(x, y, epochs=args.epochs, seed=SEED + run, lr=args.lr, momentum=args.momentum,
+                    cosine=args.cosine)
         cm = confusion(res.model, xte, yte)
         f = f_scores(cm)
-        runs.append({"run": run, "seed": SEED + run, "train_windows": len(y), "train_s": res.seconds,
-                     "f": f.tolist(), "macro_f": float(f.mean()), "loss": res.losses})
-        cm_total += cm
+        record = {"run": run, "seed": SEED + run, "train_windows": len(y), "train_s": res.seconds,
+                  "f": f.tolist(), "macro_f": float(f.mean()), "loss": res.losses, "confusion": cm.tolist(),
+                  "memory": args.memory, "epochs": args.epochs, "lr": args.lr, "momentum": args.momentum,
+                  "cosine": args.cosine, "train_subjects": train_ids, "test_subjects": test_ids,
+                  "test_windows": np.bincount(yte, minlength=6).tolist(), "threads": args.threads,
+                  "command": " ".join(sys.argv)}
+        gm.save(res.model, CACHE / f"run{run}.safetensors")
+        (CACHE / f"run{run}.json").write_text(json.dumps(record))
         print(f"run {run}: macro F {100 * f.mean():.2f}%  train {res.seconds / 60:.1f} min  "
-              + " ".join(f"{c}={100 * v:.1f}" for c, v in zip(gm.CLASSES, f)))
-        if run == 0:
-            shipped = res.model
+              + " ".join(f"{c}={100 * v:.1f}" for c, v in zip(gm.CLASSES, f)), flush=True)
+    if args.run_index < 0:
+        report(run_ids, args.ship, xte)
+
+
+def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> None:
+    """Summarize runs (CACHE/run{k}.json + .safetensors); with ship: figures, gesture_fit.json, weights + card."""
+    runs = [json.loads((CACHE / f"run{k}.json").read_text()) for k in run_ids]
+    first = runs[0]
+    if xte is None:
+        xte, _, _ = load_subjects(first["test_subjects"], first["memory"], 4)
+    shipped = gm.load(CACHE / f"run{run_ids[0]}.safetensors")
     fs = np.array([r["f"] for r in runs])
     macro = fs.mean(1)
+    cm_total = np.sum([np.array(r["confusion"]) for r in runs], axis=0)
     rec_mean, rec_std = recognition_time(shipped, xte)
-    summary = {
-        "memory": args.memory, "epochs": args.epochs, "lr": args.lr, "momentum": args.momentum,
-        "runs": len(runs), "train_subjects": train_ids, "test_subjects": test_ids,
-        "test_windows": np.bincount(yte, minlength=6).tolist(),
+    summary = {k: first[k] for k in ("memory", "epochs", "lr", "momentum", "cosine", "train_subjects",
+                                     "test_subjects", "test_windows", "threads")}
+    summary.update({
+        "runs": len(runs),
         "macro_f_mean": float(macro.mean()), "macro_f_std": float(macro.std()),
         "f_mean": fs.mean(0).tolist(), "f_std": fs.std(0).tolist(),
         "train_s_mean": float(np.mean([r["train_s"] for r in runs])),
         "train_s_std": float(np.std([r["train_s"] for r in runs])),
         "recognition_ms_mean": 1e3 * rec_mean, "recognition_ms_std": 1e3 * rec_std,
-        "confusion": cm_total.tolist(), "per_run": runs, "threads": args.threads,
-    }
+        "confusion": cm_total.tolist(), "per_run": runs,
+    })
     out_dir = ROOT / "docs" / "results"
     out_dir.mkdir(parents=True, exist_ok=True)
-    (CACHE / f"fit_t{args.memory}.json").write_text(json.dumps(summary, indent=1))
+    (CACHE / f"fit_t{first['memory']}.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps({k: v for k, v in summary.items() if k not in ("per_run", "confusion")}, indent=1))
-    if args.ship:
+    if ship:
         plot(cm_total, fs.mean(0), fs.std(0), out_dir)
         (out_dir / "gesture_fit.json").write_text(json.dumps(summary, indent=1))
-        card = {k: summary[k] for k in ("memory", "epochs", "lr", "momentum", "train_subjects", "test_subjects")}
+        card = {k: summary[k] for k in ("memory", "epochs", "lr", "momentum", "cosine", "train_subjects",
+                                        "test_subjects")}
         card["macro_f_run0"] = runs[0]["macro_f"]
-        card["seed"] = SEED
+        card["seed"] = runs[0]["seed"]
         gm.save(shipped, gm.SHIPPED, card=card)
-        write_card(summary, runs[0], " ".join(sys.argv))
+        write_card(summary, runs[0], runs[0]["command"])
         print(f"shipped {gm.SHIPPED}")
 
 
@@ -318,7 +333,12 @@ def main() -> None:
     f.add_argument("--lr", type=float, default=0.01)
     f.add_argument("--momentum", type=float, default=0.9)
     f.add_argument("--threads", type=int, default=1)
+    f.add_argument("--cosine", action="store_true", help="cosine-anneal the learning rate to 0")
+    f.add_argument("--run-index", type=int, default=-1, help="train only this run (parallel runs; then `merge`)")
     f.add_argument("--ship", action="store_true", help="write figures and ship run 0's weights")
+    m = sub.add_parser("merge", help="summarize runs trained with --run-index (and ship the first)")
+    m.add_argument("--runs", default="0,1,2")
+    m.add_argument("--ship", action="store_true")
     c = sub.add_parser("clips", help="evaluate a model on make_gesture_dataset.py clips")
     c.add_argument("--clips", default=str(ROOT / "data" / "gestures_s1.npz"))
     c.add_argument("--model", default="")
@@ -327,6 +347,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.cmd == "clips":
         eval_clips(args)
+    elif args.cmd == "merge":
+        torch.set_num_threads(1)
+        report(_ids(args.runs), args.ship)
     elif args.cmd == "render":
         torch.set_num_threads(1)
         for sid in _ids(args.subjects):

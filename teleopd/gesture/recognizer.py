@@ -48,7 +48,7 @@ class GestureRecognizer:
         self._streak_label: str | None = None
         self._streak = 0
         self._last_event_s = -np.inf
-        self._armed = True  # cleared by an event, set again by a window that no longer shows it
+        self._armed_for: str | None = None  # label of the last event until a window looks idle again
 
     def reset(self) -> None:
         """Forget the stream (user lost or changed)."""
@@ -56,7 +56,9 @@ class GestureRecognizer:
         self._frames = 0
         self._seen = 0
         self._streak_label, self._streak = None, 0
-        self._armed = True
+        self._armed_for = None
+        # The window restarts empty, so no event can come sooner than min_fill frames anyway.
+        self._last_event_s = -np.inf
         self.scores = {}
 
     def push(
@@ -99,19 +101,22 @@ class GestureRecognizer:
         label, conf = self.model.classes[best], float(probs[best])
         if label == IDLE or conf < self.cfg.threshold:
             self._streak_label, self._streak = None, 0
-            self._armed = True
+            # Only a window that looks idle re-arms the same label: a brief dip in confidence
+            # while the gesture is still in the window must not yield a second event for it.
+            if label == IDLE:
+                self._armed_for = None
             return None
         if label == self._streak_label:
             self._streak += 1
         else:
             self._streak_label, self._streak = label, 1
-            self._armed = True  # a different confident gesture is a new one (the refractory still applies)
-        if not self._armed or self._streak < self.cfg.consecutive:
+        # A different confident gesture is a new one (the refractory still applies).
+        if label == self._armed_for or self._streak < self.cfg.consecutive:
             return None
         if stamp_s - self._last_event_s < self.cfg.refractory_s:
             return None
         # The same gesture stays in the window for up to t frames after it ends: one event, then
         # wait for the window to stop showing it.
-        self._armed = False
+        self._armed_for = label  # disarmed for this label until the window looks idle
         self._last_event_s = stamp_s
         return GestureResult(label, conf, dict(self.scores), stamp_s)

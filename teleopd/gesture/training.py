@@ -31,6 +31,7 @@ def train(
     batch: int = 16,
     seed: int = 0,
     shift: int = 4,
+    cosine: bool = False,
     progress: bool = True,
 ) -> TrainResult:
     """SGD on cross-entropy of the logistic-regression output (paper 2: learning rate 0.01)."""
@@ -48,7 +49,10 @@ def train(
         bar = tqdm(total=epochs * len(x), unit="win", desc=f"train seed {seed}", leave=False)
     t0 = time.perf_counter()
     model.train()
-    for _ in range(epochs):
+    for epoch in range(epochs):
+        if cosine:  # anneal the learning rate to 0 over the epochs: steadier ends across seeds
+            for g in opt.param_groups:
+                g["lr"] = lr * 0.5 * (1 + np.cos(np.pi * epoch / epochs))
         order = rng.permutation(len(x))
         total = 0.0
         for i in range(0, len(x), batch):
