@@ -235,7 +235,7 @@ def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -
     if type(raw) is not dict:
         raise MessageError("not_a_map", f"top level is {type(raw).__name__}, expected a map")
     schema = raw.get("schema")
-    if schema not in RECORDS:
+    if type(schema) is not str or schema not in RECORDS:
         raise MessageError("schema", f"schema: unknown message type {schema!r}")
     if expect is not None and schema != expect:
         raise MessageError("schema", f"schema: got {schema}, expected {expect} on this key")

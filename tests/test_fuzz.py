@@ -331,9 +331,6 @@ def test_queryables_survive_odd_selectors(fuzz):
     fuzz.wait_processed(fuzz.probe(), 0)
 
 
-@pytest.mark.xfail(reason="messages.decode: a non-string 'schema' (list/map) raises TypeError: unhashable type "
-                          "(messages.py `if schema not in RECORDS`); bus.py counts it as 'invalid' meanwhile",
-                   strict=False)
 @settings(max_examples=300, deadline=None, database=None)
 @given(case=st.one_of(wrong_types(), non_finite(), truncated(), huge_dimensions(), versions(),
                       st.tuples(keys, st.binary(max_size=512))))
