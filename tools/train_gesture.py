@@ -198,7 +198,7 @@ Over {summary["runs"]} runs (seeds {SEED}..{SEED + summary["runs"] - 1}, same sp
 **Reproduce**: `{command}` (after `tools/train_gesture.py render`, see its docstring).
 
 **Limits**: synthetic people and sensor only; right-handed performances; users roughly facing the
-sensor (yaw within ±29°) at 1.6–3.4 m; one user in the crop. Real Kinect data, left-handed users or
+sensor (yaw within ±34°) at 1.6–3.5 m; one user in the crop. Real Kinect data, left-handed users or
 other gesture styles are untested. A misrecognition can only pause/resume/toggle mode (never move
 the arm), see the daemon's gesture bindings.
 """
