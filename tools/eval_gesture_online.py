@@ -28,7 +28,7 @@ import torch
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
 from teleopd.gesture.recognizer import GestureRecognizer
-from teleopd.gesture.scoring import Segment, StreamScore, score_stream
+from teleopd.gesture.scoring import Segment, score_stream
 from teleopd.gesture.streams import FPS, StreamPlan, plan_stream, render_stream
 from teleopd.sim import Sensor
 
