@@ -93,19 +93,22 @@ class Driver:
 class Sensor:
     """Puts frames on kinect0's keys, paced at the frame rate."""
 
-    def __init__(self, session: zenoh.Session):
+    def __init__(self, session: zenoh.Session, block: bool = True):
         self.session = session
         self.skeletons_sent = 0
+        # BLOCK: Zenoh never drops a frame on a busy link, so the daemon's counters can be checked exactly.
+        self.congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
 
     def send(self, seq: int, joints: dict | None = None, with_depth: bool = True, with_skeleton: bool = True,
              stamp_ns: int | None = None, bodies: dict | None = None) -> None:
         stamp = time.time_ns() if stamp_ns is None else stamp_ns
         if with_depth:
-            self.session.put("teleop/sensor/kinect0/depth", messages.encode(depth(seq, stamp_ns=stamp)))
+            self.session.put("teleop/sensor/kinect0/depth", messages.encode(depth(seq, stamp_ns=stamp)),
+                             congestion_control=self.congestion)
         if with_skeleton:
             msg = (messages.skeleton_frame("kinect0", seq, stamp, bodies) if bodies is not None
                    else skeleton(seq, joints if joints is not None else hand_path(seq), stamp_ns=stamp))
-            self.session.put("teleop/sensor/kinect0/skeleton", messages.encode(msg))
+            self.session.put("teleop/sensor/kinect0/skeleton", messages.encode(msg), congestion_control=self.congestion)
             self.skeletons_sent += 1
 
     def stream(self, seqs, **kwargs) -> None:
@@ -294,7 +297,8 @@ def test_consumer_that_never_reads(rig, robot, tmp_path):
     the real driver carry on. (Its link stalls; Zenoh drops the sensor's frames to it, not to the daemon.)
     After minutes the stalled link's buffers fill and the BLOCK command publishers stall the daemon for 5 s:
     too long for CI; measured by `tools/soak.py --stalled-subscriber` (docs/RELIABILITY.md)."""
-    d, s, sensor, driver = rig
+    d, s, _, driver = rig
+    sensor = Sensor(s, block=False)  # what a sensor host does (with BLOCK a stalled peer would stall the sensor)
     lazy = subprocess.Popen([sys.executable, "-c", NEVER_READS, d.endpoint], stdout=subprocess.PIPE, text=True)
     try:
         assert lazy.stdout.readline().strip() == "subscribed"
