@@ -137,7 +137,7 @@ def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: D
 
 
 class Publisher:
-    """Publishes one message type on one key with its encoding; commands go reliable, high priority."""
+    """Publishes one message type on one key with its encoding; commands go reliable, real-time priority, express."""
 
     def __init__(self, session: zenoh.Session, key: str, schema: str, command: bool = False):
         self.key = key
@@ -146,8 +146,11 @@ class Publisher:
             key,
             encoding=zenoh.Encoding(messages.encoding(schema)),
             priority=zenoh.Priority.REAL_TIME if command else zenoh.Priority.DATA,
-            # Commands must not be dropped by congestion; debug/telemetry streams may be.
-            congestion_control=zenoh.CongestionControl.BLOCK if command else zenoh.CongestionControl.DROP,
+            # Never BLOCK, commands included: one consumer that stops reading would fill its link's queue
+            # and stall the event loop for Zenoh's 5 s wait_before_close, so every robot got nothing, not even
+            # hold (found by tools/soak.py --stalled-subscriber). Commands are latest-value: under congestion
+            # the next one, 33 ms later, supersedes a dropped one.
+            congestion_control=zenoh.CongestionControl.DROP,
             reliability=zenoh.Reliability.RELIABLE,
             express=command,
         )

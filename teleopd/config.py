@@ -232,6 +232,7 @@ def _check(config: Config) -> Config:
             "hand.threshold_mm": b.hand.threshold_mm,
             "hand.consecutive_q": b.hand.consecutive_q,
             "hand.llr_threshold": b.hand.llr_threshold,
+            "gesture.frame_step": b.gesture.frame_step,
             "gesture.window_frames": b.gesture.window_frames,
             "gesture.stride_frames": b.gesture.stride_frames,
             "safety.velocity_scale": b.safety.velocity_scale,

@@ -7,6 +7,7 @@ import json
 import logging
 import signal
 import time
+from collections import Counter
 from typing import Callable
 
 import zenoh
@@ -46,6 +47,8 @@ class BindingRuntime:
         self._last_depth_s: float | None = None
         self.processed = 0
         self.last_seq: int | None = None
+        self.last_stamp_ns = 0
+        self.rejected: Counter[str] = Counter()  # valid frames not processed, by reason
         self.last_recv_ns: int | None = None
         self.e2e = LatencyWindow()
         self.pipeline = Pipeline(build_stages(binding))
@@ -66,6 +69,7 @@ class BindingRuntime:
 
     def _on_depth(self, msg: dict) -> None:
         if msg["sensor_id"] != self.cfg.sensor_id:
+            self.rejected["sensor_id_mismatch"] += 1
             return
         self.depth_received += 1
         self._last_depth_s = time.monotonic()
@@ -84,6 +88,10 @@ class BindingRuntime:
                 self._idle()
                 continue
             skeleton, recv_ns = item
+            reason = self._reject(skeleton)
+            if reason:
+                self.rejected[reason] += 1
+                continue
             depth = self.pairer.match(skeleton)
             # Wait for the partner only while the sensor is sending depth at all.
             depth_live = self._last_depth_s is not None and time.monotonic() - self._last_depth_s < 1.0
@@ -98,6 +106,16 @@ class BindingRuntime:
                 depth = self.pairer.match(skeleton)
             self._process(skeleton, depth, recv_ns)
 
+    def _reject(self, skeleton: dict) -> str:
+        """Why a valid skeleton must not drive the arm ("" if it may)."""
+        if skeleton["sensor_id"] != self.cfg.sensor_id:
+            return "sensor_id_mismatch"
+        if self.last_seq is not None and skeleton["seq"] <= self.last_seq and skeleton["stamp_ns"] <= self.last_stamp_ns:
+            # A duplicate or a replay of old frames. A restarted sensor also counts seq from 0 again,
+            # but its stamps are newer, so it is followed.
+            return "stale_frame"
+        return ""
+
     def _process(self, skeleton: dict, depth: dict | None, recv_ns: int) -> None:
         frame = Frame(
             sensor_id=self.cfg.sensor_id, seq=skeleton["seq"], stamp_ns=skeleton["stamp_ns"], recv_ns=recv_ns,
@@ -106,7 +124,7 @@ class BindingRuntime:
         )
         self.pipeline.run(frame, self._publish)
         self.processed += 1
-        self.last_seq, self.last_recv_ns = frame.seq, recv_ns
+        self.last_seq, self.last_stamp_ns, self.last_recv_ns = frame.seq, frame.stamp_ns, recv_ns
         self.e2e.add((time.monotonic_ns() - recv_ns) / 1e6)
 
     def _idle(self) -> None:
@@ -132,7 +150,8 @@ class BindingRuntime:
             "sensor_id": self.cfg.sensor_id, "robot_id": self.cfg.robot_id,
             "skeletons_in": self.skeletons.received, "depth_in": self.depth_received,
             "frames_processed": self.processed, "frames_overwritten": self.skeletons.overwritten,
-            "depth_unpaired": self.pairer.unpaired_depth, "last_seq": self.last_seq, "input_age_ms": age_ms,
+            "depth_unpaired": self.pairer.unpaired_depth, "frames_rejected": dict(self.rejected),
+            "last_seq": self.last_seq, "input_age_ms": age_ms,
             "latency_ms": {"e2e": self.e2e.summary(),
                            **{f"stage.{k}": v.summary() for k, v in self.pipeline.latency.items()}},
             **state,

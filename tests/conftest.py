@@ -32,6 +32,8 @@ def client_session(endpoint: str) -> zenoh.Session:
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    # Reconnect quickly when the daemon restarts its session (reload, router restart tests).
+    conf.insert_json5("connect/retry", '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 1.5}')
     return zenoh.open(conf)
 
 
