@@ -14,17 +14,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..messages import JOINT_NAMES
 from .hand import HandDims, HandPlacement, HandPose, hand_center, hand_primitives
 from .raycast import BODY, LEFT_HAND, RIGHT_HAND, Primitives, person_label
 from .vec import cross, norm, rot_about
 
-JOINT_NAMES = (
-    "hip_center", "spine", "shoulder_center", "head",
-    "shoulder_left", "elbow_left", "wrist_left", "hand_left",
-    "shoulder_right", "elbow_right", "wrist_right", "hand_right",
-    "hip_left", "knee_left", "ankle_left", "foot_left",
-    "hip_right", "knee_right", "ankle_right", "foot_right",
-)  # fmt: skip
 
 UP = np.array([0.0, 0.0, 1.0])
 FORWARD = np.array([1.0, 0.0, 0.0])
