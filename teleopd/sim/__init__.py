@@ -13,7 +13,8 @@ Frames: the optical frame (x right, y down, z forward, metres); a user facing th
 right hand on the image's left. See body.py for the body frame and noise.py for the sensor model.
 """
 
-from .body import JOINT_NAMES, ArmPose, Pose, Subject, relaxed_arm
+from ..messages import JOINT_NAMES
+from .body import ArmPose, Pose, Subject, relaxed_arm
 from .hand import HAND_POSES, HandDims, HandPose
 from .scene import Background, Frame, Person, Scene, render_frame
 from .sensor import Sensor

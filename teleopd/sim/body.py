@@ -14,7 +14,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..messages import JOINT_NAMES
 from .hand import HandDims, HandPlacement, HandPose, hand_center, hand_primitives
 from .raycast import BODY, LEFT_HAND, RIGHT_HAND, Primitives, person_label
 from .vec import cross, norm, rot_about

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .body import JOINT_NAMES
+from ..messages import JOINT_NAMES
 from .sensor import Sensor
 
 _SIGMA = {  # stationary jitter per joint (m)
