@@ -92,19 +92,19 @@ class BindingRuntime:
             if reason:
                 self.rejected[reason] += 1
                 continue
-            depth = self.pairer.match(skeleton)
-            # Wait for the partner only while the sensor is sending depth at all.
+            depth = self.pairer.match(skeleton, same_seq_only=True)
+            # The depth frame of the same seq usually lands within a few ms of its skeleton: wait for it
+            # while the sensor is sending depth at all and it can still come, then take the nearest stamp.
             depth_live = self._last_depth_s is not None and time.monotonic() - self._last_depth_s < 1.0
             deadline = time.monotonic() + (self.wait_depth_s if depth_live else 0.0)
-            while depth is None and time.monotonic() < deadline:
-                # The depth frame of the same seq usually lands within a few ms of its skeleton.
+            while depth is None and self.pairer.may_still_arrive(skeleton) and time.monotonic() < deadline:
                 self._depth_arrived.clear()
                 try:
                     await asyncio.wait_for(self._depth_arrived.wait(), timeout=deadline - time.monotonic())
                 except TimeoutError:
                     break
-                depth = self.pairer.match(skeleton)
-            self._process(skeleton, depth, recv_ns)
+                depth = self.pairer.match(skeleton, same_seq_only=True)
+            self._process(skeleton, depth or self.pairer.match(skeleton), recv_ns)
 
     def _reject(self, skeleton: dict) -> str:
         """Why a valid skeleton must not drive the arm ("" if it may)."""

@@ -18,19 +18,22 @@ class Pairer:
             self.unpaired_depth += 1
         self._depth.append(frame)
 
-    def match(self, skeleton: dict) -> dict | None:
+    def may_still_arrive(self, skeleton: dict) -> bool:
+        """Whether this skeleton's own depth frame (same seq) can still come: no newer depth frame is here."""
+        return not any(f["seq"] >= skeleton["seq"] for f in self._depth)
+
+    def match(self, skeleton: dict, same_seq_only: bool = False) -> dict | None:
         """The depth frame for this skeleton, or None (the skeleton then flows alone)."""
         best, best_dt = None, None
         for frame in reversed(self._depth):  # newest first: a repeated seq pairs with its latest frame
             if frame["seq"] == skeleton["seq"]:
                 best = frame
                 break
+            if same_seq_only:
+                continue
             dt = abs(frame["stamp_ns"] - skeleton["stamp_ns"])
             if dt <= self.tolerance_ns and (best_dt is None or dt < best_dt):
                 best, best_dt = frame, dt
         if best is not None:
             best["_paired"] = True
         return best
-
-    def has_seq(self, seq: int) -> bool:
-        return any(f["seq"] == seq for f in self._depth)

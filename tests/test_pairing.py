@@ -37,3 +37,13 @@ def test_evicted_unpaired_depth_is_counted():
     for seq in range(5):
         p.add_depth(frame(seq, seq))
     assert p.unpaired_depth == 3
+
+
+def test_own_depth_may_still_arrive_until_a_newer_one_is_here():
+    p = Pairer(tolerance_ns=20_000_000)
+    p.add_depth(frame(4, 100))
+    skel = frame(5, 100)  # a stuck clock: the previous depth frame has the same stamp
+    assert p.match(skel, same_seq_only=True) is None and p.may_still_arrive(skel)
+    assert p.match(skel)["seq"] == 4  # the fallback, used only once waiting is over
+    p.add_depth(frame(6, 133))
+    assert not p.may_still_arrive(skel)
