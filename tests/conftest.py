@@ -77,6 +77,17 @@ class DaemonProcess:
         return time.monotonic() - t0
 
 
+def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 10.0) -> None:
+    """Signal a child and wait for it; kill it if it has not exited within `timeout`."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def query_one(session: zenoh.Session, selector: str, timeout: float = 5.0) -> dict:
     """Query a teleop queryable and decode its single reply."""
     for reply in session.get(selector, timeout=timeout):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -13,7 +12,7 @@ from pathlib import Path
 
 import zenoh
 
-from .conftest import ROOT, DaemonProcess, free_port
+from .conftest import ROOT, DaemonProcess, free_port, stop_process
 
 ZENOH_DIR = ROOT / "deploy" / "zenoh"
 CERTS_IN_FILES = "/etc/teleopd/zenoh/certs/"
@@ -96,13 +95,7 @@ class RouterProcess:
         raise AssertionError(f"router not ready after {timeout}s:\n{self.log.read_text()}")
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc)
         self._log_file.close()
 
 

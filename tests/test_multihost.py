@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import ROOT
+from .conftest import ROOT, stop_process
 from .deploy_helpers import ConfiguredDaemon, RouterProcess, local_config
 
 HOLD_AFTER_MS = 200.0  # the daemon's safety.hold_after_ms in this test (the shipped default)
@@ -111,13 +111,7 @@ class NsProcess:
         return out
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc)
         self._file.close()
 
 

@@ -57,7 +57,7 @@ class ToolProcess:
             if self.proc.poll() is not None:
                 break
             time.sleep(0.05)
-        raise AssertionError(f"no such line; stderr so far:\n" + "\n".join(self.lines))
+        raise AssertionError("no such line; stderr so far:\n" + "\n".join(self.lines))
 
     def recorded(self) -> int:
         """Messages the recorder reported so far (from its progress line)."""

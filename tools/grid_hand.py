@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from teleopd.config import HandConfig  # noqa: E402
 from teleopd.hand import dataset  # noqa: E402
-from teleopd.hand.model import HandNet, count_weights, grid  # noqa: E402
+from teleopd.hand.model import count_weights, grid  # noqa: E402
 from teleopd.hand.train import TrainBudget, accuracy, predict, train_model  # noqa: E402
 
 REPS = ("binarized", "segmented")
