@@ -44,6 +44,8 @@ class HandConfig:
     side: Literal["right", "left"] = "right"
     crop_k: float = 62.0  # L = K / d pixels, d in metres
     threshold_mm: float = 150.0  # T of the segmentation D_min + T
+    occluder_margin_mm: float = 200.0  # readings this far in front of the hand are occluders; 0 = off
+    surface_step_mm: float = 100.0  # D_min only over the surface connected to the hand by steps <= this; 0 = off
     min_depth_m: float = 0.5  # hand nearer than this (or no depth reading): state "unknown"
     max_depth_m: float = 4.5  # hand further than this: "unknown" (Kinect v1 reads 0.8-4.0 m)
     representation: Literal["binarized", "segmented"] = "segmented"  # must match the model; shipped: segmented
@@ -245,6 +247,9 @@ def _check(config: Config) -> Config:
         for key, value in positive.items():
             if value <= 0:
                 raise ConfigError(f"{where}.{key}: must be > 0, got {value}")
+        for key in ("occluder_margin_mm", "surface_step_mm"):
+            if getattr(b.hand, key) < 0:
+                raise ConfigError(f"{where}.hand.{key}: must be >= 0 (0 = off), got {getattr(b.hand, key)}")
         if not 0.0 < b.gesture.threshold <= 1.0:
             raise ConfigError(f"{where}.gesture.threshold: must be in (0, 1], got {b.gesture.threshold}")
         for label, action in b.gesture.bindings.items():

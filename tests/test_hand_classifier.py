@@ -5,19 +5,22 @@ import json
 import numpy as np
 import pytest
 import torch
+from safetensors import safe_open
 from safetensors.torch import save_file
 
 from teleopd.config import HandConfig
 from teleopd.hand.classifier import DEFAULT_WEIGHTS, HandClassifier, HandModelError, save_weights
+from teleopd.hand.crop import crop_settings
 from teleopd.hand.model import HandNet, HandNetConfig
 
 SMALL = HandNetConfig(c=1, f=(5,), s=8, u=1, n=(80,))
+SETTINGS = crop_settings(HandConfig())
 
 
 def test_round_trip_predicts_the_same(tmp_path):
     torch.manual_seed(0)
     model = HandNet(SMALL).eval()
-    save_weights(model, tmp_path / "m.safetensors", "binarized", 62.0, 150.0, {"note": "test"})
+    save_weights(model, tmp_path / "m.safetensors", "binarized", SETTINGS, {"note": "test"})
     clf = HandClassifier.load(tmp_path / "m.safetensors")
     assert clf.config == SMALL and clf.representation == "binarized" and clf.metadata["note"] == "test"
     img = np.random.default_rng(0).random((50, 50), dtype=np.float32)
@@ -29,7 +32,7 @@ def test_round_trip_predicts_the_same(tmp_path):
 
 def test_architecture_mismatch_fails_clearly(tmp_path):
     model = HandNet(SMALL)
-    save_weights(model, tmp_path / "m.safetensors", "binarized", 62.0, 150.0,
+    save_weights(model, tmp_path / "m.safetensors", "binarized", SETTINGS,
                  {"architecture": json.dumps(HandNetConfig(c=1, f=(3,), s=8, u=1, n=(80,)).to_dict())})
     with pytest.raises(HandModelError, match="do not fit architecture 1/\\(3\\)/8/1/\\(80\\)"):
         HandClassifier.load(tmp_path / "m.safetensors")
@@ -47,13 +50,29 @@ def test_foreign_and_missing_files_fail_clearly(tmp_path):
 
 
 def test_representation_must_match_the_config(tmp_path):
-    save_weights(HandNet(SMALL), tmp_path / "m.safetensors", "segmented", 62.0, 150.0)
+    save_weights(HandNet(SMALL), tmp_path / "m.safetensors", "segmented", SETTINGS)
     clf = HandClassifier.load(tmp_path / "m.safetensors")
     clf.check(HandConfig(representation="segmented"))
     with pytest.raises(HandModelError, match="segmented"):
         clf.check(HandConfig(representation="binarized"))
     with pytest.raises(HandModelError, match="crop_k = 62"):
         clf.check(HandConfig(representation="segmented", crop_k=80.0))
+    with pytest.raises(HandModelError, match="occluder_margin_mm = 200"):
+        clf.check(HandConfig(representation="segmented", occluder_margin_mm=0.0))
+    with pytest.raises(HandModelError, match="surface_step_mm = 100"):
+        clf.check(HandConfig(representation="segmented", surface_step_mm=0.0))
+
+
+def test_files_without_occluder_settings_mean_the_papers_segmentation(tmp_path):
+    save_weights(HandNet(SMALL), tmp_path / "m.safetensors", "segmented", SETTINGS)
+    meta = HandClassifier.load(tmp_path / "m.safetensors").metadata
+    for key in ("occluder_margin_mm", "surface_step_mm"):
+        del meta[key]
+    with safe_open(str(tmp_path / "m.safetensors"), framework="pt") as f:
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    save_file(tensors, str(tmp_path / "old.safetensors"), metadata=meta)
+    old = HandClassifier.load(tmp_path / "old.safetensors")
+    assert old.preprocessing == {**SETTINGS, "occluder_margin_mm": 0.0, "surface_step_mm": 0.0}
 
 
 # --- the shipped model on fresh synthetic subjects -------------------------------------------------
@@ -92,7 +111,7 @@ def test_fast_single_image_path_equals_the_model():
     torch.manual_seed(1)
     for cfg in (SMALL, HandNetConfig(c=2, f=(5, 3), s=8, u=2, n=(80, 120))):  # odd map sides: floor pooling
         model = HandNet(cfg).eval()
-        clf = HandClassifier(model, "binarized", 62.0, 150.0)
+        clf = HandClassifier(model, "binarized", SETTINGS)
         imgs = np.random.default_rng(2).random((8, 50, 50), dtype=np.float32)
         single = [clf.predict(im) for im in imgs]
         assert single == pytest.approx(list(clf.predict_batch(imgs)), abs=1e-5)

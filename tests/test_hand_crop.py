@@ -1,5 +1,7 @@
 """Hand crop geometry (paper 1 §3.1) on constructed depth images."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -53,6 +55,27 @@ def test_segmented_encodes_relative_depth():
     img = crop.image
     assert img.max() == pytest.approx(1.0)
     assert 0.3 < img[SIDE // 2 + 8, SIDE // 2] < 0.6 and img[0, 0] == 0.0
+
+
+def test_occluder_in_front_of_the_hand_does_not_take_the_slab():
+    d = scene(half=15)
+    d[222:231, 370:431] = 1500  # a box edge 50 cm in front of the hand, across the window's bottom
+    paper = HandConfig(representation="binarized", occluder_margin_mm=0, surface_step_mm=0)
+    lost = crop_hand(d, K, joint_at(400, 200, 2.0), paper)
+    assert lost.image[SIDE // 2, SIDE // 2] == 0.0  # D_min over the window: the box is the slab, the hand is lost
+    for cfg in (BIN, replace(paper, occluder_margin_mm=200), replace(paper, surface_step_mm=50)):
+        crop = crop_hand(d, K, joint_at(400, 200, 2.0), cfg)  # each measure alone keeps the hand
+        assert crop.image[SIDE // 2, SIDE // 2] == 1.0 and crop.image[-3:, :].max() == 0.0
+        assert crop.image.mean() == pytest.approx((30 / 62) ** 2, abs=0.03)
+
+
+def test_surface_step_separates_an_occluder_within_the_margin():
+    d = scene(half=15)
+    d[222:231, 370:431] = 1900  # 10 cm in front of the hand: inside the margin, but not connected to it
+    crop = crop_hand(d, K, joint_at(400, 200, 2.0), BIN)
+    assert crop.image[SIDE // 2, SIDE // 2] == 1.0 and crop.image[-3:, :].max() == 0.0
+    joined = crop_hand(d, K, joint_at(400, 200, 2.0), replace(BIN, surface_step_mm=0))
+    assert joined.image[-3:, :].max() == 1.0  # without the flood fill the nearer box joins the slab
 
 
 def test_border_hand_is_zero_padded():

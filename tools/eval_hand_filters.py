@@ -73,6 +73,11 @@ def render_sequence(cfg: HandConfig, seed: int) -> dict[str, np.ndarray]:
 def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig) -> dict[int, dict]:
     """Per-seed crops (rendered once, cached in `cache`) classified by `model`: p is NaN when unknown."""
     store: dict[str, np.ndarray] = dict(np.load(cache, allow_pickle=False)) if cache.exists() else {}
+    # crops of another preprocessing (K, T, occluder margin) are stale: render again
+    preprocessing = json.dumps({"crop_k": cfg.crop_k, "threshold_mm": cfg.threshold_mm,
+                                "occluder_margin_mm": cfg.occluder_margin_mm})
+    if str(store.get("preprocessing", "")) != preprocessing:
+        store = {"preprocessing": np.array(preprocessing)}
     missing = [s for s in seeds if f"{s}|ok" not in store]
     for s in tqdm(missing, desc="render+crop", unit="seq"):
         for k, v in render_sequence(cfg, s).items():

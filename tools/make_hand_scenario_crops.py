@@ -9,7 +9,8 @@ seeds of tools/eval_hand_filters.py (0-9, tuning 100-109): every seed is a new r
 Transition frames (truth kind "half") and frames without a crop are dropped.
 
 Format: image_binarized, image_segmented (N, 50, 50) float16; label (N,) uint8 (0 open, 1 closed);
-kind (N,) str; seq (N,) int32 = seed; scenario (N,) str; frame (N,) int32.
+kind (N,) str; seq (N,) int32 = seed; scenario (N,) str; frame (N,) int32; one scalar per crop
+setting (`teleopd.hand.crop.crop_settings`, the HandConfig defaults), checked by tools/train_hand.py.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from teleopd.config import HandConfig  # noqa: E402
-from teleopd.hand.crop import crop_hand  # noqa: E402
+from teleopd.hand.crop import crop_hand, crop_settings  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {k: np.array(v) for k, v in rows.items()}
     out["label"] = out["label"].astype(np.uint8)
     out["scenario"] = np.array(args.scenario)
+    out.update(crop_settings(HandConfig()))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(args.out, **out)
     print(f"wrote {args.out}: {len(out['label'])} crops from seeds {a}-{b}, closed {out['label'].mean():.2f}")

@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from teleopd.config import HandConfig  # noqa: E402
 from teleopd.hand import dataset  # noqa: E402
 from teleopd.hand.classifier import save_weights  # noqa: E402
+from teleopd.hand.crop import PREPROCESSING, crop_settings  # noqa: E402
 from teleopd.hand.model import HandNetConfig, count_weights  # noqa: E402
 from teleopd.hand.train import TrainBudget, accuracy, predict, train_model  # noqa: E402
 
@@ -52,6 +53,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--representation", choices=("binarized", "segmented"), default="binarized")
     ap.add_argument("--crop-k", type=float, default=HandConfig().crop_k, help="K of L = K/d (the stored windows allow <= 93)")
     ap.add_argument("--threshold-mm", type=float, default=HandConfig().threshold_mm, help="T of D_min + T")
+    ap.add_argument("--occluder-margin-mm", type=float, default=HandConfig().occluder_margin_mm,
+                    help="readings this far in front of the hand are occluders (0 = off)")
+    ap.add_argument("--surface-step-mm", type=float, default=HandConfig().surface_step_mm,
+                    help="D_min over the surface connected to the hand by depth steps <= this (0 = off)")
     ap.add_argument("--extra", action="append", default=[],
                     help="more training data (repeatable): tools/make_hand_scenario_crops.py output, or a "
                          "make_hand_dataset.py file of another seed (other people; its train split is used)")
@@ -68,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default="", help="write the metrics here")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    cfg = HandConfig(representation=args.representation, crop_k=args.crop_k, threshold_mm=args.threshold_mm)
+    cfg = HandConfig(representation=args.representation, crop_k=args.crop_k, threshold_mm=args.threshold_mm,
+                     occluder_margin_mm=args.occluder_margin_mm, surface_step_mm=args.surface_step_mm)
     arch = parse_arch(args.arch)
     t0 = time.perf_counter()
     data = dataset.load(args.data, cfg, progress=True)
@@ -80,6 +86,10 @@ def main(argv: list[str] | None = None) -> int:
         with np.load(path) as z:
             is_crop_dataset = "crops" in z.files
             if not is_crop_dataset:  # tools/make_hand_scenario_crops.py output
+                stored = {k: float(z[k]) if k in z.files else None for k in PREPROCESSING}
+                if stored != crop_settings(cfg):
+                    raise SystemExit(f"--extra {path}: cropped with {stored}, training uses "
+                                     f"{crop_settings(cfg)}: regenerate it")
                 x_train = np.concatenate([x_train, z[f"image_{args.representation}"].astype(np.float32)])
                 y_train = np.concatenate([y_train, z["label"]])
         if is_crop_dataset:  # another make_hand_dataset.py seed: other people; its test subjects stay out
@@ -98,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     p = predict(model, data["image"][test])
     metrics = {
         "arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
-        "crop_k": cfg.crop_k, "threshold_mm": cfg.threshold_mm, "test_accuracy": accuracy(p, data["label"][test]), "test_samples": int(test.sum()),
+        **crop_settings(cfg), "test_accuracy": accuracy(p, data["label"][test]), "test_samples": int(test.sum()),
         "train_samples": int(min(len(y_train), args.max_train or len(y_train))), "extra": args.extra,
         "test_subjects": sorted(int(s) for s in np.unique(data["subject"][test])),
         "per_kind": per_kind(p, data, test), "unknown_crops": int((~data["ok"]).sum()),
@@ -113,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             "per_kind": per_kind(po, other, m)}
     print(json.dumps(metrics, indent=1))
     if args.out:
-        save_weights(model, args.out, args.representation, cfg.crop_k, cfg.threshold_mm,
+        save_weights(model, args.out, args.representation, crop_settings(cfg),
                      {"test_accuracy": f"{metrics['test_accuracy']:.5f}", "metrics": metrics})
         print(f"wrote {args.out}")
     if args.json:

@@ -16,7 +16,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from teleopd.config import HandConfig
-from teleopd.hand.crop import SIDE, HandCrop, crop_hand
+from teleopd.hand.crop import PREPROCESSING, SIDE, HandCrop, crop_hand, crop_settings
 from teleopd.hand.model import HandNet, HandNetConfig
 
 FORMAT = "teleopd.hand/1"
@@ -28,8 +28,8 @@ class HandModelError(ValueError):
     """Weights that are missing, not ours, or do not fit the architecture they claim."""
 
 
-def save_weights(model: HandNet, path: str | Path, representation: str, crop_k: float,
-                 threshold_mm: float, extra: Mapping[str, Any] | None = None) -> None:
+def save_weights(model: HandNet, path: str | Path, representation: str, preprocessing: Mapping[str, float],
+                 extra: Mapping[str, Any] | None = None) -> None:
     """Write a model as .safetensors; the architecture and preprocessing go in the metadata."""
     if representation not in ("binarized", "segmented"):
         raise ValueError(f"representation {representation!r}")
@@ -38,8 +38,7 @@ def save_weights(model: HandNet, path: str | Path, representation: str, crop_k: 
         "architecture": json.dumps(model.config.to_dict()),
         "classes": json.dumps(list(CLASSES)),
         "representation": representation,
-        "crop_k": repr(float(crop_k)),
-        "threshold_mm": repr(float(threshold_mm)),
+        **{k: repr(float(preprocessing[k])) for k in PREPROCESSING},
         "saved": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     meta.update({k: v if isinstance(v, str) else json.dumps(v) for k, v in (extra or {}).items()})
@@ -50,15 +49,14 @@ def save_weights(model: HandNet, path: str | Path, representation: str, crop_k: 
 class HandClassifier:
     """A loaded HandNet plus the preprocessing it was trained with; predict() gives p_closed."""
 
-    def __init__(self, model: HandNet, representation: str, crop_k: float, threshold_mm: float,
+    def __init__(self, model: HandNet, representation: str, preprocessing: Mapping[str, float],
                  metadata: Mapping[str, str] | None = None, path: str = "") -> None:
         self.model = model.eval()
         for p in self.model.parameters():
             p.requires_grad_(False)
         self._single = _fast_single_image(self.model)
         self.representation = representation
-        self.crop_k = crop_k
-        self.threshold_mm = threshold_mm
+        self.preprocessing = {k: float(preprocessing[k]) for k in PREPROCESSING}
         self.metadata = dict(metadata or {})
         self.path = path
 
@@ -81,7 +79,9 @@ class HandClassifier:
         try:
             config = HandNetConfig.from_dict(json.loads(meta["architecture"]))
             representation = meta["representation"]
-            crop_k, threshold_mm = float(meta["crop_k"]), float(meta["threshold_mm"])
+            # files from before the occluder measures were trained on the paper's D_min (0 = off)
+            preprocessing = {k: float(meta[k] if k in ("crop_k", "threshold_mm") else meta.get(k, "0"))
+                             for k in PREPROCESSING}
         except (KeyError, ValueError, TypeError) as e:
             raise HandModelError(f"{path}: bad or missing architecture metadata ({e})") from None
         if json.loads(meta.get("classes", "[]")) != list(CLASSES):
@@ -98,7 +98,7 @@ class HandClassifier:
                 f"{path}: tensors do not fit architecture {config.label()} "
                 f"(missing {missing[:3]}, unexpected {extra[:3]}, wrong shape {wrong[:3]})")
         model.load_state_dict(tensors, strict=True)
-        return cls(model, representation, crop_k, threshold_mm, meta, str(path))
+        return cls(model, representation, preprocessing, meta, str(path))
 
     @property
     def config(self) -> HandNetConfig:
@@ -110,12 +110,11 @@ class HandClassifier:
         if cfg.representation != self.representation:
             raise HandModelError(f"{self.path}: model was trained on {self.representation} crops, "
                                  f"hand.representation is {cfg.representation!r}")
-        # K and T change what a crop looks like (scale, how much forearm survives): a silent
-        # mismatch would only show as a worse accuracy, so it is an error too.
-        for key, trained, configured in (("crop_k", self.crop_k, cfg.crop_k),
-                                         ("threshold_mm", self.threshold_mm, cfg.threshold_mm)):
-            if abs(trained - configured) > 1e-6:
-                raise HandModelError(f"{self.path}: model was trained with {key} = {trained:g}, "
+        # K, T and the occluder measures change what a crop looks like: a silent mismatch would
+        # only show as a worse accuracy, so it is an error too.
+        for key, configured in crop_settings(cfg).items():
+            if abs(self.preprocessing[key] - configured) > 1e-6:
+                raise HandModelError(f"{self.path}: model was trained with {key} = {self.preprocessing[key]:g}, "
                                      f"hand.{key} is {configured:g} (retrain, or point hand.model elsewhere)")
 
     @torch.inference_mode()

@@ -12,6 +12,18 @@ Segmentation. The hand is taken to be the nearest surface in the window: pixels 
 (finger tips to wrist ≈ 15–19 cm, the tips being D_min) and drops the body and background behind.
 A 0 depth means "no reading" (shadow, dropout, out of range) and is background, as is any padding
 where the window leaves the image.
+
+Occluders (ours, not in the paper). D_min over the whole window is fooled by anything nearer than
+the hand inside it: a carried box, a table edge, the other hand, the head. The slab then holds the
+occluder and the hand drops out: on the synthetic set 6.6 % of held-out crops, classified at 54–61 %,
+near chance (`tools/hand_errors.py`, docs/results/hand.md). Two measures, both off at 0:
+- `occluder_margin_mm`: readings more than this in front of the hand's own depth (the nearer of
+  the reading at the hand pixel and the skeleton's z) are background. 200 mm: finger tips pointing
+  at the sensor reach ~0.2 m in front of the hand joint, no further.
+- `surface_step_mm`: the hand is the surface *connected* to the nearest reading next to the hand
+  pixel (within a quarter of L), through neighbour steps of at most this depth (a flood fill); a
+  disconnected nearer object is not a candidate for D_min. 100 mm: curled fingers in front of the
+  palm step by up to ~10 cm between neighbouring pixels; an occluder's edge is a larger jump.
 """
 
 from __future__ import annotations
@@ -26,6 +38,7 @@ import numpy as np
 from teleopd.config import HandConfig
 
 SIDE = 50  # CNN input side, paper 1 §3.3
+PREPROCESSING = ("crop_k", "threshold_mm", "occluder_margin_mm", "surface_step_mm")  # the HandConfig fields that change a crop
 
 
 @dataclass(frozen=True)
@@ -46,6 +59,11 @@ class HandCrop:
     def mono8(self) -> np.ndarray | None:
         """The 50×50 crop as uint8 for debug publishing (HandCrop message)."""
         return None if self.image is None else (self.image * 255.0 + 0.5).astype(np.uint8)
+
+
+def crop_settings(cfg: HandConfig) -> dict[str, float]:
+    """The crop settings a model is trained with and must be run with."""
+    return {k: float(getattr(cfg, k)) for k in PREPROCESSING}
 
 
 def project(joint: Sequence[float], intrinsics: Mapping[str, float]) -> tuple[float, float] | None:
@@ -82,14 +100,37 @@ def cut_window(depth: np.ndarray, x0: int, y0: int, size: int) -> np.ndarray:
     return out
 
 
-def represent(window: np.ndarray, threshold_mm: float, representation: str) -> np.ndarray | None:
-    """Segment a uint16 window by D_min + T and return the 50×50 binarized or segmented image."""
-    valid = window > 0
+def hand_surface(w32: np.ndarray, near_limit_mm: float, seed_radius: int, step_mm: float) -> np.ndarray | None:
+    """Mask of the readings that may be the hand: valid, not occluders, connected to the seed."""
+    valid = w32 > max(near_limit_mm, 0.0)
     if not valid.any():
         return None
+    c, r = w32.shape[0] // 2, seed_radius
+    if step_mm <= 0:
+        return valid
+    patch = np.where(valid[c - r: c + r + 1, c - r: c + r + 1], w32[c - r: c + r + 1, c - r: c + r + 1], np.inf)
+    i = int(np.argmin(patch))
+    if patch.flat[i] == np.inf:
+        return valid  # nothing readable next to the hand pixel: the whole window
+    sy, sx = divmod(i, patch.shape[1])
+    # Invalid readings go in the mask first (floodFill does not cross nonzero mask pixels); the fill marks 2.
+    mask = cv2.copyMakeBorder((~valid).view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
+    cv2.floodFill(w32, mask, (c - r + sx, c - r + sy), 0, step_mm, step_mm, 8 | cv2.FLOODFILL_MASK_ONLY | (2 << 8))
+    return mask[1:-1, 1:-1] == 2
+
+
+def represent(window: np.ndarray, threshold_mm: float, representation: str, near_limit_mm: float = 0.0,
+              seed_radius: int = 0, step_mm: float = 0.0) -> np.ndarray | None:
+    """Segment a uint16 window by D_min + T and return the 50×50 binarized or segmented image.
+
+    D_min is taken over `hand_surface` (the whole valid window with the paper's settings, 0 / 0).
+    """
     w32 = window.astype(np.float32)
-    d_min = float(window[valid].min())
-    fg = valid & (w32 <= d_min + threshold_mm)
+    surface = hand_surface(w32, near_limit_mm, seed_radius, step_mm)
+    if surface is None:
+        return None
+    d_min = float(w32[surface].min())
+    fg = surface & (w32 <= d_min + threshold_mm)
     if representation == "binarized":
         img = fg.astype(np.float32)
     else:
@@ -129,7 +170,9 @@ def crop_hand(
     half = max(2, int(round(cfg.crop_k / d)))  # L = K / d pixels
     x0, y0 = u - half, v - half
     box = (x0, y0, x0 + 2 * half, y0 + 2 * half)
-    image = represent(cut_window(depth, x0, y0, 2 * half), cfg.threshold_mm, cfg.representation)
+    near_limit = min(d_mm, float(joint[2]) * 1000.0) - cfg.occluder_margin_mm if cfg.occluder_margin_mm > 0 else 0.0
+    image = represent(cut_window(depth, x0, y0, 2 * half), cfg.threshold_mm, cfg.representation, near_limit,
+                      radius, cfg.surface_step_mm)
     if image is None:
         return HandCrop(None, "empty_crop", box, d, (u, v))
     return HandCrop(image, "", box, d, (u, v))
