@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from teleopd.gesture import model as gm
-from teleopd.gesture.training import confusion, coverage, f_scores, train
+from teleopd.gesture.training import Jitter, confusion, coverage, f_scores, train
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "data" / "gesture"
@@ -166,6 +166,14 @@ def recognition_time(model: gm.MCCNN, x: np.ndarray, n: int = 200) -> tuple[floa
     return float(np.mean(times)), float(np.std(times))
 
 
+def _augmentation(jitter: dict | None) -> str:
+    """The training augmentation in words."""
+    if not jitter:
+        return "±4 px shift augmentation"
+    return (f"augmentation: ±{jitter['shift_px']} px shift, ±{100 * jitter['scale']:.0f}% scale, "
+            f"±{jitter['rotate_deg']:g}° rotation, ±{100 * jitter['gain']:.0f}% intensity gain")
+
+
 def write_card(summary: dict, run0: dict, command: str) -> None:
     """weights/MODEL_CARD.md from the numbers of this very fit."""
     f0 = run0["f"]
@@ -183,7 +191,7 @@ skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 
 0.7–1.3× amplitude), subjects {summary["train_subjects"]} (seeded identities of
 teleopd.gesture.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py.
 SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") else ""}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
-±4 px shift augmentation, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
+{_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
 
 **Held-out subjects** {summary["test_subjects"]} (never seen in training), this model (run 0):
 macro F {100 * run0["macro_f"]:.2f}%.
@@ -209,30 +217,47 @@ def fit(args) -> None:
     torch.set_num_threads(args.threads)
     test_ids = _ids(args.test_subjects)
     have = lambda s: (CACHE / f"subject{s:03d}_s{SEED}_n{args.per_class}_k{STEP}{VERSION}.npz").exists()  # noqa: E731
-    train_ids = [s for s in _ids(args.subjects) if s not in test_ids and have(s)]
+    val_ids = _ids(args.val_subjects) if args.val_subjects else []
+    if set(val_ids) & set(test_ids):
+        raise SystemExit("--val-subjects must not include test subjects (choices are never tuned on them)")
+    train_ids = [s for s in _ids(args.subjects) if s not in test_ids and s not in val_ids and have(s)]
     xte, yte, _ = load_subjects(test_ids, args.memory, args.per_class)
     x_all, y_all, s_all = load_subjects(train_ids, args.memory, args.per_class)
     print(flush=True); print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
           f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
+    jitter = Jitter(args.scale, args.rotate, args.gain) if (args.scale or args.rotate or args.gain) else None
+    if val_ids:
+        xva, yva, _ = load_subjects(val_ids, args.memory, args.per_class)
+        print(f"validation subjects {val_ids}: {np.bincount(yva, minlength=6)}")
     run_ids = [args.run_index] if args.run_index >= 0 else list(range(args.runs))
     for run in run_ids:
         rng = np.random.default_rng(SEED + run)
         x, y = balance_stand(x_all, y_all, rng)
+        val_f: list[list[float]] = []
+
+        def score_val(epoch, model):  # validation subjects only: the test subjects stay unseen until the end
+            fv = f_scores(confusion(model, xva, yva))
+            val_f.append(fv.tolist())
+            print(f"  epoch {epoch + 1}: validation macro F {100 * fv.mean():.2f}%  "
+                  + " ".join(f"{c}={100 * v:.1f}" for c, v in zip(gm.CLASSES, fv)), flush=True)
+
         res = train(x, y, epochs=args.epochs, seed=SEED + run, lr=args.lr, momentum=args.momentum,
-                    cosine=args.cosine)
+                    cosine=args.cosine, jitter=jitter, on_epoch=score_val if val_ids else None)
         cm = confusion(res.model, xte, yte)
         f = f_scores(cm)
         record = {"run": run, "seed": SEED + run, "train_windows": len(y), "train_s": res.seconds,
                   "f": f.tolist(), "macro_f": float(f.mean()), "loss": res.losses, "confusion": cm.tolist(),
                   "memory": args.memory, "epochs": args.epochs, "lr": args.lr, "momentum": args.momentum,
                   "cosine": args.cosine, "train_subjects": train_ids, "test_subjects": test_ids,
+                  "jitter": None if jitter is None else vars(jitter) | {"shift_px": 4},
+                  "val_subjects": val_ids, "val_f_per_epoch": val_f,
                   "test_windows": np.bincount(yte, minlength=6).tolist(), "threads": args.threads,
                   "command": " ".join(sys.argv)}
-        gm.save(res.model, CACHE / f"run{run}.safetensors")
-        (CACHE / f"run{run}.json").write_text(json.dumps(record))
+        gm.save(res.model, CACHE / f"{args.tag}run{run}.safetensors")
+        (CACHE / f"{args.tag}run{run}.json").write_text(json.dumps(record))
         print(f"run {run}: macro F {100 * f.mean():.2f}%  train {res.seconds / 60:.1f} min  "
               + " ".join(f"{c}={100 * v:.1f}" for c, v in zip(gm.CLASSES, f)), flush=True)
-    if args.run_index < 0:
+    if args.run_index < 0 and not args.tag:
         report(run_ids, args.ship, xte)
 
 
@@ -249,6 +274,7 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> Non
     rec_mean, rec_std = recognition_time(shipped, xte)
     summary = {k: first[k] for k in ("memory", "epochs", "lr", "momentum", "cosine", "train_subjects",
                                      "test_subjects", "test_windows", "threads")}
+    summary["jitter"] = first.get("jitter")
     summary.update({
         "runs": len(runs),
         "macro_f_mean": float(macro.mean()), "macro_f_std": float(macro.std()),
@@ -267,6 +293,7 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> Non
         (out_dir / "gesture_fit.json").write_text(json.dumps(summary, indent=1))
         card = {k: summary[k] for k in ("memory", "epochs", "lr", "momentum", "cosine", "train_subjects",
                                         "test_subjects")}
+        card["jitter"] = summary["jitter"]
         card["macro_f_run0"] = runs[0]["macro_f"]
         card["seed"] = runs[0]["seed"]
         gm.save(shipped, gm.SHIPPED, card=card)
@@ -336,6 +363,11 @@ def main() -> None:
     f.add_argument("--cosine", action="store_true", help="cosine-anneal the learning rate to 0")
     f.add_argument("--run-index", type=int, default=-1, help="train only this run (parallel runs; then `merge`)")
     f.add_argument("--ship", action="store_true", help="write figures and ship run 0's weights")
+    f.add_argument("--val-subjects", default="", help="hold these training subjects out; score them every epoch")
+    f.add_argument("--scale", type=float, default=0.0, help="augmentation: ± relative scale jitter (0: off)")
+    f.add_argument("--rotate", type=float, default=0.0, help="augmentation: ± rotation jitter in degrees")
+    f.add_argument("--gain", type=float, default=0.0, help="augmentation: ± relative intensity gain jitter")
+    f.add_argument("--tag", default="", help="prefix of the run files (experiments that must not be merged)")
     m = sub.add_parser("merge", help="summarize runs trained with --run-index (and ship the first)")
     m.add_argument("--runs", default="0,1,2")
     m.add_argument("--ship", action="store_true")

@@ -32,9 +32,15 @@ def train(
     seed: int = 0,
     shift: int = 4,
     cosine: bool = False,
+    jitter: Jitter | None = None,
+    on_epoch=None,
     progress: bool = True,
 ) -> TrainResult:
-    """SGD on cross-entropy of the logistic-regression output (paper 2: learning rate 0.01)."""
+    """SGD on cross-entropy of the logistic-regression output (paper 2: learning rate 0.01).
+
+    jitter: random scale/rotation/gain per image on top of the ±shift px shift (None: shift only).
+    on_epoch(epoch, model): called after each epoch (e.g. to score a validation set).
+    """
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = gm.MCCNN()
@@ -57,7 +63,8 @@ def train(
         total = 0.0
         for i in range(0, len(x), batch):
             idx = torch.from_numpy(order[i:i + batch])
-            loss = F.cross_entropy(model(_shifted(x[idx], shift, rng)), y[idx])
+            xb = _jittered(x[idx], shift, jitter, rng) if jitter else _shifted(x[idx], shift, rng)
+            loss = F.cross_entropy(model(xb), y[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -67,10 +74,40 @@ def train(
         losses.append(total / len(x))
         if bar is not None:
             bar.set_postfix(loss=f"{losses[-1]:.3f}")
+        if on_epoch is not None:
+            model.eval()
+            on_epoch(epoch, model)
+            model.train()
     if bar is not None:
         bar.close()
     model.eval()
     return TrainResult(model, time.perf_counter() - t0, losses)
+
+
+@dataclass(frozen=True)
+class Jitter:
+    """Augmentation ranges beyond the shift: the same gesture by another body, stance and speed."""
+
+    scale: float = 0.1  # ± relative size: box from a mis-estimated torso length, taller/shorter arms
+    rotate_deg: float = 5.0  # ± in-plane rotation: a leaning body, camera roll
+    gain: float = 0.2  # ± relative intensity: faster/slower or nearer/farther motion sums brighter/darker
+
+
+def _jittered(x: torch.Tensor, shift: int, jitter: Jitter, rng: np.random.Generator) -> torch.Tensor:
+    """Each image shifted by ±shift px, scaled, rotated about the centre (zero fill) and gain-scaled."""
+    b, _, h, w = x.shape
+    s = 1.0 + rng.uniform(-jitter.scale, jitter.scale, b)
+    a = np.deg2rad(rng.uniform(-jitter.rotate_deg, jitter.rotate_deg, b))
+    t = rng.uniform(-shift, shift, (b, 2)) * 2.0 / np.array([w, h])  # pixels → normalized [-1, 1]
+    # affine_grid maps output → input coordinates: the inverse of "scale by s, rotate by a".
+    theta = np.zeros((b, 2, 3))
+    theta[:, 0, 0], theta[:, 0, 1] = np.cos(a) / s, -np.sin(a) / s
+    theta[:, 1, 0], theta[:, 1, 1] = np.sin(a) / s, np.cos(a) / s
+    theta[:, :, 2] = t
+    grid = F.affine_grid(torch.from_numpy(theta).float(), list(x.shape), align_corners=False)
+    out = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    g = torch.from_numpy(1.0 + rng.uniform(-jitter.gain, jitter.gain, (b, 1, 1, 1))).float()
+    return (out * g).clamp_(0.0, 1.0)
 
 
 def _shifted(x: torch.Tensor, shift: int, rng: np.random.Generator) -> torch.Tensor:
