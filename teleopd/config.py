@@ -52,8 +52,8 @@ class HandConfig:
     model: str = ""  # path to .safetensors; "" = the shipped model
     filter: Literal["consecutive", "llr"] = "llr"
     consecutive_q: int = 15  # paper 1's Q
-    llr_threshold: float = 6.0  # |cumulative log-likelihood ratio| needed to switch (tuned: docs/results/hand.md)
-    llr_clip: float = 3.0  # per-frame evidence cap: one confident error (< threshold) can never switch
+    llr_threshold: float = 10.0  # |cumulative log-likelihood ratio| needed to switch (tuned: docs/results/hand.md)
+    llr_clip: float = 4.0  # per-frame evidence cap: one confident error (< threshold) can never switch
     publish_crop: Literal["auto", "always", "never"] = "auto"  # auto: only while someone subscribes
 
 

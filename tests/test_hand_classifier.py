@@ -77,7 +77,7 @@ def test_files_without_occluder_settings_mean_the_papers_segmentation(tmp_path):
 
 # --- the shipped model on fresh synthetic subjects -------------------------------------------------
 
-FLOOR = 0.80  # accuracy floor on ~200 fresh crops (shipped model measured 88.8%; docs/results/hand.md)
+FLOOR = 0.85  # accuracy floor on ~200 fresh crops (shipped model measured 92.9 %; docs/results/hand.md)
 
 
 def test_shipped_model_loads_and_matches_its_card():

@@ -2,12 +2,15 @@
 
     .venv/bin/python tools/bench_hand.py [--frames 2000] [--threads 1] [--model PATH]
 
-Frames are rendered by teleopd.sim (pick_and_place, seed 0), so the crop sees real geometry.
+Frames are rendered by teleopd.sim (pick_and_place, seed 0), so the crop sees real geometry. The
+baseline, timed in the same loop, is the paper's crop (D_min over the whole window: occluder margin
+and surface step off).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import sys
@@ -39,14 +42,15 @@ def main() -> None:
     from teleopd.sim.scenarios import play
 
     clf = HandClassifier.load(args.model or None, threads=args.threads)
-    cfg = HandConfig(representation=clf.representation)
+    cfg = dataclasses.replace(HandConfig(), representation=clf.representation, **clf.preprocessing)
+    paper = dataclasses.replace(cfg, occluder_margin_mm=0.0, surface_step_mm=0.0)
     intr = Sensor().intrinsics
     scenes = []
     for i, (frame, gt, _) in enumerate(play("pick_and_place", seed=0)):
         body = next((b for b in frame.bodies if b["body_id"] == gt["body_id"]), None)
         if body and i % 10 == 0:
             scenes.append((frame.depth, body["joints"]["hand_right"]))
-    full, full_cpu, crop_t, cnn_t = [], [], [], []
+    full, full_cpu, crop_t, cnn_t, paper_t = [], [], [], [], []
     load0 = os.getloadavg()
     for k in range(args.frames + 100):
         depth, joint = scenes[k % len(scenes)]
@@ -61,10 +65,13 @@ def main() -> None:
         if c.ok:
             clf.predict(c.image)
         c3 = time.thread_time()
+        crop_hand(depth, intr, joint, paper)
+        c4 = time.thread_time()
         if k >= 100:  # warm-up
             full.append(t1 - t0)
             full_cpu.append(c1 - c0)
             crop_t.append(c2 - c1b)
+            paper_t.append(c4 - c3)
             if c.ok:
                 cnn_t.append(c3 - c2)
     print(f"CPU: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
@@ -73,6 +80,8 @@ def main() -> None:
     print(f"crop + CNN (classify_hand), wall: {stats(full)}")
     print(f"crop + CNN (classify_hand), thread CPU time: {stats(full_cpu)}")
     print(f"crop only, thread CPU time: {stats(crop_t)}")
+    print(f"baseline: paper's crop (occluder measures off), thread CPU time: {stats(paper_t)}; "
+          f"crop / baseline median ratio {np.median(crop_t) / np.median(paper_t):.2f}")
     print(f"CNN only (predict), thread CPU time: {stats(cnn_t)}")
 
 

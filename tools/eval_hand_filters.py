@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from teleopd.config import HandConfig  # noqa: E402
 from teleopd.hand.classifier import HandClassifier  # noqa: E402
-from teleopd.hand.crop import SIDE, crop_hand  # noqa: E402
+from teleopd.hand.crop import SIDE, crop_hand, crop_settings  # noqa: E402
 from teleopd.hand.filters import ConsecutiveFilter, LlrFilter, PerFrameFilter, run  # noqa: E402
 from teleopd.hand.scoring import score_sequence  # noqa: E402
 
@@ -74,8 +74,7 @@ def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig) -
     """Per-seed crops (rendered once, cached in `cache`) classified by `model`: p is NaN when unknown."""
     store: dict[str, np.ndarray] = dict(np.load(cache, allow_pickle=False)) if cache.exists() else {}
     # crops of another preprocessing (K, T, occluder margin) are stale: render again
-    preprocessing = json.dumps({"crop_k": cfg.crop_k, "threshold_mm": cfg.threshold_mm,
-                                "occluder_margin_mm": cfg.occluder_margin_mm})
+    preprocessing = json.dumps(crop_settings(cfg))
     if str(store.get("preprocessing", "")) != preprocessing:
         store = {"preprocessing": np.array(preprocessing)}
     missing = [s for s in seeds if f"{s}|ok" not in store]
@@ -151,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    cfg = HandConfig()
+    # crop as the model was trained (K, T, occluder measures from its metadata)
+    cfg = dataclasses.replace(HandConfig(), **HandClassifier.load(args.model or None).preprocessing)
     cache = Path(args.cache)
     if args.tune_seeds:
         tseqs = load_sequences(parse_seeds(args.tune_seeds), cache, args.model, cfg)

@@ -10,7 +10,7 @@ Transition frames (truth kind "half") and frames without a crop are dropped.
 
 Format: image_binarized, image_segmented (N, 50, 50) float16; label (N,) uint8 (0 open, 1 closed);
 kind (N,) str; seq (N,) int32 = seed; scenario (N,) str; frame (N,) int32; one scalar per crop
-setting (`teleopd.hand.crop.crop_settings`, the HandConfig defaults), checked by tools/train_hand.py.
+setting (`teleopd.hand.crop.crop_settings`), checked by tools/train_hand.py.
 """
 
 from __future__ import annotations
@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="pick_and_place")
     ap.add_argument("--every", type=int, default=1, help="keep every n-th frame")
     ap.add_argument("--out", default="data/hand_pnp_train.npz")
+    ap.add_argument("--occluder-margin-mm", type=float, default=HandConfig().occluder_margin_mm, help="0 = off")
+    ap.add_argument("--surface-step-mm", type=float, default=HandConfig().surface_step_mm, help="0 = off")
     args = ap.parse_args(argv)
     from teleopd.sim import Sensor
     from teleopd.sim.alloc import tune_allocator
@@ -43,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     tune_allocator()
     a, b = (int(x) for x in args.seeds.split("-"))
     intr = Sensor().intrinsics
-    cfgs = {rep: dataclasses.replace(HandConfig(), representation=rep) for rep in ("binarized", "segmented")}
+    base = HandConfig(occluder_margin_mm=args.occluder_margin_mm, surface_step_mm=args.surface_step_mm)
+    cfgs = {rep: dataclasses.replace(base, representation=rep) for rep in ("binarized", "segmented")}
     rows: dict[str, list] = {k: [] for k in ("image_binarized", "image_segmented", "label", "kind", "seq", "frame")}
     for seed in tqdm(range(a, b + 1), desc=args.scenario, unit="seq"):
         for i, (frame, gt, _step) in enumerate(play(args.scenario, seed=seed)):
@@ -64,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {k: np.array(v) for k, v in rows.items()}
     out["label"] = out["label"].astype(np.uint8)
     out["scenario"] = np.array(args.scenario)
-    out.update(crop_settings(HandConfig()))
+    out.update(crop_settings(base))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(args.out, **out)
     print(f"wrote {args.out}: {len(out['label'])} crops from seeds {a}-{b}, closed {out['label'].mean():.2f}")

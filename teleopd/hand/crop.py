@@ -101,22 +101,22 @@ def cut_window(depth: np.ndarray, x0: int, y0: int, size: int) -> np.ndarray:
 
 
 def hand_surface(w32: np.ndarray, near_limit_mm: float, seed_radius: int, step_mm: float) -> np.ndarray | None:
-    """Mask of the readings that may be the hand: valid, not occluders, connected to the seed."""
-    valid = w32 > max(near_limit_mm, 0.0)
-    if not valid.any():
+    """uint8 mask (1) of the readings that may be the hand: valid, not occluders, connected to the seed."""
+    valid = (w32 > max(near_limit_mm, 0.0)).view(np.uint8)
+    if not cv2.countNonZero(valid):
         return None
-    c, r = w32.shape[0] // 2, seed_radius
     if step_mm <= 0:
         return valid
-    patch = np.where(valid[c - r: c + r + 1, c - r: c + r + 1], w32[c - r: c + r + 1, c - r: c + r + 1], np.inf)
-    i = int(np.argmin(patch))
-    if patch.flat[i] == np.inf:
+    c, r = w32.shape[0] // 2, seed_radius
+    near = slice(c - r, c + r + 1)
+    _, _, seed, _ = cv2.minMaxLoc(w32[near, near], valid[near, near])  # nearest valid reading next to the hand pixel
+    if seed[0] < 0:
         return valid  # nothing readable next to the hand pixel: the whole window
-    sy, sx = divmod(i, patch.shape[1])
     # Invalid readings go in the mask first (floodFill does not cross nonzero mask pixels); the fill marks 2.
-    mask = cv2.copyMakeBorder((~valid).view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
-    cv2.floodFill(w32, mask, (c - r + sx, c - r + sy), 0, step_mm, step_mm, 8 | cv2.FLOODFILL_MASK_ONLY | (2 << 8))
-    return mask[1:-1, 1:-1] == 2
+    mask = cv2.copyMakeBorder(valid ^ 1, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
+    cv2.floodFill(w32, mask, (c - r + seed[0], c - r + seed[1]), 0, step_mm, step_mm,
+                  8 | cv2.FLOODFILL_MASK_ONLY | (2 << 8))
+    return (mask[1:-1, 1:-1] == 2).view(np.uint8)
 
 
 def represent(window: np.ndarray, threshold_mm: float, representation: str, near_limit_mm: float = 0.0,
@@ -129,14 +129,16 @@ def represent(window: np.ndarray, threshold_mm: float, representation: str, near
     surface = hand_surface(w32, near_limit_mm, seed_radius, step_mm)
     if surface is None:
         return None
-    d_min = float(w32[surface].min())
-    fg = surface & (w32 <= d_min + threshold_mm)
+    d_min = cv2.minMaxLoc(w32, surface)[0]
+    fg = w32 <= d_min + threshold_mm
+    fg &= surface.view(bool)
     if representation == "binarized":
         img = fg.astype(np.float32)
     else:
         # Segmented: relative depth inside the slab, 1 at D_min down to 0.1 at D_min + T, 0 outside.
         # Relative, not raw millimetres, so the image does not depend on the user's distance.
-        img = np.where(fg, 1.0 - 0.9 * (w32 - d_min) / threshold_mm, 0.0).astype(np.float32)
+        img = w32 * np.float32(-0.9 / threshold_mm) + np.float32(1.0 + 0.9 * d_min / threshold_mm)
+        img *= fg
     interp = cv2.INTER_AREA if img.shape[0] > SIDE else cv2.INTER_LINEAR
     return cv2.resize(img, (SIDE, SIDE), interpolation=interp)
 
