@@ -107,7 +107,8 @@ def hand_surface(w32: np.ndarray, near_limit_mm: float, seed_radius: int, step_m
         return None
     if step_mm <= 0:
         return valid
-    c, r = w32.shape[0] // 2, seed_radius
+    c = w32.shape[0] // 2  # the hand pixel
+    r = min(seed_radius, c)
     near = slice(c - r, c + r + 1)
     _, _, seed, _ = cv2.minMaxLoc(w32[near, near], valid[near, near])  # nearest valid reading next to the hand pixel
     if seed[0] < 0:
