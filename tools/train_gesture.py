@@ -1,9 +1,12 @@
 """Train the gesture MCCNN (paper 2) on simulated streams, split by subject; report and ship.
 
     # 1. render motion-image windows of each subject's stream (cached, deterministic by seed)
-    .venv/bin/python tools/train_gesture.py render --subjects 0-11 --per-class 5
-    # 2. train + evaluate cross-subject, repeated; write figures, ship the model of run 0
-    .venv/bin/python tools/train_gesture.py fit --test-subjects 9,10,11 --runs 3 --epochs 12 --ship
+    .venv/bin/python tools/train_gesture.py render --subjects 0-47 --per-class 4
+    # 2. train + evaluate cross-subject, one run per call; then summarize, write figures, ship run 0
+    .venv/bin/python tools/train_gesture.py fit --subjects 0-47 --test-subjects 7,8,9 --per-class 4 \
+        --epochs 6 --memory 30 --cosine --scale 0.1 --rotate 5 --gain 0.2 --run-index 0   # and 1
+    .venv/bin/python tools/train_gesture.py merge --runs 0,1 --ship
+    # choices are made on --val-subjects (training subjects held out, scored every epoch), never the test ones
 
 Frames are used at 15 fps (every 2nd of 30). Windows are taken every 2 used frames along each continuous stream, exactly as the online recognizer
 sees them. A window is a gesture example when it ends between 0.2 s before and 0.53 s after
@@ -204,6 +207,10 @@ Over {summary["runs"]} runs (seeds {SEED}..{SEED + summary["runs"] - 1}, same sp
 {100 * summary["macro_f_mean"]:.2f} ± {100 * summary["macro_f_std"]:.2f}%.
 
 **Reproduce**: `{command}` (after `tools/train_gesture.py render`, see its docstring).
+
+**Online** (continuous streams through GestureRecognizer, Levenshtein accuracy, false triggers,
+delay) and how the recipe was chosen (validation on training subjects, never the held-out ones):
+docs/results/gesture.md.
 
 **Limits**: synthetic people and sensor only; right-handed performances; users roughly facing the
 sensor (yaw within ±34°) at 1.6–3.5 m; one user in the crop. Real Kinect data, left-handed users or
