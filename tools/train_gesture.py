@@ -79,12 +79,17 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
     return out
 
 
-def label_windows(data, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(images, labels, keep mask) of one subject's windows for memory size t (rule in the module doc)."""
+def label_windows(data, t: int, partial: bool = False):
+    """(images, labels, keep mask) of one subject's windows for memory size t (rule in the module doc).
+
+    partial: also keep the windows of a gesture's first half (coverage 0.1–0.5, ending before the
+    gesture's example windows) labelled stand, "no command yet", and return a 4th array marking them.
+    """
     ends, segs = data["ends"], data["segments"]
     images = data[f"images_{t}"]
     labels = np.full(len(ends), gm.CLASSES.index("stand"))
     keep = np.zeros(len(ends), bool)
+    early = np.zeros(len(ends), bool)
     for i, e in enumerate(ends):
         if e < t:  # the window is not full yet
             continue
@@ -96,27 +101,44 @@ def label_windows(data, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             s, g_end, lab = segs[best]
             if covs[best] >= 0.7 and -3 <= e - g_end <= 8:
                 labels[i], keep[i] = lab, True
+            elif partial and covs[best] <= 0.5 and e - g_end < -3:
+                keep[i] = early[i] = True
+    if partial:
+        return images[keep], labels[keep], keep, early[keep]
     return images[keep], labels[keep], keep
 
 
-def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED):
-    xs, ys, ss = [], [], []
+def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED, partial: bool = False):
+    """Windows of the given subjects: (images, labels, subject ids[, early-partial mask with partial])."""
+    xs, ys, ss, es = [], [], [], []
     for sid in ids:
         with np.load(CACHE / f"subject{sid:03d}_s{seed}_n{per_class}_k{STEP}{VERSION}.npz") as d:
-            x, y, _ = label_windows(d, t)
+            x, y, _, *early = label_windows(d, t, partial)
         xs.append(x)
         ys.append(y)
         ss.append(np.full(len(y), sid))
-    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ss)
+        es.append(early[0] if early else np.zeros(len(y), bool))
+    out = np.concatenate(xs), np.concatenate(ys), np.concatenate(ss)
+    return (*out, np.concatenate(es)) if partial else out
 
 
-def balance_stand(x, y, rng, ratio: float = 1.5):
-    """Keep at most ratio × (mean gesture-class count) stand windows: idle dominates a stream."""
+def balance_stand(x, y, rng, ratio: float = 1.5, early=None, early_share: float = 0.0):
+    """Keep at most ratio × (mean gesture-class count) stand windows: idle dominates a stream.
+
+    With early (mask of early-partial windows labelled stand), up to early_share of that budget is
+    filled with them, the rest with idle windows: the same number of windows, the same training time.
+    """
     stand = gm.CLASSES.index("stand")
     counts = np.bincount(y, minlength=len(gm.CLASSES))
     cap = int(ratio * counts[np.arange(len(counts)) != stand].mean())
-    idx = np.flatnonzero(y == stand)
-    drop = rng.permutation(idx)[cap:] if len(idx) > cap else np.zeros(0, np.int64)
+    if early is None:
+        idx = np.flatnonzero(y == stand)
+        drop = rng.permutation(idx)[cap:] if len(idx) > cap else np.zeros(0, np.int64)
+    else:
+        part = rng.permutation(np.flatnonzero(early))
+        idle = rng.permutation(np.flatnonzero((y == stand) & ~early))
+        n_part = min(len(part), int(early_share * cap))
+        drop = np.concatenate([part[n_part:], idle[cap - n_part:]])
     keep = np.setdiff1d(np.arange(len(y)), drop)
     return x[keep], y[keep]
 
@@ -229,7 +251,12 @@ def fit(args) -> None:
         raise SystemExit("--val-subjects must not include test subjects (choices are never tuned on them)")
     train_ids = [s for s in _ids(args.subjects) if s not in test_ids and s not in val_ids and have(s)]
     xte, yte, _ = load_subjects(test_ids, args.memory, args.per_class)
-    x_all, y_all, s_all = load_subjects(train_ids, args.memory, args.per_class)
+    if args.early_stand > 0:
+        x_all, y_all, s_all, early_all = load_subjects(train_ids, args.memory, args.per_class, partial=True)
+        print(f"early-partial windows labelled stand: {int(early_all.sum())}")
+    else:
+        x_all, y_all, s_all = load_subjects(train_ids, args.memory, args.per_class)
+        early_all = None
     print(flush=True); print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
           f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
     jitter = Jitter(args.scale, args.rotate, args.gain) if (args.scale or args.rotate or args.gain) else None
@@ -239,7 +266,7 @@ def fit(args) -> None:
     run_ids = [args.run_index] if args.run_index >= 0 else list(range(args.runs))
     for run in run_ids:
         rng = np.random.default_rng(SEED + run)
-        x, y = balance_stand(x_all, y_all, rng)
+        x, y = balance_stand(x_all, y_all, rng, early=early_all, early_share=args.early_stand)
         val_f: list[list[float]] = []
 
         def score_val(epoch, model):  # validation subjects only: the test subjects stay unseen until the end
@@ -257,7 +284,7 @@ def fit(args) -> None:
                   "memory": args.memory, "epochs": args.epochs, "lr": args.lr, "momentum": args.momentum,
                   "cosine": args.cosine, "train_subjects": train_ids, "test_subjects": test_ids,
                   "jitter": None if jitter is None else vars(jitter) | {"shift_px": 4},
-                  "val_subjects": val_ids, "val_f_per_epoch": val_f,
+                  "val_subjects": val_ids, "val_f_per_epoch": val_f, "early_stand": args.early_stand,
                   "test_windows": np.bincount(yte, minlength=6).tolist(), "threads": args.threads,
                   "command": " ".join(sys.argv)}
         gm.save(res.model, CACHE / f"{args.tag}run{run}.safetensors")
@@ -374,6 +401,8 @@ def main() -> None:
     f.add_argument("--scale", type=float, default=0.0, help="augmentation: ± relative scale jitter (0: off)")
     f.add_argument("--rotate", type=float, default=0.0, help="augmentation: ± rotation jitter in degrees")
     f.add_argument("--gain", type=float, default=0.0, help="augmentation: ± relative intensity gain jitter")
+    f.add_argument("--early-stand", type=float, default=0.0,
+                   help="share of the stand budget given to a gesture's first-half windows labelled stand")
     f.add_argument("--tag", default="", help="prefix of the run files (experiments that must not be merged)")
     m = sub.add_parser("merge", help="summarize runs trained with --run-index (and ship the first)")
     m.add_argument("--runs", default="0,1,2")
