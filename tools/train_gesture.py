@@ -199,6 +199,14 @@ def _augmentation(jitter: dict | None) -> str:
             f"±{jitter['rotate_deg']:g}° rotation, ±{100 * jitter['gain']:.0f}% intensity gain")
 
 
+def _early(share: float | None) -> str:
+    """The early-partial stand windows in words (empty when not used)."""
+    if not share:
+        return ""
+    return (f"; {100 * share:.0f}% of the stand budget are windows holding a gesture's first half "
+            f"(coverage 0.1–0.5, before its example windows), labelled stand")
+
+
 def write_card(summary: dict, run0: dict, command: str) -> None:
     """weights/MODEL_CARD.md from the numbers of this very fit."""
     f0 = run0["f"]
@@ -214,7 +222,7 @@ The architecture is stored in the file's metadata and checked at load (`Architec
 **Trained on**: simulated depth streams only (teleopd.sim: ray-cast Kinect v1 with its noise and
 skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 0.6–1.6× speed,
 0.7–1.3× amplitude), subjects {summary["train_subjects"]} (seeded identities of
-teleopd.gesture.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py.
+teleopd.gesture.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py{_early(summary.get("early_stand"))}.
 SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") else ""}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
 {_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
 
@@ -309,6 +317,7 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> Non
     summary = {k: first[k] for k in ("memory", "epochs", "lr", "momentum", "cosine", "train_subjects",
                                      "test_subjects", "test_windows", "threads")}
     summary["jitter"] = first.get("jitter")
+    summary["early_stand"] = first.get("early_stand", 0.0)
     summary.update({
         "runs": len(runs),
         "macro_f_mean": float(macro.mean()), "macro_f_std": float(macro.std()),
