@@ -3,9 +3,10 @@
     # 1. render motion-image windows of each subject's stream (cached, deterministic by seed)
     .venv/bin/python tools/train_gesture.py render --subjects 0-47 --per-class 4
     # 2. train + evaluate cross-subject, one run per call; then summarize, write figures, ship run 0
+    #    (shipped model: docs/results/gesture.md gives its exact commands; this is the 45-subject candidate's)
     .venv/bin/python tools/train_gesture.py fit --subjects 0-47 --test-subjects 7,8,9 --per-class 4 \
         --epochs 6 --memory 30 --cosine --scale 0.1 --rotate 5 --gain 0.2 --run-index 0   # and 1
-    .venv/bin/python tools/train_gesture.py merge --runs 0,1 --ship
+    .venv/bin/python tools/train_gesture.py merge --runs 0,1      # add --ship only after the tests and online eval
     # choices are made on --val-subjects (training subjects held out, scored every epoch), never the test ones
 
 Frames are used at 15 fps (every 2nd of 30). Windows are taken every 2 used frames along each continuous stream, exactly as the online recognizer
