@@ -88,6 +88,15 @@ def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: flo
             proc.wait()
 
 
+def run_sim(scenario: str, seed: int, endpoint: str, timeout: float) -> None:
+    """Play one simulator scenario to the end into `endpoint` (`teleopd sim` as a subprocess)."""
+    sim = subprocess.run(
+        [sys.executable, "-m", "teleopd", "sim", "--scenario", scenario, "--seed", str(seed),
+         "-e", endpoint, "--log-level", "warning"],
+        cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    assert sim.returncode == 0, sim.stderr
+
+
 def query_one(session: zenoh.Session, selector: str, timeout: float = 5.0) -> dict:
     """Query a teleop queryable and decode its single reply."""
     for reply in session.get(selector, timeout=timeout):

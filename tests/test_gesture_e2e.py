@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import threading
 
 from teleopd import messages
 
-from .conftest import ROOT, client_session, query_one
+from .conftest import client_session, query_one, run_sim
 
 SEED = 4  # a 'gestures' scenario whose (seeded) order ends with stop, then circle
 
@@ -39,11 +37,7 @@ def test_stop_gesture_pauses_the_arm(daemon):
             s.declare_subscriber("teleop/sensor/kinect0/truth", on_truth)]
     try:
         d.wait_ready(s)
-        sim = subprocess.run(
-            [sys.executable, "-m", "teleopd", "sim", "--scenario", "gestures", "--seed", str(SEED),
-             "-e", d.endpoint, "--log-level", "warning"],
-            cwd=ROOT, capture_output=True, text=True, timeout=300)
-        assert sim.returncode == 0, sim.stderr
+        run_sim("gestures", SEED, d.endpoint, timeout=300)
         with lock:
             events_, commands_, truth_ = list(events), list(commands), dict(truth)
         binding = query_one(s, "teleop/daemon/teleopd0/status")["bindings"][0]

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import threading
 
 import numpy as np
 
 from teleopd import messages
 
-from .conftest import ROOT, client_session
+from .conftest import client_session, run_sim
 
 ALLOWANCE_FRAMES = 15  # after a true transition the command may lag (paper 1 scores its filter so)
 FLOOR = 0.90  # agreement on scored frames; the shipped model's measured figures are in docs/results/hand.md
@@ -44,11 +42,7 @@ def test_gripper_follows_ground_truth(daemon):
             s.declare_subscriber("teleop/sensor/kinect0/hand", on_hand)]
     try:
         d.wait_ready(s)
-        sim = subprocess.run(
-            [sys.executable, "-m", "teleopd", "sim", "--scenario", "pick_and_place", "--seed", "11",
-             "-e", d.endpoint, "--log-level", "warning"],
-            cwd=ROOT, capture_output=True, text=True, timeout=120)
-        assert sim.returncode == 0, sim.stderr
+        run_sim("pick_and_place", 11, d.endpoint, timeout=120)
         with lock:
             seqs = sorted(gripper)
             assert len(seqs) >= 100, f"only {len(seqs)} gripper commands answered sensor frames"
