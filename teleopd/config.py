@@ -66,9 +66,13 @@ class GestureConfig:
     frame_step: int = 2  # use every this many frames: the motion representation runs at 15 fps of 30
     window_frames: int = 30  # sliding window (memory size t) in used frames: 2 s at 15 fps
     stride_frames: int = 1  # classify every this many used frames
-    threshold: float = 0.95  # minimum class probability to emit a GestureEvent
-    consecutive: int = 3  # agreeing windows (at 15 Hz) needed before emitting
+    threshold: float = 0.98  # minimum class probability to emit a GestureEvent
+    consecutive: int = 2  # agreeing windows (at 15 Hz) needed before emitting
     refractory_s: float = 1.5  # no new event for this long after one
+    # An event waits until the user holds still or has finished: a window holding the first half of a
+    # gesture can look like another one, and the window's label is final only once the motion settles.
+    settle_frames: int = 1  # newest frame differences that must all be still (0 = emit at once)
+    settle_motion: float = 0.0015  # "still": mean per-pixel change of the [0, 1] body crop below this
     # gesture label -> action ("pause", "resume", "toggle_mode", "none")
     bindings: dict[str, str] = field(default_factory=lambda: {"stop": "pause", "circle": "resume"})
 

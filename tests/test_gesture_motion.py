@@ -107,3 +107,13 @@ def test_no_skeleton_means_no_window():
 def test_box_outside_image_reads_as_no_reading():
     box = BodyBox(10.0, 0.0, 2.0, 1.5)  # far off to the right
     assert body_crop(np.full((480, 640), 2000, np.uint16), K, box).max() == 0.0
+
+
+def test_motion_levels_are_newest_first_means():
+    t = 4
+    imager = MotionImager(t, size=2)
+    assert len(imager.motion_levels(3)) == 0  # nothing held yet
+    for i in range(1, 7):  # difference i has value i/10 everywhere; the ring wraps after 4
+        imager.push_difference(np.full((2, 2), i / 10, dtype=np.float32))
+    np.testing.assert_allclose(imager.motion_levels(3), [0.6, 0.5, 0.4])
+    np.testing.assert_allclose(imager.motion_levels(9), [0.6, 0.5, 0.4, 0.3])  # at most t

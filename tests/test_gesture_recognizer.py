@@ -74,3 +74,37 @@ def test_recognizer_ignores_frames_without_body():
     rec = GestureRecognizer(gm.load(), GestureConfig())
     depth = np.zeros((480, 640), np.uint16)
     assert all(rec.push(depth, (580.0, 580.0, 319.5, 239.5), None, i / 30) is None for i in range(90))
+
+
+def _scripted(rec: GestureRecognizer, script):
+    """Events of decide() over (label, probability, motion level) per window, 15 windows/s."""
+    events = []
+    for i, (label, p, level) in enumerate(script):
+        probs = np.full(len(gm.CLASSES), (1 - p) / (len(gm.CLASSES) - 1), np.float32)
+        probs[gm.CLASSES.index(label)] = p
+        if (e := rec.decide(probs, i / 15, np.full(3, level))) is not None:
+            events.append((e.label, i))
+    return events
+
+
+MOVING, STILL = 0.004, 0.0002
+
+
+def test_event_waits_until_the_motion_settles():
+    rec = GestureRecognizer(gm.load(), GestureConfig(consecutive=3, settle_frames=2, settle_motion=0.001))
+    script = [("circle", 0.99, MOVING)] * 10 + [("circle", 0.99, STILL)] * 5 + [("stand", 0.99, STILL)] * 5
+    assert _scripted(rec, script) == [("circle", 10)]  # the first still window, then one event only
+
+
+def test_a_label_overturned_while_moving_never_fires():
+    # A half-done circle reads as point_left, confidently, while the hand still moves (the failure
+    # the settling is for); the window then changes its mind and the circle fires when the hand stops.
+    rec = GestureRecognizer(gm.load(), GestureConfig(consecutive=3, settle_frames=2, settle_motion=0.001))
+    script = ([("point_left", 0.99, MOVING)] * 6 + [("circle", 0.6, MOVING)] * 3 + [("circle", 0.99, MOVING)] * 6
+              + [("circle", 0.99, STILL)] * 3)
+    assert _scripted(rec, script) == [("circle", 15)]
+
+
+def test_settle_zero_emits_at_once():
+    rec = GestureRecognizer(gm.load(), GestureConfig(consecutive=3, settle_frames=0))
+    assert _scripted(rec, [("stop", 0.99, MOVING)] * 6) == [("stop", 2)]

@@ -35,6 +35,7 @@ def test_gestures_scenario_performs_all_six_with_phase():
         ph = [t["gesture_phase"] for t in tr if t["gesture"] == g]
         assert ph[0] < 0.05 and ph[-1] > 0.9 and all(np.diff(ph) >= 0)
     assert all(t["gesture_phase"] == 0 for t in tr if t["gesture"] == "stand")
+    assert all(t["gesture"] == "stand" for t in tr[-30:])  # the user rests after the last gesture
 
 
 def _invariant_hand(j):

@@ -94,27 +94,71 @@ def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None):
     return events, [Segment(*s) for s in segs], n / FPS, spent, n
 
 
+SETTLE_GRID = [(0, 0.0)] + [(n, level) for n in (1, 2, 3) for level in (0.0007, 0.001, 0.0015)]
+
+
 def grid(model: gm.MCCNN, cfg: GestureConfig, traces, tail: float) -> list[dict]:
     """Re-score the recorded window probabilities under other event-logic settings (no re-rendering)."""
     rows = []
     for th in (0.6, 0.7, 0.8, 0.9, 0.95, 0.98):
         for cons in (1, 2, 3, 4):
             for refr in (0.8, 1.2, 1.5, 2.0):
-                c = replace(cfg, threshold=th, consecutive=cons, refractory_s=refr, frame_step=1)
-                total = None
-                for trace, segs, dur in traces:
-                    r = GestureRecognizer(model, c)
-                    ev = [(e.label, e.stamp_s) for st, p in trace if (e := r.decide(p, st)) is not None]
-                    sc = score_stream(segs, ev, dur, tail)
-                    total = sc if total is None else total + sc
-                rows.append({"threshold": th, "consecutive": cons, "refractory_s": refr,
-                             "accuracy": total.accuracy, "false_per_min": total.false_per_min,
-                             "delay_median_s": float(np.median(total.delays_s)) if total.delays_s else None})
+                for settle_frames, settle_motion in SETTLE_GRID:
+                    c = replace(cfg, threshold=th, consecutive=cons, refractory_s=refr, frame_step=1,
+                                settle_frames=settle_frames, settle_motion=settle_motion)
+                    total = None
+                    for trace, segs, dur in traces:
+                        r = GestureRecognizer(model, c)
+                        ev = [(e.label, e.stamp_s) for st, p, lv in trace if (e := r.decide(p, st, lv)) is not None]
+                        sc = score_stream(segs, ev, dur, tail)
+                        total = sc if total is None else total + sc
+                    rows.append({"threshold": th, "consecutive": cons, "refractory_s": refr,
+                                 "settle_frames": settle_frames, "settle_motion": settle_motion,
+                                 "accuracy": total.accuracy, "false_per_min": total.false_per_min,
+                                 "delay_median_s": float(np.median(total.delays_s)) if total.delays_s else None})
     rows.sort(key=lambda r: (-r["accuracy"], r["false_per_min"]))
     for r in rows[:12]:
-        print(f"grid: th {r['threshold']:.2f} cons {r['consecutive']} refr {r['refractory_s']:.1f}: "
+        print(f"grid: th {r['threshold']:.2f} cons {r['consecutive']} refr {r['refractory_s']:.1f} "
+              f"settle {r['settle_frames']}/{r['settle_motion']:.4f}: "
               f"acc {100 * r['accuracy']:.1f}% false/min {r['false_per_min']:.2f} delay {r['delay_median_s']}")
     return rows
+
+
+def plot_timeline(model: gm.MCCNN, cfg: GestureConfig, trace, segs, path: str) -> None:
+    """One stream's window probabilities, motion level and events, with and without settling, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([st for st, _, _ in trace])
+    probs = np.stack([p for _, p, _ in trace])
+    level = np.array([lv[0] if len(lv) else 0.0 for _, _, lv in trace])
+    fig, (ax_p, ax_m) = plt.subplots(2, 1, figsize=(11, 5), sharex=True, height_ratios=(2, 1))
+    colors = dict(zip(model.classes, plt.get_cmap("tab10").colors, strict=False))
+    for k, name in enumerate(model.classes):
+        ax_p.plot(t, probs[:, k], color=colors[name], lw=1.2, label=name)
+    for seg in segs:
+        ax_p.axvspan(seg.start_s, seg.end_s, color=colors[seg.label], alpha=0.12)
+        ax_p.text(0.5 * (seg.start_s + seg.end_s), 1.12, seg.label, ha="center", fontsize=7, color=colors[seg.label])
+    for settle, y, marker in ((cfg.settle_frames, 1.04, "v"), (0, -0.08, "^")):
+        r = GestureRecognizer(model, replace(cfg, frame_step=1, settle_frames=settle))
+        for st, p, lv in trace:
+            if (e := r.decide(p, st, lv)) is not None:
+                ax_p.scatter([st], [y], marker=marker, s=40, color=colors[e.label], edgecolor="black", zorder=3)
+    ax_p.set_ylim(-0.15, 1.2)
+    ax_p.set_ylabel("window probability")
+    ax_p.set_title(f"events: ▼ with settling ({cfg.settle_frames} frame < {cfg.settle_motion:g}), ▲ without; "
+                   "shaded: the true gesture", fontsize=9)
+    ax_p.legend(fontsize=7, ncol=6, loc="lower left", bbox_to_anchor=(0, 1.1))
+    ax_m.plot(t, 1e3 * level, color="black", lw=1)
+    ax_m.axhline(1e3 * cfg.settle_motion, color="tab:red", ls="--", lw=1, label="settle_motion")
+    ax_m.set_ylabel("newest change (×10⁻³)")
+    ax_m.set_xlabel("stream time (s)")
+    ax_m.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def with_idle_tail(plan: StreamPlan, idle_s: float) -> StreamPlan:
@@ -133,15 +177,19 @@ def main() -> None:
     ap.add_argument("--threshold", type=float, default=None)
     ap.add_argument("--consecutive", type=int, default=None)
     ap.add_argument("--refractory", type=float, default=None)
+    ap.add_argument("--settle-frames", type=int, default=None)
+    ap.add_argument("--settle-motion", type=float, default=None)
     ap.add_argument("--json", default="", help="write the summary here")
     ap.add_argument("--grid", action="store_true",
                     help="also replay the recorded window scores with other threshold/consecutive/refractory")
+    ap.add_argument("--plot", default="", help="write the first stream's timeline (PNG) here")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
     cfg = GestureConfig(model=args.model)
     over = {k: v for k, v in (("threshold", args.threshold), ("consecutive", args.consecutive),
-                              ("refractory_s", args.refractory)) if v is not None}
+                              ("refractory_s", args.refractory), ("settle_frames", args.settle_frames),
+                              ("settle_motion", args.settle_motion)) if v is not None}
     cfg = replace(cfg, **over)
     step = cfg.frame_step
     rec = GestureRecognizer(gm.load(args.model), replace(cfg, frame_step=1))
@@ -197,12 +245,15 @@ def main() -> None:
         "delay_s_mean": float(d.mean()) if len(d) else None, "delay_s_max": float(d.max()) if len(d) else None,
         "push_ms_per_used_frame": 1e3 * spent / max(frames, 1),
         "config": {"frame_step": step, "window_frames": cfg.window_frames, "stride_frames": cfg.stride_frames,
-                   "threshold": cfg.threshold, "consecutive": cfg.consecutive, "refractory_s": cfg.refractory_s},
+                   "threshold": cfg.threshold, "consecutive": cfg.consecutive, "refractory_s": cfg.refractory_s,
+                   "settle_frames": cfg.settle_frames, "settle_motion": cfg.settle_motion},
         "per_subject": per, "command": " ".join(sys.argv),
     }
     print(json.dumps({k: v for k, v in summary.items() if k != "per_subject"}, indent=1))
     if args.grid:
         summary["grid"] = grid(rec.model, cfg, traces, tail)
+    if args.plot:
+        plot_timeline(rec.model, cfg, *traces[0][:2], args.plot)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=1))
 

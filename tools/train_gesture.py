@@ -3,7 +3,7 @@
     # 1. render motion-image windows of each subject's stream (cached, deterministic by seed)
     .venv/bin/python tools/train_gesture.py render --subjects 0-47 --per-class 4
     # 2. train + evaluate cross-subject, one run per call; then summarize, write figures, ship run 0
-    #    (shipped model: docs/results/gesture.md gives its exact commands; this is the 45-subject candidate's)
+    #    (the shipped model's commands; docs/results/gesture.md has the figures)
     .venv/bin/python tools/train_gesture.py fit --subjects 0-47 --test-subjects 7,8,9 --per-class 4 \
         --epochs 6 --memory 30 --cosine --scale 0.1 --rotate 5 --gain 0.2 --run-index 0   # and 1
     .venv/bin/python tools/train_gesture.py merge --runs 0,1      # add --ship only after the tests and online eval

@@ -220,6 +220,12 @@ class MotionImager:
             w[order[self.t - n:]] = shadow_weights(t, n)
         return (w @ self._diffs.reshape(self.t, -1)).reshape(self.size, self.size)
 
+    def motion_levels(self, n: int) -> np.ndarray:
+        """Mean per-pixel change of the newest n (≤ held) differences, newest first: how much the user moves now."""
+        n = min(n, self._count)
+        newest = (self._head - 1 - np.arange(n)) % self.t
+        return self._diffs[newest].mean(axis=(1, 2))
+
     def image(self, memory: int | None = None) -> np.ndarray:
         """The current motion image (memory size t = memory, default the window), uint8 size×size."""
         return to_uint8(self.sum(memory))

@@ -1,4 +1,4 @@
-"""Online gesture recognition: sliding motion window, confidence threshold, agreement, refractory period."""
+"""Online gesture recognition: sliding motion window, confidence threshold, agreement, settling, refractory period."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from teleopd.gesture import model as gm
 from teleopd.gesture.motion import MotionImager
 
 IDLE = "stand"  # the reference class: confident "stand" is no gesture
+TRACE_LEVELS = 8  # motion levels kept per window: the most settle_frames can use in replays
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,8 @@ class GestureRecognizer:
         self.cfg = cfg or GestureConfig()
         if self.cfg.frame_step < 1:
             raise ValueError(f"gesture.frame_step must be >= 1, got {self.cfg.frame_step}")
+        if not 0 <= self.cfg.settle_frames <= self.cfg.window_frames:
+            raise ValueError(f"gesture.settle_frames must be in 0..window_frames, got {self.cfg.settle_frames}")
         if self.model.depth != 1:
             raise ValueError(f"recognizer feeds one motion image per channel; model has depth {self.model.depth}")
         self.imager = MotionImager(self.cfg.window_frames, self.model.size)
@@ -42,13 +45,15 @@ class GestureRecognizer:
         # the start of several gestures.
         self.min_fill = max(1, int(0.8 * self.cfg.window_frames))
         self.scores: dict[str, float] = {}  # the last window's class probabilities (for status/debug)
-        self.trace: list[tuple[float, np.ndarray]] | None = None  # set to a list to record (stamp, probs)
+        # Set to a list to record (stamp, probs, motion levels newest first) per classified window.
+        self.trace: list[tuple[float, np.ndarray, np.ndarray]] | None = None
         self._frames = 0  # frames used since the window (re)started
         self._seen = 0  # frames pushed, used or not
         self._streak_label: str | None = None
         self._streak = 0
         self._last_event_s = -np.inf
         self._armed_for: str | None = None  # label of the last event until a window looks idle again
+        self._pending: str | None = None  # a label that passed threshold and agreement, waiting to settle
 
     def reset(self) -> None:
         """Forget the stream (user lost or changed)."""
@@ -57,6 +62,7 @@ class GestureRecognizer:
         self._seen = 0
         self._streak_label, self._streak = None, 0
         self._armed_for = None
+        self._pending = None
         # The window restarts empty, so no event can come sooner than min_fill frames anyway.
         self._last_event_s = -np.inf
         self.scores = {}
@@ -79,14 +85,15 @@ class GestureRecognizer:
         if self.imager.filled < self.min_fill or self._frames % self.cfg.stride_frames:
             return None
         probs = self.classify()
+        levels = self.imager.motion_levels(max(TRACE_LEVELS, self.cfg.settle_frames))
         if self.trace is not None:
-            self.trace.append((stamp_s, probs))
-        return self._decide(probs, stamp_s)
+            self.trace.append((stamp_s, probs, levels))
+        return self._decide(probs, stamp_s, levels)
 
-    def decide(self, probs: np.ndarray, stamp_s: float) -> GestureResult | None:
-        """The event logic alone, on one window's class probabilities (replays of recorded traces)."""
+    def decide(self, probs: np.ndarray, stamp_s: float, levels: np.ndarray) -> GestureResult | None:
+        """The event logic alone, on one window's class probabilities and motion levels (trace replays)."""
         self.scores = {c: float(p) for c, p in zip(self.model.classes, probs, strict=True)}
-        return self._decide(probs, stamp_s)
+        return self._decide(probs, stamp_s, levels)
 
     def classify(self) -> np.ndarray:
         """Class probabilities of the current window."""
@@ -96,27 +103,37 @@ class GestureRecognizer:
         self.scores = {c: float(p) for c, p in zip(self.model.classes, probs, strict=True)}
         return probs
 
-    def _decide(self, probs: np.ndarray, stamp_s: float) -> GestureResult | None:
+    def _decide(self, probs: np.ndarray, stamp_s: float, levels: np.ndarray) -> GestureResult | None:
         best = int(np.argmax(probs))
         label, conf = self.model.classes[best], float(probs[best])
+        if label != self._pending:
+            self._pending = None  # the window changed its mind before the motion settled
         if label == IDLE or conf < self.cfg.threshold:
             self._streak_label, self._streak = None, 0
             # Only a window that looks idle re-arms the same label: a brief dip in confidence
             # while the gesture is still in the window must not yield a second event for it.
             if label == IDLE:
                 self._armed_for = None
-            return None
-        if label == self._streak_label:
-            self._streak += 1
         else:
-            self._streak_label, self._streak = label, 1
-        # A different confident gesture is a new one (the refractory still applies).
-        if label == self._armed_for or self._streak < self.cfg.consecutive:
+            if label == self._streak_label:
+                self._streak += 1
+            else:
+                self._streak_label, self._streak = label, 1
+            # A different confident gesture is a new one (the refractory still applies).
+            if label != self._armed_for and self._streak >= self.cfg.consecutive:
+                self._pending = label
+        if self._pending is None or not self._settled(levels):
             return None
         if stamp_s - self._last_event_s < self.cfg.refractory_s:
             return None
         # The same gesture stays in the window for up to t frames after it ends: one event, then
         # wait for the window to stop showing it.
         self._armed_for = label  # disarmed for this label until the window looks idle
+        self._pending = None
         self._last_event_s = stamp_s
         return GestureResult(label, conf, dict(self.scores), stamp_s)
+
+    def _settled(self, levels: np.ndarray) -> bool:
+        """True when the newest settle_frames differences are all still (the user holds or has finished)."""
+        n = self.cfg.settle_frames
+        return n == 0 or (len(levels) >= n and float(np.max(levels[:n])) < self.cfg.settle_motion)

@@ -8,7 +8,7 @@ Scenarios (30 fps; all deterministic by seed; the controlling user's RIGHT hand 
                   carry the object to another spot, open, withdraw: ~200 frames. Fingers point
                   toward the sensor (the hard case of §4.3); some runs close with the thumb straight.
   gestures        the six gestures of paper 2 in random order, each at 0.6–1.6× speed and varied
-                  amplitude, with 0.5–1.0 s of standing between them: ~20 s.
+                  amplitude, with 0.5–1.0 s of standing between them and 1 s after the last: ~21 s.
   idle            standing still with postural sway, arms relaxed: 10 s.
   walk_turn       walking sideways across the view and back while turning (yaw ±60°), the right
                   hand held still relative to the body (open, then closed): 12 s. The body-invariant
@@ -173,6 +173,9 @@ def _yaw_matrix(yaw: float) -> np.ndarray:
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
+TAIL_STAND_S = 1.0  # standing after the last gesture of `gestures`
+
+
 def gestures(rng: np.random.Generator, fps: float = 30.0) -> Iterator[Step]:
     subject = Subject.sample(rng)
     z = float(rng.uniform(2.0, 3.2))
@@ -191,6 +194,10 @@ def gestures(rng: np.random.Generator, fps: float = 30.0) -> Iterator[Step]:
             pose, ph = gesture_pose(subject, base, spec, k / fps)
             yield Step(stage, [Person(subject, pose)], "gestures", gesture=label, gesture_phase=ph)
         t_total += spec.duration
+    # The user rests after the last gesture too: a recognizer sees every gesture end, as it would live.
+    for k in range(int(round(TAIL_STAND_S * fps))):
+        pose, _ = gesture_pose(subject, base, GestureSpec("stand", jitter=(0.1, 0, 0)), t_total + k / fps)
+        yield Step(stage, [Person(subject, pose)], "gestures")
 
 
 def idle(rng: np.random.Generator, fps: float = 30.0, seconds: float = 10.0) -> Iterator[Step]:
