@@ -1,10 +1,11 @@
 """Benchmark the hand stage's per-frame cost on this CPU: crop + shipped CNN (classify_hand).
 
-    .venv/bin/python tools/bench_hand.py [--frames 2000] [--threads 1] [--model PATH]
+    .venv/bin/python tools/bench_hand.py [--frames 2000] [--threads 1] [--model PATH] [--compare PATH ...]
 
 Frames are rendered by teleopd.sim (pick_and_place, seed 0), so the crop sees real geometry. The
 baseline, timed in the same loop, is the paper's crop (D_min over the whole window: occluder margin
-and surface step off).
+and surface step off). Each --compare model ("" = the shipped one) is timed in the same loop, so
+two models are compared under the same machine load.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--model", default="")
+    ap.add_argument("--compare", action="append", default=[],
+                    help="another model to time in the same loop (repeatable; \"\" = the shipped one)")
     args = ap.parse_args()
     from teleopd.sim import Sensor
     from teleopd.sim.scenarios import play
@@ -44,6 +47,11 @@ def main() -> None:
     clf = HandClassifier.load(args.model or None, threads=args.threads)
     cfg = dataclasses.replace(HandConfig(), representation=clf.representation, **clf.preprocessing)
     paper = dataclasses.replace(cfg, occluder_margin_mm=0.0, surface_step_mm=0.0)
+    others = []  # (label, classifier, its crop config, crop + CNN times, CNN times)
+    for path in args.compare:
+        o = HandClassifier.load(path or None, threads=args.threads)
+        o_cfg = dataclasses.replace(HandConfig(), representation=o.representation, **o.preprocessing)
+        others.append((f"{o.config.label()} ({path or 'shipped'})", o, o_cfg, [], []))
     intr = Sensor().intrinsics
     scenes = []
     for i, (frame, gt, _) in enumerate(play("pick_and_place", seed=0)):
@@ -67,6 +75,17 @@ def main() -> None:
         c3 = time.thread_time()
         crop_hand(depth, intr, joint, paper)
         c4 = time.thread_time()
+        for _, o, o_cfg, o_full, o_cnn in others:
+            d0 = time.thread_time()
+            oc, _ = classify_hand(o, depth, intr, joint, o_cfg)
+            d1 = time.thread_time()
+            if oc.ok:
+                o.predict(oc.image)
+            d2 = time.thread_time()
+            if k >= 100:
+                o_full.append(d1 - d0)
+                if oc.ok:
+                    o_cnn.append(d2 - d1)
         if k >= 100:  # warm-up
             full.append(t1 - t0)
             full_cpu.append(c1 - c0)
@@ -83,6 +102,9 @@ def main() -> None:
     print(f"baseline: paper's crop (occluder measures off), thread CPU time: {stats(paper_t)}; "
           f"crop / baseline median ratio {np.median(crop_t) / np.median(paper_t):.2f}")
     print(f"CNN only (predict), thread CPU time: {stats(cnn_t)}")
+    for label, _, _, o_full, o_cnn in others:
+        print(f"compared, same loop: {label}: crop + CNN thread CPU time: {stats(o_full)}; "
+              f"CNN only: {stats(o_cnn)}")
 
 
 if __name__ == "__main__":
