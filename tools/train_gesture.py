@@ -81,10 +81,11 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
 
 
 def label_windows(data, t: int, partial: bool = False):
-    """(images, labels, keep mask) of one subject's windows for memory size t (rule in the module doc).
+    """(images, labels, keep mask, early mask) of one subject's windows for memory size t (module doc).
 
     partial: also keep the windows of a gesture's first half (coverage 0.1–0.5, ending before the
-    gesture's example windows) labelled stand, "no command yet", and return a 4th array marking them.
+    gesture's example windows) labelled stand, "no command yet"; the early mask marks them (all
+    False without partial).
     """
     ends, segs = data["ends"], data["segments"]
     images = data[f"images_{t}"]
@@ -104,23 +105,20 @@ def label_windows(data, t: int, partial: bool = False):
                 labels[i], keep[i] = lab, True
             elif partial and covs[best] <= 0.5 and e - g_end < -3:
                 keep[i] = early[i] = True
-    if partial:
-        return images[keep], labels[keep], keep, early[keep]
-    return images[keep], labels[keep], keep
+    return images[keep], labels[keep], keep, early[keep]
 
 
 def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED, partial: bool = False):
-    """Windows of the given subjects: (images, labels, subject ids[, early-partial mask with partial])."""
+    """Windows of the given subjects: (images, labels, subject ids, early-partial mask)."""
     xs, ys, ss, es = [], [], [], []
     for sid in ids:
         with np.load(CACHE / f"subject{sid:03d}_s{seed}_n{per_class}_k{STEP}{VERSION}.npz") as d:
-            x, y, _, *early = label_windows(d, t, partial)
+            x, y, _, early = label_windows(d, t, partial)
         xs.append(x)
         ys.append(y)
         ss.append(np.full(len(y), sid))
-        es.append(early[0] if early else np.zeros(len(y), bool))
-    out = np.concatenate(xs), np.concatenate(ys), np.concatenate(ss)
-    return (*out, np.concatenate(es)) if partial else out
+        es.append(early)
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ss), np.concatenate(es)
 
 
 def balance_stand(x, y, rng, ratio: float = 1.5, early=None, early_share: float = 0.0):
@@ -259,18 +257,18 @@ def fit(args) -> None:
     if set(val_ids) & set(test_ids):
         raise SystemExit("--val-subjects must not include test subjects (choices are never tuned on them)")
     train_ids = [s for s in _ids(args.subjects) if s not in test_ids and s not in val_ids and have(s)]
-    xte, yte, _ = load_subjects(test_ids, args.memory, args.per_class)
+    xte, yte, _, _ = load_subjects(test_ids, args.memory, args.per_class)
     if args.early_stand > 0:
         x_all, y_all, s_all, early_all = load_subjects(train_ids, args.memory, args.per_class, partial=True)
         print(f"early-partial windows labelled stand: {int(early_all.sum())}")
     else:
-        x_all, y_all, s_all = load_subjects(train_ids, args.memory, args.per_class)
+        x_all, y_all, s_all, _ = load_subjects(train_ids, args.memory, args.per_class)
         early_all = None
     print(flush=True); print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
           f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
     jitter = Jitter(args.scale, args.rotate, args.gain) if (args.scale or args.rotate or args.gain) else None
     if val_ids:
-        xva, yva, _ = load_subjects(val_ids, args.memory, args.per_class)
+        xva, yva, _, _ = load_subjects(val_ids, args.memory, args.per_class)
         print(f"validation subjects {val_ids}: {np.bincount(yva, minlength=6)}")
     run_ids = [args.run_index] if args.run_index >= 0 else list(range(args.runs))
     for run in run_ids:
@@ -309,7 +307,7 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> Non
     runs = [json.loads((CACHE / f"run{k}.json").read_text()) for k in run_ids]
     first = runs[0]
     if xte is None:
-        xte, _, _ = load_subjects(first["test_subjects"], first["memory"], 4)
+        xte, _, _, _ = load_subjects(first["test_subjects"], first["memory"], 4)
     shipped = gm.load(CACHE / f"run{run_ids[0]}.safetensors")
     fs = np.array([r["f"] for r in runs])
     macro = fs.mean(1)
