@@ -108,3 +108,32 @@ def test_a_label_overturned_while_moving_never_fires():
 def test_settle_zero_emits_at_once():
     rec = GestureRecognizer(gm.load(), GestureConfig(consecutive=3, settle_frames=0))
     assert _scripted(rec, [("stop", 0.99, MOVING)] * 6) == [("stop", 2)]
+
+
+STANDING = {"hip_center": (0.0, 0.0, 2.0), "spine": (0.0, -0.2, 2.0), "shoulder_center": (0.0, -0.45, 2.0),
+            "head": (0.0, -0.6, 2.0)}
+DEPTH = np.zeros((480, 640), np.uint16)
+
+
+def _push_seqs(rec: GestureRecognizer, seqs) -> None:
+    for seq in seqs:
+        rec.push(DEPTH, (580.0, 580.0, 319.5, 239.5), STANDING, seq / 30, seq)
+
+
+def test_frames_are_chosen_by_sensor_frame_number_not_arrival():
+    # 90 sensor frames (3 s at 30 fps), every 3rd lost: the window still gets one frame per 2 sensor frames.
+    rec = GestureRecognizer(gm.load(), GestureConfig(frame_step=2, window_frames=100))
+    _push_seqs(rec, [s for s in range(90) if s % 3 != 2])
+    assert rec.imager.filled == 45 - 1  # 45 used frames, 44 differences (counting arrivals would give 29)
+
+
+def test_lost_frames_or_a_restarted_sensor_restart_the_window():
+    rec = GestureRecognizer(gm.load(), GestureConfig(frame_step=2))
+    _push_seqs(rec, range(41))
+    assert rec.imager.filled == 20
+    _push_seqs(rec, [60])  # 19 frames late: the difference would span 0.6 s
+    assert rec.imager.filled == 0
+    _push_seqs(rec, range(62, 80))
+    assert rec.imager.filled == 9
+    _push_seqs(rec, [3])  # numbers went back
+    assert rec.imager.filled == 0

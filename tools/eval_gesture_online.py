@@ -58,8 +58,13 @@ def run_stream(rec: GestureRecognizer, plan: StreamPlan, seed: int, step: int, l
     return events, spent, n
 
 
-def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None):
-    """Events, segments, duration, push seconds and frames of scenario `gestures` (+ idle) at 30 fps."""
+def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None, drop: float = 0.0,
+                 by_arrival: bool = False):
+    """Events, segments, duration, push seconds and frames of scenario `gestures` (+ idle) at 30 fps.
+
+    drop: each frame is lost before the recognizer with this probability (seeded); the recognizer is
+    given each frame's number, or none with by_arrival (it then counts the frames that arrive).
+    """
     from itertools import islice
 
     from teleopd.sim.scenarios import play
@@ -69,6 +74,7 @@ def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None):
     events, segs = [], []
     spent, n, cur = 0.0, 0, None
     streams = [play("gestures", seed, sensor), islice(play("idle", seed, sensor), int(min(idle_s, 10.0) * FPS))]
+    lost = np.random.default_rng([seed, 31337]).random(10**6) < drop
     stamp = 0.0
     for stream in streams:
         for frame, truth, step in stream:
@@ -82,10 +88,12 @@ def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None):
             else:
                 cur = None
             joints = frame.bodies[0]["joints"] if frame.bodies and not step.skip else None
-            t0 = time.perf_counter()
-            r = rec.push(frame.depth, sensor.intrinsics, joints, stamp)
-            spent += time.perf_counter() - t0
             n += 1
+            if lost[n - 1]:
+                continue
+            t0 = time.perf_counter()
+            r = rec.push(frame.depth, sensor.intrinsics, joints, stamp, None if by_arrival else n - 1)
+            spent += time.perf_counter() - t0
             if r is not None:
                 events.append((r.label, r.stamp_s, r.confidence))
                 if log:
@@ -182,6 +190,10 @@ def main() -> None:
     ap.add_argument("--json", default="", help="write the summary here")
     ap.add_argument("--grid", action="store_true",
                     help="also replay the recorded window scores with other threshold/consecutive/refractory")
+    ap.add_argument("--drop", type=float, default=0.0,
+                    help="with --scenario: lose each frame before the recognizer with this probability")
+    ap.add_argument("--by-arrival", action="store_true",
+                    help="with --scenario: give the recognizer no frame numbers (it counts arrivals, as before)")
     ap.add_argument("--plot", default="", help="write the first stream's timeline (PNG) here")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args()
@@ -207,7 +219,8 @@ def main() -> None:
         lo, _, hi = args.seeds.partition("-")
         for seed in range(int(lo), int(hi or lo) + 1):
             rec_s.trace.clear()
-            events, segs, dur, dt, n = run_scenario(rec_s, seed, args.idle_seconds, print if args.verbose else None)
+            events, segs, dur, dt, n = run_scenario(rec_s, seed, args.idle_seconds, print if args.verbose else None,
+                                                        args.drop, args.by_arrival)
             traces.append((list(rec_s.trace), segs, dur))
             frames += n // step
             spent += dt

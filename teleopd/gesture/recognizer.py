@@ -15,6 +15,9 @@ from teleopd.gesture.motion import MotionImager
 
 IDLE = "stand"  # the reference class: confident "stand" is no gesture
 TRACE_LEVELS = 8  # motion levels kept per window: the most settle_frames can use in replays
+# A frame this many representation steps late (sensor frames lost, or a stalled stream) restarts the
+# window: a difference across the gap would show all of the missed motion at once.
+MAX_LATE_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -48,7 +51,8 @@ class GestureRecognizer:
         # Set to a list to record (stamp, probs, motion levels newest first) per classified window.
         self.trace: list[tuple[float, np.ndarray, np.ndarray]] | None = None
         self._frames = 0  # frames used since the window (re)started
-        self._seen = 0  # frames pushed, used or not
+        self._pushed = 0  # frames pushed since the reset: the frame number when push() is given none
+        self._next_seq: int | None = None  # sensor frame number of the next frame to use
         self._streak_label: str | None = None
         self._streak = 0
         self._last_event_s = -np.inf
@@ -59,7 +63,8 @@ class GestureRecognizer:
         """Forget the stream (user lost or changed)."""
         self.imager.reset()
         self._frames = 0
-        self._seen = 0
+        self._pushed = 0
+        self._next_seq = None
         self._streak_label, self._streak = None, 0
         self._armed_for = None
         self._pending = None
@@ -73,11 +78,27 @@ class GestureRecognizer:
         intrinsics: Any,
         joints: Mapping[str, Sequence[float]] | None,
         stamp_s: float,
+        seq: int | None = None,
     ) -> GestureResult | None:
-        """Add one frame; a GestureResult when a gesture has just been recognized, else None."""
-        self._seen += 1
-        if (self._seen - 1) % self.cfg.frame_step:
-            return None  # the motion representation runs at fps / frame_step
+        """Add one frame (seq: the sensor's frame number); a GestureResult when a gesture was just recognized.
+
+        Frames are chosen by sensor frame number, not by arrival: every frame_step-th frame the sensor
+        took, so frames the sensor or the daemon dropped do not stretch the window's time span.
+        """
+        step = self.cfg.frame_step
+        seq = self._pushed if seq is None else int(seq)
+        self._pushed += 1
+        late = None if self._next_seq is None else seq - self._next_seq
+        if late is not None and late < 0:
+            if late >= -step:
+                return None  # the motion representation runs at fps / frame_step
+            self.reset()  # the frame numbers went back: a restarted sensor or a replay
+            late = None
+        elif late is not None and late >= MAX_LATE_STEPS * step:
+            self.reset()
+            late = None
+        # On the sensor's frame grid: a late frame fills its slot, the next slot is the usual one.
+        self._next_seq = seq + step if late is None else self._next_seq + step * (late // step + 1)
         if not self.imager.push(depth, intrinsics, joints):
             self._streak_label, self._streak = None, 0
             return None

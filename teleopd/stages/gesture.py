@@ -37,7 +37,7 @@ class GestureStage:
         if frame.body_id is None or frame.depth is None:
             return
         joints = frame.bodies[frame.body_id]
-        result = self.recognizer.push(frame.depth, frame.intrinsics, joints, frame.stamp_ns / 1e9)
+        result = self.recognizer.push(frame.depth, frame.intrinsics, joints, frame.stamp_ns / 1e9, frame.seq)
         if result is None:
             return
         action = self.cfg.bindings.get(result.label, "none")
