@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/eval_gesture_online.py --subjects 7,8,9 --gestures 10 --idle-seconds 30
     .venv/bin/python tools/eval_gesture_online.py --scenario gestures --seeds 0-4   # teleopd.sim.scenarios
+    .venv/bin/python tools/eval_gesture_online.py --scenario teleop --seeds 0-9     # false triggers while operating
 
 Each subject performs `--gestures` random commands with 1.5–4 s idle gaps, then stands idle for
 `--idle-seconds` (a fresh seed: none of these performances was trained on). Every frame goes through
@@ -10,7 +11,9 @@ the GestureRecognizer exactly as in the daemon (depth + skeleton + stamp).
 --scenario gestures plays the simulator's own `gestures` scenario instead (teleopd.sim.scenarios: the
 six gestures in random order with only 0.5–1.0 s of standing between them, a random subject), every
 frame at 30 fps through the recognizer with the configured frame_step, followed by the `idle` scenario's
-standing (at most its 10 s).
+standing (at most its 10 s). --scenario teleop plays `pick_and_place` and `two_people`, where the user
+operates the arm (reaches, grasps, carries; a second person walks by) and performs no command: every
+event is a false trigger.
 """
 
 from __future__ import annotations
@@ -58,25 +61,35 @@ def run_stream(rec: GestureRecognizer, plan: StreamPlan, seed: int, step: int, l
     return events, spent, n
 
 
-def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None, drop: float = 0.0,
-                 by_arrival: bool = False):
-    """Events, segments, duration, push seconds and frames of scenario `gestures` (+ idle) at 30 fps.
+# --scenario: the simulator scenarios played one after the other per seed
+SCENARIO_STREAMS = {"gestures": ("gestures", "idle"), "teleop": ("pick_and_place", "two_people")}
 
-    drop: each frame is lost before the recognizer with this probability (seeded); the recognizer is
-    given each frame's number, or none with by_arrival (it then counts the frames that arrive).
+
+def run_scenario(rec: GestureRecognizer, scenario: str, seed: int, idle_s: float, log=None, drop: float = 0.0,
+                 by_arrival: bool = False):
+    """Events, segments, duration, push seconds and frames of a --scenario set at 30 fps.
+
+    "gestures": scenario `gestures` then at most 10 s of `idle`; "teleop": `pick_and_place` then
+    `two_people`, where no command is performed (every event is a false trigger). The controlling body
+    is chosen as the daemon does (`select_body`). drop: each frame is lost before the recognizer with
+    this probability (seeded); the recognizer is given each frame's number, or none with by_arrival
+    (it then counts the frames that arrive).
     """
     from itertools import islice
 
+    from teleopd.safety import select_body
     from teleopd.sim.scenarios import play
 
     sensor = Sensor()
     rec.reset()
     events, segs = [], []
     spent, n, cur = 0.0, 0, None
-    streams = [play("gestures", seed, sensor), islice(play("idle", seed, sensor), int(min(idle_s, 10.0) * FPS))]
+    streams = [islice(play(name, seed, sensor), int(min(idle_s, 10.0) * FPS)) if name == "idle" else play(name, seed, sensor)
+               for name in SCENARIO_STREAMS[scenario]]
     lost = np.random.default_rng([seed, 31337]).random(10**6) < drop
     stamp = 0.0
     for stream in streams:
+        engaged = None
         for frame, truth, step in stream:
             stamp = n / FPS
             label = truth["gesture"]
@@ -87,7 +100,12 @@ def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None, dro
                 cur[2] = stamp
             else:
                 cur = None
-            joints = frame.bodies[0]["joints"] if frame.bodies and not step.skip else None
+            body = None if step.skip else select_body(iter(frame.bodies), engaged)
+            if body is not None and body != engaged:
+                if engaged is not None:
+                    rec.reset()  # another user: a motion window never mixes two
+                engaged = body
+            joints = None if body is None else next(b["joints"] for b in frame.bodies if b["body_id"] == body)
             n += 1
             if lost[n - 1]:
                 continue
@@ -98,7 +116,7 @@ def run_scenario(rec: GestureRecognizer, seed: int, idle_s: float, log=None, dro
                 events.append((r.label, r.stamp_s, r.confidence))
                 if log:
                     log(f"  {stamp:7.2f}s event {r.label} ({r.confidence:.2f}); truth now {label}")
-        rec.reset()  # the idle scenario is a new scene with a new user
+        rec.reset()  # the next scenario is a new scene with a new user
     return events, [Segment(*s) for s in segs], n / FPS, spent, n
 
 
@@ -169,6 +187,11 @@ def plot_timeline(model: gm.MCCNN, cfg: GestureConfig, trace, segs, path: str) -
     plt.close(fig)
 
 
+def _percent(score) -> str:
+    """Levenshtein accuracy as text; it is undefined for a stream without gestures."""
+    return f"{100 * score.accuracy:.1f}%" if score.true_gestures else "n/a (no gesture)"
+
+
 def with_idle_tail(plan: StreamPlan, idle_s: float) -> StreamPlan:
     return replace(plan, duration_s=plan.duration_s + idle_s)
 
@@ -179,7 +202,8 @@ def main() -> None:
     ap.add_argument("--gestures", type=int, default=10)
     ap.add_argument("--idle-seconds", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=EVAL_SEED)
-    ap.add_argument("--scenario", choices=["", "gestures"], default="")
+    ap.add_argument("--scenario", choices=["", *SCENARIO_STREAMS], default="",
+                    help="gestures: scenario gestures + idle; teleop: pick_and_place + two_people (no command)")
     ap.add_argument("--seeds", default="0-4", help="scenario seeds (with --scenario)")
     ap.add_argument("--model", default="")
     ap.add_argument("--threshold", type=float, default=None)
@@ -219,8 +243,8 @@ def main() -> None:
         lo, _, hi = args.seeds.partition("-")
         for seed in range(int(lo), int(hi or lo) + 1):
             rec_s.trace.clear()
-            events, segs, dur, dt, n = run_scenario(rec_s, seed, args.idle_seconds, print if args.verbose else None,
-                                                        args.drop, args.by_arrival)
+            events, segs, dur, dt, n = run_scenario(rec_s, args.scenario, seed, args.idle_seconds,
+                                                    print if args.verbose else None, args.drop, args.by_arrival)
             traces.append((list(rec_s.trace), segs, dur))
             frames += n // step
             spent += dt
@@ -228,7 +252,7 @@ def main() -> None:
             total = sc if total is None else total + sc
             per.append({"seed": seed, "truth": [s.label for s in segs], "events": [e[0] for e in events],
                         "accuracy": sc.accuracy, "false": sc.false_triggers, "idle_s": sc.idle_s})
-            print(f"seed {seed}: accuracy {100 * sc.accuracy:.1f}%  false {sc.false_triggers} in {sc.idle_s:.0f}s idle  "
+            print(f"seed {seed}: accuracy {_percent(sc)}  false {sc.false_triggers} in {sc.idle_s:.0f}s idle  "
                   f"truth {[s.label for s in segs]} events {[e[0] for e in events]}", flush=True)
     for sid in (int(s) for s in args.subjects.split(",") if s and not args.scenario):
         plan = with_idle_tail(plan_stream(args.seed, sid, args.gestures), args.idle_seconds)
@@ -245,13 +269,14 @@ def main() -> None:
         total = sc if total is None else total + sc
         per.append({"subject": sid, "truth": [s.label for s in segs], "events": [e[0] for e in events],
                     "accuracy": sc.accuracy, "false": sc.false_triggers, "idle_s": sc.idle_s})
-        print(f"subject {sid}: accuracy {100 * sc.accuracy:.1f}%  false {sc.false_triggers} in {sc.idle_s:.0f}s idle  "
+        print(f"subject {sid}: accuracy {_percent(sc)}  false {sc.false_triggers} in {sc.idle_s:.0f}s idle  "
               f"truth {[s.label for s in segs]} events {[e[0] for e in events]}", flush=True)
     assert total is not None
     d = np.asarray(total.delays_s)
     summary = {
         "subjects": args.subjects, "gestures": total.true_gestures, "events": total.events,
-        "levenshtein_accuracy": total.accuracy, "edit_distance": total.edit_distance,
+        "levenshtein_accuracy": total.accuracy if total.true_gestures else None,  # undefined without gestures
+        "edit_distance": total.edit_distance,
         "idle_min": total.idle_s / 60, "false_triggers": total.false_triggers,
         "false_per_idle_min": total.false_per_min,
         "delay_s_median": float(np.median(d)) if len(d) else None,

@@ -80,6 +80,54 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
     return out
 
 
+TELEOP_SCENARIOS = ("pick_and_place", "two_people")  # reaching and grasping: the teleoperation itself
+
+
+def render_teleop(scenario: str, seed: int) -> Path:
+    """Windows of a teleoperation scenario (no command performed), as the daemon's recognizer sees them."""
+    from teleopd.gesture.motion import MotionImager
+    from teleopd.safety import select_body
+    from teleopd.sim import Sensor
+    from teleopd.sim.scenarios import play
+
+    out = CACHE / f"teleop_{scenario}_s{seed}_k{STEP}.npz"
+    if out.exists():
+        return out
+    sensor = Sensor()
+    imager = MotionImager(max(MEMORIES))
+    images = {t: [] for t in MEMORIES}
+    engaged, used = None, 0
+    for i, (frame, _, step) in enumerate(play(scenario, seed, sensor)):
+        body = select_body(iter(frame.bodies), engaged) if not step.skip else None
+        if body != engaged:
+            imager.reset()  # the daemon restarts the window for a new user
+            engaged, used = body, 0
+        if body is None or i % STEP:
+            continue
+        joints = next(b["joints"] for b in frame.bodies if b["body_id"] == body)
+        if not imager.push(frame.depth, sensor.intrinsics, joints):
+            continue
+        used += 1
+        # From the fill the recognizer starts judging at (80 %): those first windows are judged too.
+        for t in MEMORIES:
+            if used % STRIDE == 0 and imager.filled >= int(0.8 * t):
+                images[t].append(imager.image(t))
+    CACHE.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, **{f"images_{t}": np.asarray(images[t], np.uint8).reshape(-1, gm.SIZE, gm.SIZE)
+                                for t in MEMORIES})
+    return out
+
+
+def load_teleop(seeds: list[int], t: int) -> np.ndarray:
+    """Cached teleoperation windows (memory t) of TELEOP_SCENARIOS at these scenario seeds."""
+    parts = []
+    for scenario in TELEOP_SCENARIOS:
+        for seed in seeds:
+            with np.load(CACHE / f"teleop_{scenario}_s{seed}_k{STEP}.npz") as d:
+                parts.append(d[f"images_{t}"])
+    return np.concatenate(parts)
+
+
 def label_windows(data, t: int, partial: bool = False):
     """(images, labels, keep mask, early mask) of one subject's windows for memory size t (module doc).
 
@@ -124,7 +172,7 @@ def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED, part
 def balance_stand(x, y, rng, ratio: float = 1.5, early=None, early_share: float = 0.0):
     """Keep at most ratio × (mean gesture-class count) stand windows: idle dominates a stream.
 
-    With early (mask of early-partial windows labelled stand), up to early_share of that budget is
+    With early (mask of early-partial or teleoperation windows labelled stand), up to early_share of that budget is
     filled with them, the rest with idle windows: the same number of windows, the same training time.
     """
     stand = gm.CLASSES.index("stand")
@@ -258,12 +306,21 @@ def fit(args) -> None:
         raise SystemExit("--val-subjects must not include test subjects (choices are never tuned on them)")
     train_ids = [s for s in _ids(args.subjects) if s not in test_ids and s not in val_ids and have(s)]
     xte, yte, _, _ = load_subjects(test_ids, args.memory, args.per_class)
+    if args.early_stand > 0 and args.teleop_share > 0:
+        raise SystemExit("--early-stand and --teleop-share both fill the stand budget: use one")
     if args.early_stand > 0:
         x_all, y_all, s_all, early_all = load_subjects(train_ids, args.memory, args.per_class, partial=True)
         print(f"early-partial windows labelled stand: {int(early_all.sum())}")
     else:
         x_all, y_all, s_all, _ = load_subjects(train_ids, args.memory, args.per_class)
         early_all = None
+    if args.teleop_share > 0:  # teleoperation windows, labelled stand ("no command"), share the same budget
+        x_tel = load_teleop(_ids(args.teleop_seeds), args.memory)
+        print(f"teleoperation windows labelled stand: {len(x_tel)}")
+        x_all = np.concatenate([x_all, x_tel])
+        y_all = np.concatenate([y_all, np.full(len(x_tel), gm.CLASSES.index("stand"))])
+        s_all = np.concatenate([s_all, np.full(len(x_tel), -1)])
+        early_all = np.arange(len(y_all)) >= len(y_all) - len(x_tel)
     print(flush=True); print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
           f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
     jitter = Jitter(args.scale, args.rotate, args.gain) if (args.scale or args.rotate or args.gain) else None
@@ -273,7 +330,7 @@ def fit(args) -> None:
     run_ids = [args.run_index] if args.run_index >= 0 else list(range(args.runs))
     for run in run_ids:
         rng = np.random.default_rng(SEED + run)
-        x, y = balance_stand(x_all, y_all, rng, early=early_all, early_share=args.early_stand)
+        x, y = balance_stand(x_all, y_all, rng, early=early_all, early_share=args.early_stand or args.teleop_share)
         val_f: list[list[float]] = []
 
         def score_val(epoch, model):  # validation subjects only: the test subjects stay unseen until the end
@@ -292,6 +349,7 @@ def fit(args) -> None:
                   "cosine": args.cosine, "train_subjects": train_ids, "test_subjects": test_ids,
                   "jitter": None if jitter is None else vars(jitter) | {"shift_px": 4},
                   "val_subjects": val_ids, "val_f_per_epoch": val_f, "early_stand": args.early_stand,
+                  "teleop_share": args.teleop_share, "teleop_seeds": args.teleop_seeds if args.teleop_share else "",
                   "test_windows": np.bincount(yte, minlength=6).tolist(), "threads": args.threads,
                   "command": " ".join(sys.argv)}
         gm.save(res.model, CACHE / f"{args.tag}run{run}.safetensors")
@@ -411,7 +469,12 @@ def main() -> None:
     f.add_argument("--gain", type=float, default=0.0, help="augmentation: ± relative intensity gain jitter")
     f.add_argument("--early-stand", type=float, default=0.0,
                    help="share of the stand budget given to a gesture's first-half windows labelled stand")
+    f.add_argument("--teleop-share", type=float, default=0.0,
+                   help="share of the stand budget given to teleoperation windows (render-teleop), labelled stand")
+    f.add_argument("--teleop-seeds", default="1000-1039", help="scenario seeds of those windows (not eval seeds)")
     f.add_argument("--tag", default="", help="prefix of the run files (experiments that must not be merged)")
+    t = sub.add_parser("render-teleop", help="render and cache teleoperation-scenario windows (negatives)")
+    t.add_argument("--seeds", default="1000-1039")
     m = sub.add_parser("merge", help="summarize runs trained with --run-index (and ship the first)")
     m.add_argument("--runs", default="0,1,2")
     m.add_argument("--ship", action="store_true")
@@ -426,6 +489,11 @@ def main() -> None:
     elif args.cmd == "merge":
         torch.set_num_threads(1)
         report(_ids(args.runs), args.ship)
+    elif args.cmd == "render-teleop":
+        torch.set_num_threads(1)
+        for scenario in TELEOP_SCENARIOS:
+            for seed in _ids(args.seeds):
+                print(render_teleop(scenario, seed), flush=True)
     elif args.cmd == "render":
         torch.set_num_threads(1)
         for sid in _ids(args.subjects):
