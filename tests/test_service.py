@@ -154,6 +154,10 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         proc.send_signal(signal.SIGHUP)
         _wait_log(log, "going back to the previous config")
         notify.collect(lambda m: sum("READY" in x for x in m) > readies)
+        # A fresh client: the old one's reconnection after two listener restarts within a second is
+        # Zenoh's retry schedule, not what this checks (the daemon serves its previous config again).
+        s.close()
+        s = client_session(endpoint)
         _wait_served(s, "status_period_s", 0.5)
         assert proc.poll() is None
         config.write_text(good)
