@@ -88,17 +88,16 @@ class GestureRecognizer:
         step = self.cfg.frame_step
         seq = self._pushed if seq is None else int(seq)
         self._pushed += 1
-        late = None if self._next_seq is None else seq - self._next_seq
-        if late is not None and late < 0:
-            if late >= -step:
+        if self._next_seq is not None:
+            late = seq - self._next_seq
+            if -step <= late < 0:
                 return None  # the motion representation runs at fps / frame_step
-            self.reset()  # the frame numbers went back: a restarted sensor or a replay
-            late = None
-        elif late is not None and late >= MAX_LATE_STEPS * step:
-            self.reset()
-            late = None
-        # On the sensor's frame grid: a late frame fills its slot, the next slot is the usual one.
-        self._next_seq = seq + step if late is None else self._next_seq + step * (late // step + 1)
+            if late < -step or late >= MAX_LATE_STEPS * step:
+                self.reset()  # the numbers went back (a restarted sensor, a replay) or frames were lost
+        if self._next_seq is None:
+            self._next_seq = seq + step
+        else:  # on the sensor's frame grid: a late frame fills its slot, the next slot is the usual one
+            self._next_seq += step * ((seq - self._next_seq) // step + 1)
         if not self.imager.push(depth, intrinsics, joints):
             self._streak_label, self._streak = None, 0
             return None
@@ -106,7 +105,8 @@ class GestureRecognizer:
         if self.imager.filled < self.min_fill or self._frames % self.cfg.stride_frames:
             return None
         probs = self.classify()
-        levels = self.imager.motion_levels(max(TRACE_LEVELS, self.cfg.settle_frames))
+        levels = self.imager.motion_levels(
+            self.cfg.settle_frames if self.trace is None else max(TRACE_LEVELS, self.cfg.settle_frames))
         if self.trace is not None:
             self.trace.append((stamp_s, probs, levels))
         return self._decide(probs, stamp_s, levels)
