@@ -94,8 +94,10 @@ class BindingRuntime:
                 continue
             depth = self.pairer.match(skeleton, same_seq_only=True)
             # The depth frame of the same seq usually lands within a few ms of its skeleton: wait for it
-            # while the sensor is sending depth at all and it can still come, then take the nearest stamp.
-            depth_live = self._last_depth_s is not None and time.monotonic() - self._last_depth_s < 1.0
+            # while the sensor is sending depth at all (or for the very first frame, before any depth
+            # could be seen) and it can still come, then take the nearest stamp.
+            depth_live = (self.processed == 0 if self._last_depth_s is None
+                          else time.monotonic() - self._last_depth_s < 1.0)
             deadline = time.monotonic() + (self.wait_depth_s if depth_live else 0.0)
             while depth is None and self.pairer.may_still_arrive(skeleton) and time.monotonic() < deadline:
                 self._depth_arrived.clear()
