@@ -127,6 +127,14 @@ def describe_daemon(daemon) -> str:
         return "reloading"
 
 
+def check_startable(config: Config) -> None:
+    """Raise when a binding's stages cannot be built (a model or URDF file that does not load)."""
+    from .stages import build_stages
+
+    for binding in config.bindings:
+        build_stages(binding)
+
+
 def config_changes(old: Config, new: Config) -> list[str]:
     """Dotted keys whose value differs between two configs (what a reload would change)."""
     changes: list[str] = []
@@ -152,9 +160,10 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
     A reload validates the new file first: a bad file is logged and the running config is kept, so a typo
     never takes a working cell down. A good one with changes closes the Zenoh session and opens it again
     with the new config (sessions, models and URDFs are reloaded; pipeline state such as the hand filter
-    restarts; the arm sees a short gap in commands, which a driver treats like any stale input). If the new
-    config passes the checks but cannot start (a model or URDF file that does not load), the daemon goes
-    back to the config it was running.
+    restarts; the arm sees a short gap in commands, which a driver treats like any stale input). Its models
+    and URDFs are loaded first, beside the running daemon: one that does not load is refused like a bad
+    file. If the new config still cannot start (say its Zenoh session cannot open), the daemon goes back to
+    the config it was running.
     """
     from .daemon import Daemon
 
@@ -176,6 +185,19 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
         changes = config_changes(config, new)
         if not changes:
             log.info("reload: config unchanged")
+            return
+        loop.create_task(apply_reload(new, changes), name="reload")
+
+    async def apply_reload(new: Config, changes: list[str]) -> None:
+        nonlocal config, reload_requested
+        # Load the new models and URDFs while the running config keeps serving: a file that does not
+        # load is refused here, so the Zenoh session is not closed and reopened for nothing (peers that
+        # stay connected through two quick restarts may take long to reconnect).
+        try:
+            await loop.run_in_executor(None, check_startable, new)
+        except Exception as e:
+            log.error("reload rejected, keeping the running config: the new config cannot start (%s: %s)",
+                      type(e).__name__, e)
             return
         log.info("reload: %d change(s): %s", len(changes), ", ".join(changes[:12]) + (" ..." if len(changes) > 12 else ""))
         config, reload_requested = new, True

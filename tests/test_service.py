@@ -147,18 +147,16 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         proc.send_signal(signal.SIGHUP)
         _wait_log(log, "config unchanged")
 
-        # SIGHUP with a file that passes the checks but cannot start (no such URDF): back to the running config.
+        # SIGHUP with a file that passes the checks but cannot start (no such URDF): refused before the
+        # running session is touched, so the connected client is served the running config throughout.
         good = config.read_text()
         config.write_text("status_period_s = 2.0\n" + BINDING + '[bindings.robot]\nurdf = "/nonexistent/arm.urdf"\n')
-        readies = notify.count("READY")
+        reloadings = notify.count("RELOADING")
         proc.send_signal(signal.SIGHUP)
-        _wait_log(log, "going back to the previous config")
-        notify.collect(lambda m: sum("READY" in x for x in m) > readies)
-        # A fresh client: the old one's reconnection after two listener restarts within a second is
-        # Zenoh's retry schedule, not what this checks (the daemon serves its previous config again).
-        s.close()
-        s = client_session(endpoint)
-        _wait_served(s, "status_period_s", 0.5)
+        _wait_log(log, "the new config cannot start")
+        assert "/nonexistent/arm.urdf" in log.read_text()
+        assert _served_config(s)["status_period_s"] == 0.5
+        assert notify.count("RELOADING") == reloadings
         assert proc.poll() is None
         config.write_text(good)
 
