@@ -17,7 +17,7 @@ from .bus import DecodeCounters, LatestSlot, Publisher, open_session, reply_msg,
 from .config import BindingConfig, Config, to_dict
 from .metrics import LatencyWindow
 from .pairing import Pairer
-from .pipeline import Frame, Pipeline, bodies_from_skeleton
+from .pipeline import Frame, Pipeline, Stage, bodies_from_skeleton
 from .stages import build_stages
 
 log = logging.getLogger("teleopd")
@@ -36,7 +36,7 @@ class BindingRuntime:
     """One sensor → robot binding: its inputs, pairing, pipeline and publishers."""
 
     def __init__(self, session: zenoh.Session, config: Config, binding: BindingConfig,
-                 counters: DecodeCounters, loop: asyncio.AbstractEventLoop):
+                 counters: DecodeCounters, loop: asyncio.AbstractEventLoop, stages: list[Stage] | None = None):
         self.cfg = binding
         prefix = config.zenoh.prefix
         self.skeletons = LatestSlot(loop)
@@ -51,7 +51,7 @@ class BindingRuntime:
         self.rejected: Counter[str] = Counter()  # valid frames not processed, by reason
         self.last_recv_ns: int | None = None
         self.e2e = LatencyWindow()
-        self.pipeline = Pipeline(build_stages(binding))
+        self.pipeline = Pipeline(stages if stages is not None else build_stages(binding))
         self.publishers: dict[str, Publisher] = {}
         for name, (key_of, schema, command) in OUTPUTS.items():
             ident = binding.robot_id if key_of in (keys.joints, keys.gripper) else binding.sensor_id
@@ -169,8 +169,9 @@ class BindingRuntime:
 class Daemon:
     """The whole process: one Zenoh session, several bindings, Status and config on the bus."""
 
-    def __init__(self, config: Config):
+    def __init__(self, config: Config, stages: list[list[Stage]] | None = None):
         self.config = config
+        self._stages = stages  # per binding, built beforehand (a reload checks them); None: built in run()
         self.counters = DecodeCounters()
         self.started = time.monotonic()
         self.stop_event = asyncio.Event()
@@ -199,7 +200,10 @@ class Daemon:
         entities: list = []
         self.bindings: list[BindingRuntime] = []
         try:
-            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop) for b in cfg.bindings]
+            stages = self._stages or [None] * len(cfg.bindings)
+            self._stages = None  # used once: stages hold per-run state
+            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop, st)
+                             for b, st in zip(cfg.bindings, stages, strict=True)]
             status_key = keys.status(prefix, cfg.daemon_id)
             status_pub = Publisher(session, status_key, "teleop.Status")
             entities.append(status_pub)

@@ -127,12 +127,11 @@ def describe_daemon(daemon) -> str:
         return "reloading"
 
 
-def check_startable(config: Config) -> None:
-    """Raise when a binding's stages cannot be built (a model or URDF file that does not load)."""
+def prepare_stages(config: Config) -> list:
+    """Each binding's stages; raises when one cannot be built (a model or URDF file that does not load)."""
     from .stages import build_stages
 
-    for binding in config.bindings:
-        build_stages(binding)
+    return [build_stages(binding) for binding in config.bindings]
 
 
 def config_changes(old: Config, new: Config) -> list[str]:
@@ -170,6 +169,7 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
     notifier = notifier or Notifier()
     loop = asyncio.get_running_loop()
     reload_requested = False
+    prepared: list | None = None  # stages loaded by the reload check, for the next daemon
     daemon = Daemon(config)
 
     def on_hup() -> None:
@@ -189,18 +189,18 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
         loop.create_task(apply_reload(new, changes), name="reload")
 
     async def apply_reload(new: Config, changes: list[str]) -> None:
-        nonlocal config, reload_requested
+        nonlocal config, prepared, reload_requested
         # Load the new models and URDFs while the running config keeps serving: a file that does not
         # load is refused here, so the Zenoh session is not closed and reopened for nothing (peers that
         # stay connected through two quick restarts may take long to reconnect).
         try:
-            await loop.run_in_executor(None, check_startable, new)
+            stages = await loop.run_in_executor(None, prepare_stages, new)
         except Exception as e:
             log.error("reload rejected, keeping the running config: the new config cannot start (%s: %s)",
                       type(e).__name__, e)
             return
         log.info("reload: %d change(s): %s", len(changes), ", ".join(changes[:12]) + (" ..." if len(changes) > 12 else ""))
-        config, reload_requested = new, True
+        config, prepared, reload_requested = new, stages, True  # the new daemon runs the stages just loaded
         logging.getLogger().setLevel(new.log_level.upper())
         notifier.reloading()
         daemon.stop_event.set()
@@ -250,7 +250,7 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
             if not reload_requested:
                 break
             previous = daemon.config
-            daemon = Daemon(config)
+            daemon, prepared = Daemon(config, prepared), None
             # Daemon.run replaces these handlers; until it does, a SIGTERM must still reach the new daemon.
             for sig in (signal.SIGTERM, signal.SIGINT):
                 loop.add_signal_handler(sig, on_term)
