@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from teleopd.config import HandConfig  # noqa: E402
 from teleopd.hand import dataset  # noqa: E402
-from teleopd.hand.classifier import save_weights  # noqa: E402
+from teleopd.hand.classifier import HandClassifier, save_weights  # noqa: E402
 from teleopd.hand.crop import PREPROCESSING, crop_settings  # noqa: E402
 from teleopd.hand.model import HandNetConfig, count_weights  # noqa: E402
 from teleopd.hand.train import TrainBudget, accuracy, predict, train_model  # noqa: E402
@@ -69,6 +69,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--init", default="", help="fine-tune from these .safetensors (same architecture)")
+    ap.add_argument("--teacher", default="", help="distil from this .safetensors (same preprocessing, any architecture)")
+    ap.add_argument("--distill-weight", type=float, default=TrainBudget().distill_weight)
+    ap.add_argument("--distill-temperature", type=float, default=TrainBudget().distill_temperature)
     ap.add_argument("--out", default="", help="write .safetensors here")
     ap.add_argument("--json", default="", help="write the metrics here")
     args = ap.parse_args(argv)
@@ -80,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     data = dataset.load(args.data, cfg, progress=True)
     train = (data["split"] == 0) & data["ok"]
     test = (data["split"] == 1) & data["ok"]
-    budget = TrainBudget(epochs=args.epochs, batch=args.batch, lr=args.lr, max_train=args.max_train, seed=args.seed)
+    budget = TrainBudget(epochs=args.epochs, batch=args.batch, lr=args.lr, max_train=args.max_train, seed=args.seed,
+                         distill_weight=args.distill_weight, distill_temperature=args.distill_temperature)
     x_train, y_train = data["image"][train], data["label"][train]
     for path in args.extra:
         with np.load(path) as z:
@@ -97,14 +101,18 @@ def main(argv: list[str] | None = None) -> int:
             keep = extra["ok"] & (extra["split"] == 0)
             x_train = np.concatenate([x_train, extra["image"][keep]])
             y_train = np.concatenate([y_train, extra["label"][keep]])
-    init = None
+    init = teacher = None
     if args.init:
-        from teleopd.hand.classifier import HandClassifier
-
         init = HandClassifier.load(args.init).model
         if init.config != arch:
             raise SystemExit(f"--init {args.init} is {init.config.label()}, --arch is {arch.label()}")
-    model = train_model(arch, x_train, y_train, budget, desc=arch.label(), init=init)
+    if args.teacher:
+        loaded = HandClassifier.load(args.teacher)
+        if loaded.representation != args.representation or loaded.preprocessing != crop_settings(cfg):
+            raise SystemExit(f"--teacher {args.teacher}: trained on {loaded.representation} {loaded.preprocessing}, "
+                             f"this run uses {args.representation} {crop_settings(cfg)}")
+        teacher = loaded.model
+    model = train_model(arch, x_train, y_train, budget, desc=arch.label(), init=init, teacher=teacher)
     p = predict(model, data["image"][test])
     metrics = {
         "arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
@@ -112,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         "train_samples": int(min(len(y_train), args.max_train or len(y_train))), "extra": args.extra,
         "test_subjects": sorted(int(s) for s in np.unique(data["subject"][test])),
         "per_kind": per_kind(p, data, test), "unknown_crops": int((~data["ok"]).sum()),
-        "budget": dataclasses.asdict(budget), "init": args.init, "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),
+        "budget": dataclasses.asdict(budget), "init": args.init, "teacher": args.teacher, "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),
     }
     for path in args.also_test:
         other = dataset.load(path, cfg)

@@ -24,6 +24,8 @@ class TrainBudget:
     max_train: int = 0  # 0 = every training sample
     seed: int = 0
     augment: bool = True  # random flips / 1-2 px shifts: cheap, helps cross-subject
+    distill_weight: float = 0.5  # share of the loss on a teacher's soft labels, when one is given
+    distill_temperature: float = 2.0
 
 
 def seed_everything(seed: int) -> None:
@@ -53,9 +55,20 @@ def _augment(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     return torch.roll(x, shifts=(dy, dx), dims=(-2, -1))
 
 
+@torch.no_grad()
+def _soft_labels(teacher: HandNet, x: torch.Tensor, temperature: float, batch: int = 512) -> torch.Tensor:
+    # Flip-averaged (the teacher's best figure) and so unchanged by the flip augmentation; computed once,
+    # on the unshifted crops, which keeps a distilled run as cheap as a plain one.
+    teacher.eval()
+    out = [0.5 * (torch.softmax(teacher(xb) / temperature, 1) + torch.softmax(teacher(xb.flip(-1)) / temperature, 1))
+           for xb in x.split(batch)]
+    return torch.cat(out) if out else torch.zeros(0, 2)
+
+
 def train_model(config: HandNetConfig, images: np.ndarray, labels: np.ndarray, budget: TrainBudget = TrainBudget(),
-                progress: bool = True, desc: str = "train", init: HandNet | None = None) -> HandNet:
-    """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels (from `init`'s weights if given)."""
+                progress: bool = True, desc: str = "train", init: HandNet | None = None,
+                teacher: HandNet | None = None) -> HandNet:
+    """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels, optionally distilled from `teacher`."""
     seed_everything(budget.seed)
     gen = torch.Generator().manual_seed(budget.seed)
     if budget.max_train and len(images) > budget.max_train:
@@ -70,13 +83,19 @@ def train_model(config: HandNetConfig, images: np.ndarray, labels: np.ndarray, b
     steps = budget.epochs * math.ceil(len(x) / budget.batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=budget.lr, total_steps=max(steps, 1))
     bar = tqdm(total=steps, desc=desc, disable=not progress, leave=False, unit="step")
+    temp = budget.distill_temperature
+    soft = _soft_labels(teacher, x, temp) if teacher is not None else None
     model.train()
     for _ in range(budget.epochs):
         order = torch.randperm(len(x), generator=gen)
         for i in range(0, len(x), budget.batch):
             idx = order[i: i + budget.batch]
             xb = _augment(x[idx], gen) if budget.augment else x[idx]
-            loss = F.cross_entropy(model(xb), y[idx])
+            logits = model(xb)
+            loss = F.cross_entropy(logits, y[idx])
+            if soft is not None:  # Hinton et al. 2015: T^2 keeps the soft term's gradient scale
+                kl = F.kl_div(F.log_softmax(logits / temp, 1), soft[idx], reduction="batchmean")
+                loss = (1 - budget.distill_weight) * loss + budget.distill_weight * temp ** 2 * kl
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
