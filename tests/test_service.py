@@ -181,6 +181,49 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         notify.close()
 
 
+def test_reload_that_fails_while_starting_goes_back_to_the_running_config(tmp_path):
+    """The new config loads but its Zenoh session cannot open (listen port taken): the old one serves again."""
+    notify = NotifySocket(tmp_path / "notify")
+    config = tmp_path / "teleopd.toml"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    good = f'status_period_s = 1.0\n[zenoh]\nlisten = ["{endpoint}"]\n' + BINDING
+    config.write_text(good)
+    log = tmp_path / "daemon.log"
+    env = {**os.environ, "NOTIFY_SOCKET": str(notify.path), "PYTHONUNBUFFERED": "1"}
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "teleopd", "run", "-c", str(config)],
+                                stdout=out, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+    s = None
+    try:
+        notify.collect(lambda m: any("READY" in x for x in m), timeout=60)
+        config.write_text(good.replace("status_period_s = 1.0", "status_period_s = 2.0")
+                          .replace(f'"{endpoint}"', f'"tcp/127.0.0.1:{taken.getsockname()[1]}"'))
+        proc.send_signal(signal.SIGHUP)
+        _wait_log(log, "going back to the previous config", timeout=60)
+        assert "Address already in use" in log.read_text()
+        notify.collect(lambda m: sum("READY" in x for x in m) >= 2, timeout=60)
+        assert notify.count("RELOADING") == 1 and proc.poll() is None
+        s = client_session(endpoint)  # a fresh peer (see deploy/README.md on reconnecting through restarts)
+        _wait_served(s, "status_period_s", 1.0)
+        assert _served_config(s)["zenoh"]["listen"] == [endpoint]
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if s is not None:
+            s.close()
+        taken.close()
+        notify.close()
+    assert proc.returncode == 0, log.read_text()
+
+
 def test_journald_format_uses_priority_prefix(tmp_path):
     """Under journald ($JOURNAL_STREAM matching stderr) lines carry <N> priorities and no own timestamp."""
     out = tmp_path / "err"
