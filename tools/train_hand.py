@@ -46,6 +46,28 @@ def per_kind(p: np.ndarray, data: dict, mask: np.ndarray) -> dict[str, float]:
             for i, name in enumerate(names) if (data["kind"][mask] == i).any()}
 
 
+def training_set(data: dict, extra: list[str], cfg: HandConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Images and labels of `data`'s train split plus every --extra file (scenario crops, other seeds' train splits)."""
+    train = (data["split"] == 0) & data["ok"]
+    xs, ys = [data["image"][train]], [data["label"][train]]
+    for path in extra:
+        with np.load(path) as z:
+            is_crop_dataset = "crops" in z.files
+            if not is_crop_dataset:  # tools/make_hand_scenario_crops.py output
+                stored = {k: float(z[k]) if k in z.files else None for k in PREPROCESSING}
+                if stored != crop_settings(cfg):
+                    raise SystemExit(f"--extra {path}: cropped with {stored}, training uses "
+                                     f"{crop_settings(cfg)}: regenerate it")
+                xs.append(z[f"image_{cfg.representation}"].astype(np.float32))
+                ys.append(z["label"])
+        if is_crop_dataset:  # another make_hand_dataset.py seed: other people; its test subjects stay out
+            other = dataset.load(path, cfg, progress=True)
+            keep = other["ok"] & (other["split"] == 0)
+            xs.append(other["image"][keep])
+            ys.append(other["label"][keep])
+    return np.concatenate(xs), np.concatenate(ys)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True)
@@ -81,26 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     arch = parse_arch(args.arch)
     t0 = time.perf_counter()
     data = dataset.load(args.data, cfg, progress=True)
-    train = (data["split"] == 0) & data["ok"]
     test = (data["split"] == 1) & data["ok"]
     budget = TrainBudget(epochs=args.epochs, batch=args.batch, lr=args.lr, max_train=args.max_train, seed=args.seed,
                          distill_weight=args.distill_weight, distill_temperature=args.distill_temperature)
-    x_train, y_train = data["image"][train], data["label"][train]
-    for path in args.extra:
-        with np.load(path) as z:
-            is_crop_dataset = "crops" in z.files
-            if not is_crop_dataset:  # tools/make_hand_scenario_crops.py output
-                stored = {k: float(z[k]) if k in z.files else None for k in PREPROCESSING}
-                if stored != crop_settings(cfg):
-                    raise SystemExit(f"--extra {path}: cropped with {stored}, training uses "
-                                     f"{crop_settings(cfg)}: regenerate it")
-                x_train = np.concatenate([x_train, z[f"image_{args.representation}"].astype(np.float32)])
-                y_train = np.concatenate([y_train, z["label"]])
-        if is_crop_dataset:  # another make_hand_dataset.py seed: other people; its test subjects stay out
-            extra = dataset.load(path, cfg, progress=True)
-            keep = extra["ok"] & (extra["split"] == 0)
-            x_train = np.concatenate([x_train, extra["image"][keep]])
-            y_train = np.concatenate([y_train, extra["label"][keep]])
+    x_train, y_train = training_set(data, args.extra, cfg)
     init = teacher = None
     if args.init:
         init = HandClassifier.load(args.init).model

@@ -65,10 +65,13 @@ def _soft_labels(teacher: HandNet, x: torch.Tensor, temperature: float, batch: i
     return torch.cat(out) if out else torch.zeros(0, 2)
 
 
-def train_model(config: HandNetConfig, images: np.ndarray, labels: np.ndarray, budget: TrainBudget = TrainBudget(),
+def train_model(config: HandNetConfig | torch.nn.Module, images: np.ndarray, labels: np.ndarray, budget: TrainBudget = TrainBudget(),
                 progress: bool = True, desc: str = "train", init: HandNet | None = None,
                 teacher: HandNet | None = None) -> HandNet:
-    """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels, optionally distilled from `teacher`."""
+    """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels, optionally distilled from `teacher`.
+
+    `config` is a HandNet's, or any module from (N, 1, 50, 50) to class logits (diagnostic probes).
+    """
     seed_everything(budget.seed)
     gen = torch.Generator().manual_seed(budget.seed)
     if budget.max_train and len(images) > budget.max_train:
@@ -76,7 +79,7 @@ def train_model(config: HandNetConfig, images: np.ndarray, labels: np.ndarray, b
         images, labels = images[keep], labels[keep]
     x = torch.from_numpy(np.ascontiguousarray(images, np.float32)).unsqueeze(1)
     y = torch.from_numpy(np.asarray(labels, np.int64))
-    model = HandNet(config)
+    model = HandNet(config) if isinstance(config, HandNetConfig) else config
     if init is not None:
         model.load_state_dict(init.state_dict())
     opt = torch.optim.Adam(model.parameters(), lr=budget.lr)
@@ -107,7 +110,7 @@ def train_model(config: HandNetConfig, images: np.ndarray, labels: np.ndarray, b
 
 
 @torch.inference_mode()
-def predict(model: HandNet, images: np.ndarray, batch: int = 512) -> np.ndarray:
+def predict(model: torch.nn.Module, images: np.ndarray, batch: int = 512) -> np.ndarray:
     """p_closed of (N, 50, 50) images."""
     model.eval()
     x = torch.from_numpy(np.ascontiguousarray(images, np.float32)).unsqueeze(1)
