@@ -46,7 +46,19 @@ def per_kind(p: np.ndarray, data: dict, mask: np.ndarray) -> dict[str, float]:
             for i, name in enumerate(names) if (data["kind"][mask] == i).any()}
 
 
-def training_set(data: dict, extra: list[str], cfg: HandConfig) -> tuple[np.ndarray, np.ndarray]:
+def random_split(data: dict, share: float, seed: int = 0) -> dict:
+    """Paper 1 §4.2's protocol: a random `share` of the crops is the test set, their people also train."""
+    rng = np.random.default_rng([seed, len(data["label"])])
+    return {**data, "split": (rng.random(len(data["label"])) < share).astype(np.uint8)}
+
+
+def load_crops(path: str, cfg: HandConfig, random_test_share: float = 0.0, progress: bool = False) -> dict:
+    """A make_hand_dataset.py file cropped with `cfg`; its own subject split unless random_test_share > 0."""
+    data = dataset.load(path, cfg, progress=progress)
+    return random_split(data, random_test_share) if random_test_share > 0 else data
+
+
+def training_set(data: dict, extra: list[str], cfg: HandConfig, random_test_share: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Images and labels of `data`'s train split plus every --extra file (scenario crops, other seeds' train splits)."""
     train = (data["split"] == 0) & data["ok"]
     xs, ys = [data["image"][train]], [data["label"][train]]
@@ -61,7 +73,7 @@ def training_set(data: dict, extra: list[str], cfg: HandConfig) -> tuple[np.ndar
                 xs.append(z[f"image_{cfg.representation}"].astype(np.float32))
                 ys.append(z["label"])
         if is_crop_dataset:  # another make_hand_dataset.py seed: other people; its test subjects stay out
-            other = dataset.load(path, cfg, progress=True)
+            other = load_crops(path, cfg, random_test_share, progress=True)
             keep = other["ok"] & (other["split"] == 0)
             xs.append(other["image"][keep])
             ys.append(other["label"][keep])
@@ -84,6 +96,9 @@ def main(argv: list[str] | None = None) -> int:
                          "make_hand_dataset.py file of another seed (other people; its train split is used)")
     ap.add_argument("--also-test", action="append", default=[],
                     help="also report accuracy on the test split of these make_hand_dataset.py files")
+    ap.add_argument("--random-split", type=float, default=0.0, metavar="SHARE",
+                    help="test on a random SHARE of every crop file's crops, their people also training (paper 1 "
+                         "§4.2's 90/10 protocol, for comparison); default: the files' cross-subject split")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=2e-3)
@@ -102,11 +117,11 @@ def main(argv: list[str] | None = None) -> int:
                      occluder_margin_mm=args.occluder_margin_mm, surface_step_mm=args.surface_step_mm)
     arch = parse_arch(args.arch)
     t0 = time.perf_counter()
-    data = dataset.load(args.data, cfg, progress=True)
+    data = load_crops(args.data, cfg, args.random_split, progress=True)
     test = (data["split"] == 1) & data["ok"]
     budget = TrainBudget(epochs=args.epochs, batch=args.batch, lr=args.lr, max_train=args.max_train, seed=args.seed,
                          distill_weight=args.distill_weight, distill_temperature=args.distill_temperature)
-    x_train, y_train = training_set(data, args.extra, cfg)
+    x_train, y_train = training_set(data, args.extra, cfg, args.random_split)
     init = teacher = None
     if args.init:
         init = HandClassifier.load(args.init).model
@@ -126,10 +141,11 @@ def main(argv: list[str] | None = None) -> int:
         "train_samples": int(min(len(y_train), args.max_train or len(y_train))), "extra": args.extra,
         "test_subjects": sorted(int(s) for s in np.unique(data["subject"][test])),
         "per_kind": per_kind(p, data, test), "unknown_crops": int((~data["ok"]).sum()),
-        "budget": dataclasses.asdict(budget), "init": args.init, "teacher": args.teacher, "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),
+        "budget": dataclasses.asdict(budget), "init": args.init, "teacher": args.teacher,
+        "split": f"random {args.random_split:g}" if args.random_split else "by subject", "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),
     }
     for path in args.also_test:
-        other = dataset.load(path, cfg)
+        other = load_crops(path, cfg, args.random_split)
         m = (other["split"] == 1) & other["ok"]
         po = predict(model, other["image"][m])
         metrics.setdefault("also_test", {})[str(path)] = {

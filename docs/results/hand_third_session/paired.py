@@ -1,6 +1,6 @@
-"""Third-session diagnostic: shipped vs data/hand_32f_160160.safetensors on the same held-out crops (exact McNemar).
+"""Third-session diagnostic: shipped vs data/hand_32f_160160.safetensors (or argv[1]) on the same held-out crops (exact McNemar).
 
-    .venv/bin/python docs/results/hand_third_session/paired.py
+    .venv/bin/python docs/results/hand_third_session/paired.py [other.safetensors]
 """
 import dataclasses, sys, math
 from pathlib import Path
@@ -10,7 +10,7 @@ sys.path.insert(0, str(ROOT)); torch.set_num_threads(1)
 from teleopd.config import HandConfig
 from teleopd.hand import dataset
 from teleopd.hand.classifier import HandClassifier
-a = HandClassifier.load(None); b = HandClassifier.load(f"{ROOT}/data/hand_32f_160160.safetensors")
+a = HandClassifier.load(None); b = HandClassifier.load(sys.argv[1] if len(sys.argv) > 1 else f"{ROOT}/data/hand_32f_160160.safetensors")
 assert a.preprocessing == b.preprocessing and a.representation == b.representation
 cfg = dataclasses.replace(HandConfig(), representation=a.representation, **a.preprocessing)
 def binom_two_sided(k, n):
@@ -28,6 +28,6 @@ for g, names in groups.items():
         cbf.append((0.5 * (b.predict_batch(x) + b.predict_batch(xf)) >= .5) == y)
     ca, cb, cbf = map(np.concatenate, (ca, cb, cbf))
     n01 = int((ca & ~cb).sum()); n10 = int((~ca & cb).sum())
-    print(f"{g}: {len(ca)} crops; shipped {ca.mean():.2%}, 32-filter {cb.mean():.2%} ({100 * (cb.mean() - ca.mean()):+.2f} pt), "
-          f"32-filter flip-averaged {cbf.mean():.2%}; only shipped right {n01}, only 32-filter right {n10}, "
+    print(f"{g}: {len(ca)} crops; shipped {ca.mean():.2%}, {Path(b.path).stem} {cb.mean():.2%} ({100 * (cb.mean() - ca.mean()):+.2f} pt), "
+          f"it flip-averaged {cbf.mean():.2%}; only shipped right {n01}, only it right {n10}, "
           f"exact McNemar p = {binom_two_sided(min(n01, n10), n01 + n10):.3f}")
