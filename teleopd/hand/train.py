@@ -56,7 +56,7 @@ def _augment(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
 
 
 @torch.no_grad()
-def _soft_labels(teacher: HandNet, x: torch.Tensor, temperature: float, batch: int = 512) -> torch.Tensor:
+def _soft_labels(teacher: torch.nn.Module, x: torch.Tensor, temperature: float, batch: int = 512) -> torch.Tensor:
     # Flip-averaged (the teacher's best figure) and so unchanged by the flip augmentation; computed once,
     # on the unshifted crops, which keeps a distilled run as cheap as a plain one.
     teacher.eval()
@@ -67,7 +67,7 @@ def _soft_labels(teacher: HandNet, x: torch.Tensor, temperature: float, batch: i
 
 def train_model(config: HandNetConfig | torch.nn.Module, images: np.ndarray, labels: np.ndarray, budget: TrainBudget = TrainBudget(),
                 progress: bool = True, desc: str = "train", init: HandNet | None = None,
-                teacher: HandNet | None = None) -> HandNet:
+                teacher: torch.nn.Module | None = None) -> HandNet:
     """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels, optionally distilled from `teacher`.
 
     `config` is a HandNet's, or any module from (N, 1, 50, 50) to class logits (diagnostic probes).

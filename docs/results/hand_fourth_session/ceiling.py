@@ -33,33 +33,38 @@ def vgg(w: int) -> nn.Module:
                          nn.Linear(4 * w * 6 * 6, 256), nn.ReLU(), nn.Dropout(0.3), nn.Linear(256, 2))
 
 
-ap = argparse.ArgumentParser()
-ap.add_argument("--width", type=int, default=16)
-ap.add_argument("--epochs", type=int, default=10)
-ap.add_argument("--threads", type=int, default=1)
-ap.add_argument("--out", default="")
-args = ap.parse_args()
-torch.set_num_threads(args.threads)
-shipped = HandClassifier.load()
-cfg = dataclasses.replace(HandConfig(), representation=shipped.representation, **shipped.preprocessing)
-t0 = time.perf_counter()
-x, y = training_set(dataset.load(ROOT / "data/hand20k_v2.npz", cfg), [str(ROOT / f"data/{n}.npz") for n in EXTRA], cfg)
-model = vgg(args.width)
-print(f"{len(y)} training crops; {sum(p.numel() for p in model.parameters()):,} weights", flush=True)
-model = train_model(model, x, y, TrainBudget(epochs=args.epochs, lr=2e-3, seed=0), desc=f"vgg{args.width}")
-res = {"width": args.width, "epochs": args.epochs, "train_seconds": round(time.perf_counter() - t0, 1)}
-sub = np.random.default_rng(0).choice(len(y), 12000, replace=False)
-res["train_subsample_accuracy"] = float(((predict(model, x[sub]) >= .5) == y[sub]).mean())
-for group, names in HELD.items():
-    right, right_shipped = [], []
-    for name in names:
-        d = dataset.load(ROOT / f"data/{name}.npz", cfg)
-        m = (d["split"] == 1) & d["ok"]
-        right.append((predict(model, d["image"][m]) >= .5) == d["label"][m])
-        right_shipped.append((shipped.predict_batch(d["image"][m]) >= .5) == d["label"][m])
-    r, rs = np.concatenate(right), np.concatenate(right_shipped)
-    res[group] = {"crops": len(r), "accuracy": float(r.mean()), "shipped": float(rs.mean()),
-                  "only_probe_right": int((r & ~rs).sum()), "only_shipped_right": int((~r & rs).sum())}
-print(json.dumps(res, indent=1))
-if args.out:
-    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, args.out, metadata={"probe": json.dumps(res)})
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--width", type=int, default=16)
+    ap.add_argument("--epochs", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default="")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    shipped = HandClassifier.load()
+    cfg = dataclasses.replace(HandConfig(), representation=shipped.representation, **shipped.preprocessing)
+    t0 = time.perf_counter()
+    x, y = training_set(dataset.load(ROOT / "data/hand20k_v2.npz", cfg), [str(ROOT / f"data/{n}.npz") for n in EXTRA], cfg)
+    model = vgg(args.width)
+    print(f"{len(y)} training crops; {sum(p.numel() for p in model.parameters()):,} weights", flush=True)
+    model = train_model(model, x, y, TrainBudget(epochs=args.epochs, lr=2e-3, seed=0), desc=f"vgg{args.width}")
+    res = {"width": args.width, "epochs": args.epochs, "train_seconds": round(time.perf_counter() - t0, 1)}
+    sub = np.random.default_rng(0).choice(len(y), 12000, replace=False)
+    res["train_subsample_accuracy"] = float(((predict(model, x[sub]) >= .5) == y[sub]).mean())
+    for group, names in HELD.items():
+        right, right_shipped = [], []
+        for name in names:
+            d = dataset.load(ROOT / f"data/{name}.npz", cfg)
+            m = (d["split"] == 1) & d["ok"]
+            right.append((predict(model, d["image"][m]) >= .5) == d["label"][m])
+            right_shipped.append((shipped.predict_batch(d["image"][m]) >= .5) == d["label"][m])
+        r, rs = np.concatenate(right), np.concatenate(right_shipped)
+        res[group] = {"crops": len(r), "accuracy": float(r.mean()), "shipped": float(rs.mean()),
+                      "only_probe_right": int((r & ~rs).sum()), "only_shipped_right": int((~r & rs).sum())}
+    print(json.dumps(res, indent=1))
+    if args.out:
+        save_file({k: v.contiguous() for k, v in model.state_dict().items()}, args.out, metadata={"probe": json.dumps(res)})
+
+
+if __name__ == "__main__":
+    main()
