@@ -22,6 +22,7 @@ import argparse
 import json
 import sys
 import time
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
@@ -132,16 +133,18 @@ def grid(model: gm.MCCNN, cfg: GestureConfig, traces, tail: float) -> list[dict]
                 for settle_frames, settle_motion in SETTLE_GRID:
                     c = replace(cfg, threshold=th, consecutive=cons, refractory_s=refr, frame_step=1,
                                 settle_frames=settle_frames, settle_motion=settle_motion)
-                    total = None
+                    total, labels = None, Counter()
                     for trace, segs, dur in traces:
                         r = GestureRecognizer(model, c)
                         ev = [(e.label, e.stamp_s) for st, p, lv in trace if (e := r.decide(p, st, lv)) is not None]
+                        labels.update(label for label, _ in ev)
                         sc = score_stream(segs, ev, dur, tail)
                         total = sc if total is None else total + sc
                     rows.append({"threshold": th, "consecutive": cons, "refractory_s": refr,
                                  "settle_frames": settle_frames, "settle_motion": settle_motion,
                                  "accuracy": total.accuracy, "false_per_min": total.false_per_min,
-                                 "delay_median_s": float(np.median(total.delays_s)) if total.delays_s else None})
+                                 "delay_median_s": float(np.median(total.delays_s)) if total.delays_s else None,
+                                 "events_by_label": dict(labels)})
     rows.sort(key=lambda r: (-r["accuracy"], r["false_per_min"]))
     for r in rows[:12]:
         print(f"grid: th {r['threshold']:.2f} cons {r['consecutive']} refr {r['refractory_s']:.1f} "
