@@ -70,6 +70,21 @@ def test_recognizer_one_event_per_gesture_none_when_idle(stream):
     assert correct >= 4, [(lab, [e.label for e in p]) for p, (lab, _, _) in zip(per_segment, segs)]
 
 
+def test_a_recorded_trace_replays_to_the_same_events_across_a_reset(stream):
+    plan, frames, sensor = stream
+    cfg = replace(GestureConfig(), frame_step=1, refractory_s=30.0)  # only the reset lets a second event through
+    rec = GestureRecognizer(gm.load(), cfg)
+    rec.trace = []
+    live = []
+    for f in frames:
+        if (r := rec.push(f.depth, sensor.intrinsics, f.joints, f.stamp_s)) is not None:
+            live.append((r.label, r.stamp_s))
+            rec.reset()  # as the daemon does when the user changes
+    assert len(live) >= 2 and rec.trace.count(None) == len(live)
+    replayed = GestureRecognizer(gm.load(), cfg).replay(rec.trace)
+    assert [(e.label, e.stamp_s) for e in replayed] == live
+
+
 def test_recognizer_ignores_frames_without_body():
     rec = GestureRecognizer(gm.load(), GestureConfig())
     depth = np.zeros((480, 640), np.uint16)

@@ -136,7 +136,7 @@ def grid(model: gm.MCCNN, cfg: GestureConfig, traces, tail: float) -> list[dict]
                     total, labels = None, Counter()
                     for trace, segs, dur in traces:
                         r = GestureRecognizer(model, c)
-                        ev = [(e.label, e.stamp_s) for st, p, lv in trace if (e := r.decide(p, st, lv)) is not None]
+                        ev = [(e.label, e.stamp_s) for e in r.replay(trace)]
                         labels.update(label for label, _ in ev)
                         sc = score_stream(segs, ev, dur, tail)
                         total = sc if total is None else total + sc
@@ -160,9 +160,10 @@ def plot_timeline(model: gm.MCCNN, cfg: GestureConfig, trace, segs, path: str) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = np.array([st for st, _, _ in trace])
-    probs = np.stack([p for _, p, _ in trace])
-    level = np.array([lv[0] if len(lv) else 0.0 for _, _, lv in trace])
+    windows = [w for w in trace if w is not None]
+    t = np.array([st for st, _, _ in windows])
+    probs = np.stack([p for _, p, _ in windows])
+    level = np.array([lv[0] if len(lv) else 0.0 for _, _, lv in windows])
     fig, (ax_p, ax_m) = plt.subplots(2, 1, figsize=(11, 5), sharex=True, height_ratios=(2, 1))
     colors = dict(zip(model.classes, plt.get_cmap("tab10").colors, strict=False))
     for k, name in enumerate(model.classes):
@@ -172,9 +173,8 @@ def plot_timeline(model: gm.MCCNN, cfg: GestureConfig, trace, segs, path: str) -
         ax_p.text(0.5 * (seg.start_s + seg.end_s), 1.12, seg.label, ha="center", fontsize=7, color=colors[seg.label])
     for settle, y, marker in ((cfg.settle_frames, 1.04, "v"), (0, -0.08, "^")):
         r = GestureRecognizer(model, replace(cfg, frame_step=1, settle_frames=settle))
-        for st, p, lv in trace:
-            if (e := r.decide(p, st, lv)) is not None:
-                ax_p.scatter([st], [y], marker=marker, s=40, color=colors[e.label], edgecolor="black", zorder=3)
+        for e in r.replay(trace):
+            ax_p.scatter([e.stamp_s], [y], marker=marker, s=40, color=colors[e.label], edgecolor="black", zorder=3)
     ax_p.set_ylim(-0.15, 1.2)
     ax_p.set_ylabel("window probability")
     ax_p.set_title(f"events: ▼ with settling ({cfg.settle_frames} frame < {cfg.settle_motion:g}), ▲ without; "

@@ -48,8 +48,9 @@ class GestureRecognizer:
         # the start of several gestures.
         self.min_fill = max(1, int(0.8 * self.cfg.window_frames))
         self.scores: dict[str, float] = {}  # the last window's class probabilities (for status/debug)
-        # Set to a list to record (stamp, probs, motion levels newest first) per classified window.
-        self.trace: list[tuple[float, np.ndarray, np.ndarray]] | None = None
+        # Set to a list to record (stamp, probs, motion levels newest first) per classified window;
+        # None marks a reset, so a replay of the event logic resets where this run did.
+        self.trace: list[tuple[float, np.ndarray, np.ndarray] | None] | None = None
         self._frames = 0  # frames used since the window (re)started
         self._pushed = 0  # frames pushed since the reset: the frame number when push() is given none
         self._next_seq: int | None = None  # sensor frame number of the next frame to use
@@ -71,6 +72,8 @@ class GestureRecognizer:
         # The window restarts empty, so no event can come sooner than min_fill frames anyway.
         self._last_event_s = -np.inf
         self.scores = {}
+        if self.trace and self.trace[-1] is not None:
+            self.trace.append(None)
 
     def push(
         self,
@@ -115,6 +118,16 @@ class GestureRecognizer:
         """The event logic alone, on one window's class probabilities and motion levels (trace replays)."""
         self.scores = {c: float(p) for c, p in zip(self.model.classes, probs, strict=True)}
         return self._decide(probs, stamp_s, levels)
+
+    def replay(self, trace: list) -> list[GestureResult]:
+        """The events of a recorded trace through this event logic, resetting where the recording did."""
+        events = []
+        for window in trace:
+            if window is None:
+                self.reset()
+            elif (e := self.decide(window[1], window[0], window[2])) is not None:
+                events.append(e)
+        return events
 
     def classify(self) -> np.ndarray:
         """Class probabilities of the current window."""
