@@ -24,7 +24,7 @@ def grid(name):
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--fresh", default="fresh_shipped_grid.json,test_fresh_grid.json")
-ap.add_argument("--teleop", default="teleop_shipped_grid2.json,test_teleop_grid2.json")
+ap.add_argument("--teleop", default="teleop_shipped_grid3.json,test_teleop_grid3.json")
 ap.add_argument("--out", required=True)
 args = ap.parse_args()
 fresh = [grid(n) for n in args.fresh.split(",")]
