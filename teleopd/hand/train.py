@@ -67,7 +67,7 @@ def _soft_labels(teacher: torch.nn.Module, x: torch.Tensor, temperature: float, 
 
 def train_model(config: HandNetConfig | torch.nn.Module, images: np.ndarray, labels: np.ndarray, budget: TrainBudget = TrainBudget(),
                 progress: bool = True, desc: str = "train", init: HandNet | None = None,
-                teacher: torch.nn.Module | None = None) -> HandNet:
+                teacher: torch.nn.Module | None = None) -> torch.nn.Module:
     """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels, optionally distilled from `teacher`.
 
     `config` is a HandNet's, or any module from (N, 1, 50, 50) to class logits (diagnostic probes).
