@@ -18,9 +18,8 @@ from teleopd.hand.classifier import HandClassifier, save_weights
 from teleopd.hand.crop import crop_settings
 from teleopd.hand.train import TrainBudget, train_model
 from train_hand import training_set
-from ceiling import vgg
+from ceiling import EXTRA, vgg
 
-EXTRA = ["hand_pnp_train_v3", "hand20k_seed1", "hand10k_seed2", "hand20k_seed3", "hand20k_seed4"]
 
 ap = argparse.ArgumentParser()
 ap.add_argument("probe")
