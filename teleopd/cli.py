@@ -145,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_parser(sub)  # router
     from . import demo
     demo.add_parser(sub)  # demo
+    from .sensorhost import cli as sensor_cli
+    sensor_cli.add_parser(sub)  # sensor
     return parser
 
 

@@ -175,7 +175,16 @@ def _joints(x: Any, path: str) -> dict[str, list[float]]:
 
 INTRINSICS = _record({"fx": _number(1e-3), "fy": _number(1e-3), "cx": FINITE, "cy": FINITE})
 SOURCE = _record({"sensor_id": _str, "seq": UINT, "stamp_ns": INT64})
-BODY = _record({"body_id": _int(0, 2**31 - 1), "joints": _joints})
+def _confidence(x: Any, path: str) -> dict[str, float]:
+    """Optional per-joint confidence in [0, 1]: joint names only (a subset of the 20)."""
+    out = _map(PROB, len(JOINT_NAMES))(x, path)
+    unknown = sorted(set(out) - set(JOINT_NAMES))
+    if unknown:
+        _fail("range", f"{path}.{unknown[0]}", "unknown joint name")
+    return out
+
+
+BODY = _record({"body_id": _int(0, 2**31 - 1), "joints": _joints}, {"confidence": _confidence})
 STAMPED = {"seq": UINT, "stamp_ns": INT64}
 
 RECORDS: dict[str, Checker] = {

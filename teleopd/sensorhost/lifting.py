@@ -1,0 +1,164 @@
+"""Colour landmarks to the contract's 20 Kinect v1 joints in 3-D: depth patches, body-depth gating, mapping, ids.
+
+The 33 landmarks are MediaPipe Pose's (BlazePose topology; left/right are the person's own, as in
+the contract). The mapping to Kinect v1 joints:
+
+| Kinect v1 joint | from landmarks |
+|---|---|
+| hip_center | midpoint of left_hip (23) and right_hip (24) |
+| shoulder_center | midpoint of left_shoulder (11) and right_shoulder (12) |
+| spine | hip_center + 0.34 · (shoulder_center − hip_center) (Kinect's spine joint sits a third up the torso) |
+| head | midpoint of the ears (7, 8) |
+| shoulder / elbow / wrist | shoulder (11/12), elbow (13/14), wrist (15/16) |
+| hand | palm centre: mean of wrist (15/16), pinky knuckle (17/18) and index knuckle (19/20) |
+| hip / knee / ankle | hip (23/24), knee (25/26), ankle (27/28) |
+| foot | midpoint of heel (29/30) and foot index (31/32) |
+
+Depth is read at a joint's pixel in the depth image registered to colour: a small patch, only
+readings within the body's depth band (rejecting background seen past an edge and holes), and of
+those the front surface. The surface point is pushed back along the viewing ray by the body
+part's radius, since Kinect joints lie inside the body. A joint with no usable depth takes its
+kinematic parent's depth and is marked inferred.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..messages import JOINT_NAMES
+
+__all__ = ["Landmarks", "lift", "BodyIds", "JOINT_SOURCES", "INFERRED", "UNSEEN"]
+
+# Confidence written for joints whose depth was inferred from the parent / that lie outside the image.
+INFERRED = 0.3
+UNSEEN = 0.0
+
+# Kinect joint -> (landmark indices averaged in the image, radius pushed back along the ray in m, parent joint).
+JOINT_SOURCES: dict[str, tuple[tuple[int, ...], float, str | None]] = {
+    "hip_center": ((23, 24), 0.08, None),
+    "spine": ((), 0.09, "hip_center"),  # interpolated, see _spine
+    "shoulder_center": ((11, 12), 0.06, "spine"),
+    "head": ((7, 8), 0.08, "shoulder_center"),
+    "shoulder_left": ((11,), 0.05, "shoulder_center"),
+    "elbow_left": ((13,), 0.035, "shoulder_left"),
+    "wrist_left": ((15,), 0.025, "elbow_left"),
+    "hand_left": ((15, 17, 19), 0.02, "wrist_left"),
+    "shoulder_right": ((12,), 0.05, "shoulder_center"),
+    "elbow_right": ((14,), 0.035, "shoulder_right"),
+    "wrist_right": ((16,), 0.025, "elbow_right"),
+    "hand_right": ((16, 18, 20), 0.02, "wrist_right"),
+    "hip_left": ((23,), 0.07, "hip_center"),
+    "knee_left": ((25,), 0.05, "hip_left"),
+    "ankle_left": ((27,), 0.04, "knee_left"),
+    "foot_left": ((29, 31), 0.03, "ankle_left"),
+    "hip_right": ((24,), 0.07, "hip_center"),
+    "knee_right": ((26,), 0.05, "hip_right"),
+    "ankle_right": ((28,), 0.04, "knee_right"),
+    "foot_right": ((30, 32), 0.03, "ankle_right"),
+}
+SPINE_FRACTION = 0.34
+TORSO = (11, 12, 23, 24)
+BAND_NEAR_M = 1.0  # a hand may reach this far in front of the torso
+BAND_FAR_M = 0.35  # nothing of the body lies farther behind the torso surface than this
+FRONT_M = 0.06  # readings within this of the nearest are the joint's surface (the rest: an edge's far side)
+
+
+@dataclass(frozen=True)
+class Landmarks:
+    """One person's 2-D landmarks in colour pixels: xy (33, 2) and visibility (33,) in [0, 1]."""
+
+    xy: np.ndarray
+    visibility: np.ndarray
+
+
+def _patch(depth_mm: np.ndarray, u: float, v: float, r: int) -> np.ndarray:
+    h, w = depth_mm.shape
+    iu, iv = int(round(u)), int(round(v))
+    p = depth_mm[max(0, iv - r): min(h, iv + r + 1), max(0, iu - r): min(w, iu + r + 1)]
+    return p[p > 0].astype(np.float64) * 1e-3
+
+
+def _surface(z: np.ndarray, band: tuple[float, float]) -> float | None:
+    """Front-surface depth of a patch's readings inside the body band, or None."""
+    z = z[(z >= band[0]) & (z <= band[1])]
+    if z.size == 0:
+        return None
+    front = z[z <= z.min() + FRONT_M]
+    return float(np.median(front))
+
+
+def _body_depth(lm: Landmarks, depth_mm: np.ndarray, r: int) -> float | None:
+    """Median depth of the torso landmarks' patches: the reference the band is built around."""
+    zs = [_patch(depth_mm, *lm.xy[i], 2 * r) for i in TORSO if lm.visibility[i] > 0.5]
+    zs = [z for z in zs if z.size]
+    if not zs:
+        return None
+    return float(np.median(np.concatenate(zs)))
+
+
+def lift(lm: Landmarks, depth_in_color: np.ndarray, color_intrinsics: dict[str, float],
+         color_to_depth: np.ndarray) -> tuple[dict[str, list[float]], dict[str, float]] | None:
+    """The 20 joints in the depth camera frame and a confidence per joint, or None without a torso depth.
+
+    confidence: the landmark's visibility where its depth was measured, INFERRED (at most) where
+    the depth came from the parent joint, UNSEEN where the landmark lies outside the image.
+    """
+    h, w = depth_in_color.shape
+    r = max(2, round(w / 320))  # 2 px at 640 wide: a few cm at arm's length
+    z_body = _body_depth(lm, depth_in_color, r)
+    if z_body is None:
+        return None
+    band = (max(0.1, z_body - BAND_NEAR_M), z_body + BAND_FAR_M)
+    fx, fy, cx, cy = (color_intrinsics[k] for k in ("fx", "fy", "cx", "cy"))
+    pts_c: dict[str, np.ndarray] = {}
+    conf: dict[str, float] = {}
+    surface: dict[str, float] = {}
+    for name in JOINT_NAMES:
+        idx, radius, parent = JOINT_SOURCES[name]
+        if name == "spine":
+            continue  # after its ends
+        uv = lm.xy[list(idx)].mean(axis=0)
+        vis = float(lm.visibility[list(idx)].min())
+        inside = 0 <= uv[0] < w and 0 <= uv[1] < h
+        z = _surface(_patch(depth_in_color, *uv, r), band) if inside else None
+        if z is None and inside:
+            z = _surface(_patch(depth_in_color, *uv, 3 * r), band)
+        if z is None:
+            z = surface.get(parent, z_body) if parent else z_body
+            vis = min(vis, INFERRED) if inside else UNSEEN
+        surface[name] = z
+        z_joint = z + radius
+        pts_c[name] = np.array([(uv[0] - cx) * z_joint / fx, (uv[1] - cy) * z_joint / fy, z_joint])
+        conf[name] = vis
+    pts_c["spine"] = pts_c["hip_center"] + SPINE_FRACTION * (pts_c["shoulder_center"] - pts_c["hip_center"])
+    conf["spine"] = min(conf["hip_center"], conf["shoulder_center"])
+    R, t = color_to_depth[:3, :3], color_to_depth[:3, 3]
+    joints = {n: [float(c) for c in R @ pts_c[n] + t] for n in JOINT_NAMES}
+    return joints, {n: round(float(np.clip(conf[n], 0.0, 1.0)), 3) for n in JOINT_NAMES}
+
+
+class BodyIds:
+    """Stable body ids: one id while a body stays tracked; a new one after it was lost for `max_gap`
+    frames or its hip centre jumped farther than `max_jump_m` between frames (another person)."""
+
+    def __init__(self, max_gap: int = 15, max_jump_m: float = 0.5):
+        self._max_gap = max_gap
+        self._max_jump = max_jump_m
+        self._id = 0
+        self._last: np.ndarray | None = None
+        self._missing = 0
+
+    def assign(self, hip_center: list[float] | None) -> int | None:
+        """The id of this frame's body (None: no body this frame)."""
+        if hip_center is None:
+            self._missing += 1
+            if self._missing > self._max_gap:
+                self._last = None
+            return None
+        p = np.asarray(hip_center)
+        if self._last is None or np.linalg.norm(p - self._last) > self._max_jump:
+            self._id += 1
+        self._last, self._missing = p, 0
+        return self._id

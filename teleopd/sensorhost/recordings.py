@@ -1,0 +1,149 @@
+"""Device recordings of simulator scenarios, written by each SDK's own recorder (for tests and benchmarks).
+
+Depth is the simulator's (noise model included). Colour is rendered from the same viewpoint (the
+colour camera coincides with the depth camera, identity extrinsics): the scene shaded by its
+surface normals, the person in a blue shirt with skin-coloured forearms and hands, and a real face
+(scikit-image's astronaut photograph) pasted over the head, because MediaPipe's person detector
+needs a face to find a person and to tell front from back. What this covers: the pose model tracks
+the rendered arm (the wrist lands within ~10 px of the true hand in pick_and_place); it says
+nothing about its accuracy on real people, which the photograph test measures.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from ..sim.raycast import PERSON_BASE
+from ..sim.scenarios import play
+from ..sim.sensor import Sensor
+
+__all__ = ["SimCapture", "sim_captures", "composite_color", "write_realsense"]
+
+SHIRT = np.array([40.0, 70.0, 160.0])
+SKIN = np.array([225.0, 180.0, 150.0])
+WALL = 170.0
+LIGHT = np.array([0.3, -0.5, -1.0]) / np.linalg.norm([0.3, -0.5, -1.0])
+
+
+class SimCapture:
+    """One rendered frame: depth (uint16 mm), colour (RGB), the true joints and hand states."""
+
+    def __init__(self, depth: np.ndarray, color: np.ndarray, truth: dict):
+        self.depth, self.color, self.truth = depth, color, truth
+
+
+def _face() -> np.ndarray:
+    from skimage import data  # the astronaut photograph (Eileen Collins, NASA, public domain)
+
+    return data.astronaut()[40:215, 160:300]
+
+
+def composite_color(frame, sensor: Sensor, face: np.ndarray) -> np.ndarray:
+    """RGB image of a rendered frame (see the module docstring)."""
+    import cv2
+
+    z = np.where(np.isfinite(frame.ideal), frame.ideal, 6.0).astype(np.float64)
+    h, w = z.shape
+    us, vs = np.meshgrid(np.arange(w), np.arange(h))
+    P = np.stack([(us - sensor.cx) * z / sensor.fx, (vs - sensor.cy) * z / sensor.fy, z], -1)
+    n = np.cross(np.gradient(P, axis=1), np.gradient(P, axis=0))
+    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
+    shade = 0.35 + 0.65 * np.abs(n @ LIGHT)
+    lab = frame.labels.astype(np.int32)
+    person = lab >= PERSON_BASE
+    part = (lab - PERSON_BASE) % 4
+    base = np.full((h, w, 3), WALL)
+    base[person & (part == 0)] = SHIRT
+    base[person & (part > 0)] = SKIN
+    for j in frame.joints:
+        arms = np.zeros((h, w), np.uint8)
+        r = max(1, int(0.06 * sensor.fx / max(j["elbow_right"][2], 0.3)))
+        for side in ("left", "right"):
+            pts = [sensor.project(np.asarray(j[f"{k}_{side}"])) for k in ("elbow", "wrist", "hand")]
+            for a, b in zip(pts[:-1], pts[1:]):
+                cv2.line(arms, tuple(int(c) for c in a), tuple(int(c) for c in b), 1, 2 * r)
+        base[(arms > 0) & person & (part == 0)] = SKIN
+    img = base * shade[..., None]
+    for j in frame.joints:  # the face last, unshaded: it is a photograph
+        hc = sensor.project(np.asarray(j["head"]))
+        hr = 0.13 * sensor.fx / j["head"][2]
+        fh = int(2.2 * hr)
+        fw = int(fh * face.shape[1] / face.shape[0])
+        if fh < 4:
+            continue
+        patch = cv2.resize(face, (fw, fh), interpolation=cv2.INTER_AREA).astype(np.float64)
+        y0, x0 = int(hc[1] - fh / 2), int(hc[0] - fw / 2)
+        ys, xs = slice(max(0, y0), min(h, y0 + fh)), slice(max(0, x0), min(w, x0 + fw))
+        sub = person[ys, xs]
+        img[ys, xs][sub] = patch[ys.start - y0: ys.stop - y0, xs.start - x0: xs.stop - x0][sub]
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def sim_captures(scenario: str, seed: int, sensor: Sensor | None = None, frames: int | None = None,
+                 fps: float = 30.0) -> Iterator[SimCapture]:
+    """Render a scenario into depth + colour captures (every frame, dropouts included)."""
+    sensor = sensor or Sensor()
+    face = _face()
+    for k, (frame, truth, _step) in enumerate(play(scenario, seed, sensor, fps)):
+        if frames is not None and k >= frames:
+            return
+        yield SimCapture(frame.depth.copy(), composite_color(frame, sensor, face), truth)
+
+
+def _video_stream(rs, stream, uid: int, sensor: Sensor, fmt, bpp: int, fps: int):
+    p = rs.video_stream()
+    p.type, p.index, p.uid = stream, 0, uid
+    p.width, p.height, p.fps, p.bpp, p.fmt = sensor.width, sensor.height, fps, bpp, fmt
+    intr = rs.intrinsics()
+    intr.width, intr.height = sensor.width, sensor.height
+    intr.fx, intr.fy, intr.ppx, intr.ppy = sensor.fx, sensor.fy, sensor.cx, sensor.cy
+    intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
+    p.intrinsics = intr
+    return p
+
+
+def write_realsense(path: str | os.PathLike, captures, sensor: Sensor, fps: int = 30,
+                    first_frame: int = 1) -> int:
+    """Record captures to a rosbag2 .db3 with rs.software_device + rs.recorder; returns the frame count."""
+    import pyrealsense2 as rs
+
+    path = Path(path)
+    path.unlink(missing_ok=True)
+    dev = rs.software_device()
+    dev.register_info(rs.camera_info.name, "teleopd simulator (software device)")
+    dev.register_info(rs.camera_info.serial_number, "SIM00001")
+    ds, cs = dev.add_sensor("Stereo Module"), dev.add_sensor("RGB Camera")
+    dp = ds.add_video_stream(_video_stream(rs, rs.stream.depth, 0, sensor, rs.format.z16, 2, fps))
+    cp = cs.add_video_stream(_video_stream(rs, rs.stream.color, 1, sensor, rs.format.rgb8, 3, fps))
+    ds.add_read_only_option(rs.option.depth_units, 0.001)
+    ext = rs.extrinsics()
+    ext.rotation, ext.translation = [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [0.0, 0.0, 0.0]
+    dp.register_extrinsics_to(cp, ext)
+    recorder = rs.recorder(str(path), dev)
+    ds.open(dp)
+    cs.open(cp)
+    sink = rs.syncer()
+    ds.start(sink)
+    cs.start(sink)
+    n = 0
+    for n, cap in enumerate(captures, start=1):
+        stamp_ms = 1000.0 * (n - 1) / fps
+        for s, prof, arr, bpp in ((ds, dp, cap.depth, 2), (cs, cp, cap.color, 3)):
+            f = rs.software_video_frame()
+            f.pixels = np.ascontiguousarray(arr).tobytes()
+            f.bpp, f.stride = bpp, sensor.width * bpp
+            f.timestamp, f.domain = stamp_ms, rs.timestamp_domain.hardware_clock
+            f.frame_number = first_frame + n - 1
+            f.profile = prof.as_video_stream_profile()
+            if s is ds:
+                f.depth_units = 0.001
+            s.on_video_frame(f)
+    for s in (ds, cs):
+        s.stop()
+        s.close()
+    del recorder  # flushes and closes the bag
+    return n
