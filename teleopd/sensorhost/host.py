@@ -19,6 +19,7 @@ __all__ = ["Source", "Skeletonizer", "skeleton_message", "run_host"]
 log = logging.getLogger("teleopd.sensor")
 
 BACKOFF_S = (0.5, 8.0)  # first and longest wait between reconnect attempts
+SUBSCRIBER_WAIT_S = 3.0
 
 
 class Source(Protocol):
@@ -75,6 +76,10 @@ def run_host(open_source: Callable[[], Source], sensor_id: str, zcfg: ZenohConfi
     pub_skel = Publisher(session, keys.skeleton(zcfg.prefix, sensor_id), "teleop.SkeletonFrame")
     sent, wait, last_device_ns, due = 0, BACKOFF_S[0], None, time.monotonic()
     log.info("sensor: publishing on %s/sensor/%s/{depth,skeleton}", zcfg.prefix, sensor_id)
+    if not live:  # a recording is finite: give subscribers a moment to be routed before frame 1
+        deadline = time.monotonic() + SUBSCRIBER_WAIT_S
+        while not pub_depth.has_subscribers() and time.monotonic() < deadline and not stop.is_set():
+            stop.wait(0.05)
     try:
         while not stop.is_set():
             try:

@@ -35,33 +35,35 @@ __all__ = ["Landmarks", "lift", "BodyIds", "JOINT_SOURCES", "INFERRED", "UNSEEN"
 INFERRED = 0.3
 UNSEEN = 0.0
 
-# Kinect joint -> (landmark indices averaged in the image, radius pushed back along the ray in m, parent joint).
-JOINT_SOURCES: dict[str, tuple[tuple[int, ...], float, str | None]] = {
-    "hip_center": ((23, 24), 0.08, None),
-    "spine": ((), 0.09, "hip_center"),  # interpolated, see _spine
-    "shoulder_center": ((11, 12), 0.06, "spine"),
-    "head": ((7, 8), 0.08, "shoulder_center"),
-    "shoulder_left": ((11,), 0.05, "shoulder_center"),
-    "elbow_left": ((13,), 0.035, "shoulder_left"),
-    "wrist_left": ((15,), 0.025, "elbow_left"),
-    "hand_left": ((15, 17, 19), 0.02, "wrist_left"),
-    "shoulder_right": ((12,), 0.05, "shoulder_center"),
-    "elbow_right": ((14,), 0.035, "shoulder_right"),
-    "wrist_right": ((16,), 0.025, "elbow_right"),
-    "hand_right": ((16, 18, 20), 0.02, "wrist_right"),
-    "hip_left": ((23,), 0.07, "hip_center"),
-    "knee_left": ((25,), 0.05, "hip_left"),
-    "ankle_left": ((27,), 0.04, "knee_left"),
-    "foot_left": ((29, 31), 0.03, "ankle_left"),
-    "hip_right": ((24,), 0.07, "hip_center"),
-    "knee_right": ((26,), 0.05, "hip_right"),
-    "ankle_right": ((28,), 0.04, "knee_right"),
-    "foot_right": ((30, 32), 0.03, "ankle_right"),
+# Kinect joint -> (landmark indices averaged in the image, radius pushed back along the ray in m,
+# parent joint, largest depth step to the parent in m, longest bone to the parent in m). Listed
+# parents first: the shoulders are the root, since at a desk the hips are often hidden by the table.
+JOINT_SOURCES: dict[str, tuple[tuple[int, ...], float, str | None, float, float]] = {
+    "shoulder_center": ((11, 12), 0.06, None, 0.0, 0.0),
+    "head": ((7, 8), 0.08, "shoulder_center", 0.20, 0.40),
+    "shoulder_left": ((11,), 0.05, "shoulder_center", 0.20, 0.30),
+    "elbow_left": ((13,), 0.035, "shoulder_left", 0.40, 0.42),
+    "wrist_left": ((15,), 0.025, "elbow_left", 0.40, 0.40),
+    "hand_left": ((15, 17, 19), 0.02, "wrist_left", 0.15, 0.15),
+    "shoulder_right": ((12,), 0.05, "shoulder_center", 0.20, 0.30),
+    "elbow_right": ((14,), 0.035, "shoulder_right", 0.40, 0.42),
+    "wrist_right": ((16,), 0.025, "elbow_right", 0.40, 0.40),
+    "hand_right": ((16, 18, 20), 0.02, "wrist_right", 0.15, 0.15),
+    "hip_center": ((23, 24), 0.08, "shoulder_center", 0.25, 0.70),
+    "hip_left": ((23,), 0.07, "hip_center", 0.15, 0.25),
+    "knee_left": ((25,), 0.05, "hip_left", 0.55, 0.60),
+    "ankle_left": ((27,), 0.04, "knee_left", 0.55, 0.60),
+    "foot_left": ((29, 31), 0.03, "ankle_left", 0.25, 0.30),
+    "hip_right": ((24,), 0.07, "hip_center", 0.15, 0.25),
+    "knee_right": ((26,), 0.05, "hip_right", 0.55, 0.60),
+    "ankle_right": ((28,), 0.04, "knee_right", 0.55, 0.60),
+    "foot_right": ((30, 32), 0.03, "ankle_right", 0.25, 0.30),
 }
 SPINE_FRACTION = 0.34
+SHOULDERS = (11, 12)
 TORSO = (11, 12, 23, 24)
-BAND_NEAR_M = 1.0  # a hand may reach this far in front of the torso
-BAND_FAR_M = 0.35  # nothing of the body lies farther behind the torso surface than this
+BAND_NEAR_M = 1.0  # a hand may reach this far in front of the shoulders
+BAND_FAR_M = 0.5  # nothing of the body lies farther behind the shoulders' surface than this
 FRONT_M = 0.06  # readings within this of the nearest are the joint's surface (the rest: an edge's far side)
 
 
@@ -90,12 +92,13 @@ def _surface(z: np.ndarray, band: tuple[float, float]) -> float | None:
 
 
 def _body_depth(lm: Landmarks, depth_mm: np.ndarray, r: int) -> float | None:
-    """Median depth of the torso landmarks' patches: the reference the band is built around."""
-    zs = [_patch(depth_mm, *lm.xy[i], 2 * r) for i in TORSO if lm.visibility[i] > 0.5]
-    zs = [z for z in zs if z.size]
-    if not zs:
-        return None
-    return float(np.median(np.concatenate(zs)))
+    """Median depth of the shoulders' patches (else the whole torso's): the reference of the body band."""
+    for group in (SHOULDERS, TORSO):
+        zs = [_patch(depth_mm, *lm.xy[i], 2 * r) for i in group if lm.visibility[i] > 0.5]
+        zs = [z for z in zs if z.size]
+        if zs:
+            return float(np.median(np.concatenate(zs)))
+    return None
 
 
 def lift(lm: Landmarks, depth_in_color: np.ndarray, color_intrinsics: dict[str, float],
@@ -112,25 +115,33 @@ def lift(lm: Landmarks, depth_in_color: np.ndarray, color_intrinsics: dict[str, 
         return None
     band = (max(0.1, z_body - BAND_NEAR_M), z_body + BAND_FAR_M)
     fx, fy, cx, cy = (color_intrinsics[k] for k in ("fx", "fy", "cx", "cy"))
+
+    def point(uv: np.ndarray, z: float) -> np.ndarray:
+        return np.array([(uv[0] - cx) * z / fx, (uv[1] - cy) * z / fy, z])
+
+    lm_uv: dict[str, np.ndarray] = {}
     pts_c: dict[str, np.ndarray] = {}
     conf: dict[str, float] = {}
     surface: dict[str, float] = {}
-    for name in JOINT_NAMES:
-        idx, radius, parent = JOINT_SOURCES[name]
-        if name == "spine":
-            continue  # after its ends
+    for name, (idx, radius, parent, max_dz, max_bone) in JOINT_SOURCES.items():
         uv = lm.xy[list(idx)].mean(axis=0)
         vis = float(lm.visibility[list(idx)].min())
         inside = 0 <= uv[0] < w and 0 <= uv[1] < h
         z = _surface(_patch(depth_in_color, *uv, r), band) if inside else None
         if z is None and inside:
             z = _surface(_patch(depth_in_color, *uv, 3 * r), band)
+        if z is not None and parent is not None:
+            # Depth that disagrees with the body (an occluder in front, background past an edge):
+            # too far in depth from the parent joint, or a bone longer than a person's.
+            zp = surface[parent]
+            if abs(z - zp) > max_dz or np.linalg.norm(point(uv, z) - point(lm_uv[parent], zp)) > max_bone:
+                z = None
         if z is None:
-            z = surface.get(parent, z_body) if parent else z_body
+            z = surface[parent] if parent else z_body
             vis = min(vis, INFERRED) if inside else UNSEEN
         surface[name] = z
-        z_joint = z + radius
-        pts_c[name] = np.array([(uv[0] - cx) * z_joint / fx, (uv[1] - cy) * z_joint / fy, z_joint])
+        lm_uv[name] = uv
+        pts_c[name] = point(uv, z + radius)
         conf[name] = vis
     pts_c["spine"] = pts_c["hip_center"] + SPINE_FRACTION * (pts_c["shoulder_center"] - pts_c["hip_center"])
     conf["spine"] = min(conf["hip_center"], conf["shoulder_center"])

@@ -21,7 +21,7 @@ from ..sim.raycast import PERSON_BASE
 from ..sim.scenarios import play
 from ..sim.sensor import Sensor
 
-__all__ = ["SimCapture", "sim_captures", "composite_color", "write_realsense"]
+__all__ = ["SimCapture", "sim_captures", "composite_color", "write_realsense", "write_fakenect"]
 
 SHIRT = np.array([40.0, 70.0, 160.0])
 SKIN = np.array([225.0, 180.0, 150.0])
@@ -146,4 +146,25 @@ def write_realsense(path: str | os.PathLike, captures, sensor: Sensor, fps: int 
         s.stop()
         s.close()
     del recorder  # flushes and closes the bag
+    return n
+
+
+def write_fakenect(directory: str | os.PathLike, captures, fps: float = 30.0) -> int:
+    """Write captures as a fakenect dump (INDEX.txt, raw 11-bit depth PGMs, RGB PPMs); returns the frame count."""
+    from .kinect1 import HEIGHT, TICKS_PER_S, WIDTH, mm_to_raw
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    lines, n = [], 0
+    for n, cap in enumerate(captures, start=1):
+        if cap.depth.shape != (HEIGHT, WIDTH):
+            raise ValueError(f"fakenect dumps are {WIDTH}x{HEIGHT}, got {cap.depth.shape[1]}x{cap.depth.shape[0]}")
+        t = 1.0e9 + (n - 1) / fps  # fakenect replays with the gaps between these wall-clock times
+        ticks = int(round((n - 1) * TICKS_PER_S / fps))
+        for kind, header, data in (("d", b"P5 640 480 65535\n", mm_to_raw(cap.depth).astype("<u2")),
+                                   ("r", b"P6 640 480 255\n", cap.color)):
+            name = f"{kind}-{t:.6f}-{ticks}.{'pgm' if kind == 'd' else 'ppm'}"
+            (out / name).write_bytes(header + np.ascontiguousarray(data).tobytes())
+            lines.append(name)
+    (out / "INDEX.txt").write_text("\n".join(lines) + "\n")
     return n
