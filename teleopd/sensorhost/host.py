@@ -11,7 +11,7 @@ from .. import keys, messages
 from ..bus import Publisher, open_session
 from ..config import ZenohConfig
 from .capture import Capture, DeviceClock, DeviceLost, DeviceNotFound
-from .lifting import BodyIds, lift
+from .lifting import BodyIds, RegisteredDepth, lift
 from .pose import ColorPose
 
 __all__ = ["Source", "Skeletonizer", "skeleton_message", "run_host"]
@@ -43,7 +43,7 @@ class Skeletonizer:
         if cap.color is not None and cap.depth_in_color is not None:
             lm = self._pose.landmarks(cap.color)
             if lm is not None:
-                lifted = lift(lm, cap.depth_in_color, cap.color_intrinsics, cap.color_to_depth)
+                lifted = lift(lm, RegisteredDepth(cap.depth_in_color, cap.color_intrinsics, cap.color_to_depth))
         body_id = self._ids.assign(lifted[0]["hip_center"] if lifted else None)
         if lifted is None:
             return []

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..messages import JOINT_NAMES
 
-__all__ = ["Landmarks", "lift", "BodyIds", "JOINT_SOURCES", "INFERRED", "UNSEEN"]
+__all__ = ["Landmarks", "RegisteredDepth", "lift", "BodyIds", "JOINT_SOURCES", "INFERRED", "UNSEEN"]
 
 # Confidence written for joints whose depth was inferred from the parent / that lie outside the image.
 INFERRED = 0.3
@@ -75,11 +75,28 @@ class Landmarks:
     visibility: np.ndarray
 
 
-def _patch(depth_mm: np.ndarray, u: float, v: float, r: int) -> np.ndarray:
-    h, w = depth_mm.shape
-    iu, iv = int(round(u)), int(round(v))
-    p = depth_mm[max(0, iv - r): min(h, iv + r + 1), max(0, iu - r): min(w, iu + r + 1)]
-    return p[p > 0].astype(np.float64) * 1e-3
+class RegisteredDepth:
+    """Depth registered to the colour image by the SDK: patches read at colour pixels, points
+    back-projected with the colour intrinsics and moved into the depth camera frame."""
+
+    def __init__(self, depth_in_color: np.ndarray, color_intrinsics: dict[str, float], color_to_depth: np.ndarray):
+        self.depth = depth_in_color
+        self.shape = depth_in_color.shape
+        self._k = tuple(color_intrinsics[k] for k in ("fx", "fy", "cx", "cy"))
+        self._T = color_to_depth
+
+    def patch(self, uv: np.ndarray, r: int) -> np.ndarray:
+        """Valid readings (metres) of the (2r+1)² patch around a colour pixel."""
+        h, w = self.shape
+        iu, iv = int(round(uv[0])), int(round(uv[1]))
+        p = self.depth[max(0, iv - r): min(h, iv + r + 1), max(0, iu - r): min(w, iu + r + 1)]
+        return p[p > 0].astype(np.float64) * 1e-3
+
+    def point(self, uv: np.ndarray, z: float) -> np.ndarray:
+        """The point at depth z on a colour pixel's ray, in the depth camera frame."""
+        fx, fy, cx, cy = self._k
+        p = np.array([(uv[0] - cx) * z / fx, (uv[1] - cy) * z / fy, z])
+        return self._T[:3, :3] @ p + self._T[:3, 3]
 
 
 def _surface(z: np.ndarray, band: tuple[float, float]) -> float | None:
@@ -91,62 +108,56 @@ def _surface(z: np.ndarray, band: tuple[float, float]) -> float | None:
     return float(np.median(front))
 
 
-def _body_depth(lm: Landmarks, depth_mm: np.ndarray, r: int) -> float | None:
+def _body_depth(lm: Landmarks, depth, r: int) -> float | None:
     """Median depth of the shoulders' patches (else the whole torso's): the reference of the body band."""
     for group in (SHOULDERS, TORSO):
-        zs = [_patch(depth_mm, *lm.xy[i], 2 * r) for i in group if lm.visibility[i] > 0.5]
+        zs = [depth.patch(lm.xy[i], 2 * r) for i in group if lm.visibility[i] > 0.5]
         zs = [z for z in zs if z.size]
         if zs:
             return float(np.median(np.concatenate(zs)))
     return None
 
 
-def lift(lm: Landmarks, depth_in_color: np.ndarray, color_intrinsics: dict[str, float],
-         color_to_depth: np.ndarray) -> tuple[dict[str, list[float]], dict[str, float]] | None:
+def lift(lm: Landmarks, depth) -> tuple[dict[str, list[float]], dict[str, float]] | None:
     """The 20 joints in the depth camera frame and a confidence per joint, or None without a torso depth.
 
+    depth: a lookup in colour pixels (RegisteredDepth, or a device's own mapping): .shape of the
+    colour image, .patch(uv, r) -> metres, .point(uv, z) -> depth-frame point.
     confidence: the landmark's visibility where its depth was measured, INFERRED (at most) where
     the depth came from the parent joint, UNSEEN where the landmark lies outside the image.
     """
-    h, w = depth_in_color.shape
+    h, w = depth.shape
     r = max(2, round(w / 320))  # 2 px at 640 wide: a few cm at arm's length
-    z_body = _body_depth(lm, depth_in_color, r)
+    z_body = _body_depth(lm, depth, r)
     if z_body is None:
         return None
     band = (max(0.1, z_body - BAND_NEAR_M), z_body + BAND_FAR_M)
-    fx, fy, cx, cy = (color_intrinsics[k] for k in ("fx", "fy", "cx", "cy"))
-
-    def point(uv: np.ndarray, z: float) -> np.ndarray:
-        return np.array([(uv[0] - cx) * z / fx, (uv[1] - cy) * z / fy, z])
-
-    lm_uv: dict[str, np.ndarray] = {}
-    pts_c: dict[str, np.ndarray] = {}
+    pts: dict[str, np.ndarray] = {}
+    surf_pts: dict[str, np.ndarray] = {}
     conf: dict[str, float] = {}
     surface: dict[str, float] = {}
     for name, (idx, radius, parent, max_dz, max_bone) in JOINT_SOURCES.items():
         uv = lm.xy[list(idx)].mean(axis=0)
         vis = float(lm.visibility[list(idx)].min())
         inside = 0 <= uv[0] < w and 0 <= uv[1] < h
-        z = _surface(_patch(depth_in_color, *uv, r), band) if inside else None
+        z = _surface(depth.patch(uv, r), band) if inside else None
         if z is None and inside:
-            z = _surface(_patch(depth_in_color, *uv, 3 * r), band)
+            z = _surface(depth.patch(uv, 3 * r), band)
         if z is not None and parent is not None:
             # Depth that disagrees with the body (an occluder in front, background past an edge):
             # too far in depth from the parent joint, or a bone longer than a person's.
-            zp = surface[parent]
-            if abs(z - zp) > max_dz or np.linalg.norm(point(uv, z) - point(lm_uv[parent], zp)) > max_bone:
+            if abs(z - surface[parent]) > max_dz or np.linalg.norm(depth.point(uv, z) - surf_pts[parent]) > max_bone:
                 z = None
         if z is None:
             z = surface[parent] if parent else z_body
             vis = min(vis, INFERRED) if inside else UNSEEN
         surface[name] = z
-        lm_uv[name] = uv
-        pts_c[name] = point(uv, z + radius)
+        surf_pts[name] = depth.point(uv, z)
+        pts[name] = depth.point(uv, z + radius)
         conf[name] = vis
-    pts_c["spine"] = pts_c["hip_center"] + SPINE_FRACTION * (pts_c["shoulder_center"] - pts_c["hip_center"])
+    pts["spine"] = pts["hip_center"] + SPINE_FRACTION * (pts["shoulder_center"] - pts["hip_center"])
     conf["spine"] = min(conf["hip_center"], conf["shoulder_center"])
-    R, t = color_to_depth[:3, :3], color_to_depth[:3, 3]
-    joints = {n: [float(c) for c in R @ pts_c[n] + t] for n in JOINT_NAMES}
+    joints = {n: [float(c) for c in pts[n]] for n in JOINT_NAMES}
     return joints, {n: round(float(np.clip(conf[n], 0.0, 1.0)), 3) for n in JOINT_NAMES}
 
 

@@ -21,7 +21,7 @@ from ..sim.raycast import PERSON_BASE
 from ..sim.scenarios import play
 from ..sim.sensor import Sensor
 
-__all__ = ["SimCapture", "sim_captures", "composite_color", "write_realsense", "write_fakenect"]
+__all__ = ["SimCapture", "sim_captures", "composite_color", "write_realsense", "write_fakenect", "write_k4a", "k4a_calibration_json"]
 
 SHIRT = np.array([40.0, 70.0, 160.0])
 SKIN = np.array([225.0, 180.0, 150.0])
@@ -167,4 +167,99 @@ def write_fakenect(directory: str | os.PathLike, captures, fps: float = 30.0) ->
             (out / name).write_bytes(header + np.ascontiguousarray(data).tobytes())
             lines.append(name)
     (out / "INDEX.txt").write_text("\n".join(lines) + "\n")
+    return n
+
+
+K4A_DEPTH_PAD = 48  # 640x480 frames sit in the 640x576 NFOV image with 48 empty rows above and below
+K4A_COLOR_SCALE, K4A_COLOR_PAD = 1.5, 160  # and colour 640x480 -> 960x720, 160 px each side of 1280x720
+
+
+def _k4a_camera(location: str, purpose: str, params: list[float], sensor_wh: tuple[int, int], rt=None) -> dict:
+    return {"Intrinsics": {"ModelParameterCount": 14, "ModelParameters": params + [0.0] * 10,
+                           "ModelType": "CALIBRATION_LensDistortionModelBrownConrady"},
+            "Location": location, "Purpose": purpose, "MetricRadius": 0,
+            "Rt": rt or {"Rotation": [1, 0, 0, 0, 1, 0, 0, 0, 1], "Translation": [0, 0, 0]},
+            "SensorHeight": sensor_wh[1], "SensorWidth": sensor_wh[0], "Shutter": "CALIBRATION_ShutterTypeUndefined",
+            "ThermalAdjustmentParams": {"Params": [0] * 12}}
+
+
+def _k4a_imu(kind: str, rt: dict) -> dict:
+    return {"BiasTemperatureModel": [0.0] * 12, "BiasUncertainty": [1e-4] * 3, "Id": "CALIBRATION_InertialSensorId_LSM6DSM",
+            "MixingMatrixTemperatureModel": [1.0 if i in (0, 16, 32) else 0.0 for i in range(36)],
+            "ModelTypeMask": 16 if kind == "Gyro" else 56, "Noise": [1e-3] * 3 + [0.0] * 3, "Rt": rt,
+            "SecondOrderScaling": [0.0] * 9, "SensorType": f"CALIBRATION_InertialSensorType_{kind}",
+            "TemperatureBounds": [5, 60], "TemperatureC": 0}
+
+
+def k4a_calibration_json(sensor: Sensor) -> str:
+    """Raw Azure Kinect calibration for the padded geometry (no distortion, colour camera = depth camera).
+
+    Raw intrinsics are normalized to the sensor and 0-cornered: NFOV unbinned is the 640x576 window
+    at (192, 180) of the 1024x1024 depth sensor; 720p is 1280x960 (4:3) cropped by 120 rows.
+    """
+    import json
+
+    cx, cy = sensor.cx, sensor.cy + K4A_DEPTH_PAD
+    depth = [(cx + 0.5 + 192) / 1024, (cy + 0.5 + 180) / 1024, sensor.fx / 1024, sensor.fy / 1024]
+    s = K4A_COLOR_SCALE
+    ccx, ccy = (sensor.cx + 0.5) * s - 0.5 + K4A_COLOR_PAD, (sensor.cy + 0.5) * s - 0.5
+    color = [(ccx + 0.5) / 1280, (ccy + 0.5 + 120) / 960, sensor.fx * s / 1280, sensor.fy * s / 960]
+    imu_rt = {"Rotation": [0, 0, -1, -1, 0, 0, 0, 1, 0], "Translation": [0, 0, 0]}
+    return json.dumps({"CalibrationInformation": {
+        "Cameras": [_k4a_camera("CALIBRATION_CameraLocationD0", "CALIBRATION_CameraPurposeDepth", depth, (1024, 1024)),
+                    _k4a_camera("CALIBRATION_CameraLocationPV0", "CALIBRATION_CameraPurposePhotoVideo", color, (4096, 3072))],
+        "InertialSensors": [_k4a_imu("Gyro", imu_rt), _k4a_imu("Accelerometer", imu_rt)],
+        "Metadata": {"SerialId": "SIM000000001", "FactoryCalDate": "", "Version": {"Major": 1, "Minor": 2},
+                     "DeviceName": "teleopd-simulator", "Notes": ""}}})
+
+
+def write_k4a(path: str | os.PathLike, captures, sensor: Sensor, fps: int = 30) -> int:
+    """Record 640x480 captures to an Azure Kinect .mkv with libk4arecord (NFOV unbinned depth, 720p MJPG colour)."""
+    import ctypes
+
+    import cv2
+
+    from . import k4a
+
+    k = k4a.lib()
+    path = Path(path)
+    path.unlink(missing_ok=True)
+    cfg = k4a.DeviceConfiguration(k4a.FORMAT["mjpg"], k4a.COLOR_RESOLUTION["720p"], k4a.DEPTH_MODE["nfov_unbinned"],
+                                  k4a.FPS[fps], True, 0, 0, 0, False)
+    rec = ctypes.c_void_p()
+    if k.record_create(str(path).encode(), None, cfg, ctypes.byref(rec)) != 0:
+        raise RuntimeError(f"k4a_record_create failed for {path}")
+    calib = k4a_calibration_json(sensor).encode()
+    k.record_add_tag(rec, b"K4A_DEVICE_SERIAL_NUMBER", b"SIM000000001")
+    k.record_add_tag(rec, b"K4A_CALIBRATION_FILE", b"calibration.json")
+    k.record_add_attachment(rec, b"calibration.json", calib, len(calib))
+    if k.record_write_header(rec) != 0:
+        raise RuntimeError("k4a_record_write_header failed")
+    n = 0
+    for n, c in enumerate(captures, start=1):
+        t_us = int(round((n - 1) * 1e6 / fps)) + 200_000  # K4A device clocks do not start at 0
+        depth = np.zeros((576, 640), np.uint16)
+        depth[K4A_DEPTH_PAD:K4A_DEPTH_PAD + 480] = c.depth
+        color = np.zeros((720, 1280, 3), np.uint8)
+        color[:, K4A_COLOR_PAD:K4A_COLOR_PAD + 960] = cv2.resize(c.color, (960, 720), interpolation=cv2.INTER_LINEAR)
+        jpeg = cv2.imencode(".jpg", color[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()
+        cap, dimg, cimg = ctypes.c_void_p(), ctypes.c_void_p(), ctypes.c_void_p()
+        k.capture_create(ctypes.byref(cap))
+        k.image_create(k4a.FORMAT["depth16"], 640, 576, 1280, ctypes.byref(dimg))
+        ctypes.memmove(k.image_get_buffer(dimg), depth.ctypes.data, depth.nbytes)
+        jbuf = ctypes.create_string_buffer(jpeg, len(jpeg))
+        k.image_create_from_buffer(k4a.FORMAT["mjpg"], 1280, 720, 0, ctypes.addressof(jbuf), len(jpeg), None, None,
+                                   ctypes.byref(cimg))
+        for img in (dimg, cimg):
+            k.image_set_device_timestamp_usec(img, t_us)
+        k.capture_set_depth_image(cap, dimg)
+        k.capture_set_color_image(cap, cimg)
+        ok = k.record_write_capture(rec, cap)
+        for img in (dimg, cimg):
+            k.image_release(img)
+        k.capture_release(cap)
+        if ok != 0:
+            raise RuntimeError(f"k4a_record_write_capture failed at frame {n}")
+    k.record_flush(rec)
+    k.record_close(rec)
     return n
