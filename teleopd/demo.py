@@ -3,85 +3,30 @@
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import json
 import math
-import os
 import shutil
 import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
-from . import keys, messages
+from . import keys, loopback, messages
+from .sim.scenarios import SCENARIOS
 
 REFRESH_S = 0.25
 
 
-def free_port() -> int:
-    """A TCP port free on loopback right now (the OS picks; nothing fixed that could collide)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def has_subcommand(name: str) -> bool:
-    """Whether `teleopd NAME` exists in this build (the sim and dashboard land in their own issues)."""
-    from .cli import build_parser
-
-    for action in build_parser()._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return name in action.choices
-    return False  # pragma: no cover
-
-
-def stages_without_models() -> list[str]:
-    """Model stages whose shipped weights are not in this build (they land in their own issues)."""
-    package = Path(__file__).parent
-    return [stage for stage in ("hand", "gesture") if not any((package / stage / "weights").glob("*.safetensors"))]
-
-
-def sim_available() -> bool:
-    return has_subcommand("sim") and importlib.util.find_spec("teleopd.sim.publisher") is not None
-
-
-class Child:
-    """One `teleopd ...` subprocess with its output in a log file."""
+class Child(loopback.Child):
+    """One named `teleopd ...` child of the demo, in its own process group (Ctrl-C reaches only the demo)."""
 
     def __init__(self, name: str, args: list[str], logdir: Path):
         self.name = name
-        self.log = logdir / f"{name}.log"
-        self._file = open(self.log, "w")
-        # Its own process group: the terminal's Ctrl-C reaches only the demo, which stops children in order.
-        self.proc = subprocess.Popen([sys.executable, "-m", "teleopd", *args], stdout=self._file,
-                                     stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-                                     start_new_session=True)
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
+        super().__init__(args, logdir / f"{name}.log", own_group=True)
 
     def stop(self, timeout: float = 5.0) -> float:
-        """SIGTERM, then SIGKILL after `timeout`; returns seconds it took to exit."""
-        t0 = time.monotonic()
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._file.close()
-        return time.monotonic() - t0
-
-    def tail(self, lines: int = 15) -> str:
-        try:
-            return "\n".join(self.log.read_text(errors="replace").splitlines()[-lines:])
-        except OSError:
-            return ""
+        return super().stop(timeout=timeout)
 
 
 class Monitor:
@@ -133,7 +78,7 @@ def _age(t: float | None, now: float) -> str:
 
 
 def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoint: str, dashboard: str,
-           sensor: str, children: list[Child], width: int = 100, off: tuple[str, ...] = ()) -> str:
+           sensor: str, children: list[Child], width: int = 100) -> str:
     """The one-screen summary."""
     now = time.monotonic()
     rule = "─" * min(width, 100)
@@ -156,17 +101,13 @@ def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoi
         lines.append("frames   (waiting for the daemon's Status)")
         lines.append("")
     hand, t_hand = latest.get("hand", (None, None))
-    if "hand" in off:
-        lines.append("hand     off (no shipped model in this build)")
-    elif hand:
+    if hand:
         lines.append(f"hand     {hand['hand']:<5} filtered {hand['filtered']:<7} raw {hand['raw']:<7} "
                      f"p_closed {hand['p_closed']:.2f}   ({_age(t_hand, now)})")
     else:
         lines.append("hand     - (no HandState yet)")
     gesture, t_gesture = latest.get("gesture", (None, None))
-    if "gesture" in off:
-        lines.append("gesture  off (no shipped model in this build)")
-    elif gesture:
+    if gesture:
         action = f" -> {gesture['action']}" if gesture.get("action") else ""
         lines.append(f"gesture  {gesture['label']:<11} conf {gesture['confidence']:.2f}{action}   "
                      f"({_age(t_gesture, now)}, {counts.get('gesture', 0)} events)")
@@ -192,46 +133,9 @@ def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoi
     return "\n".join(lines)
 
 
-class _SelfTestSensor:
-    """A stand-in sensor when the simulator is not in this build: a standing user moving the right hand."""
-
-    def __init__(self, session, prefix: str, sensor_id: str, fps: float = 30.0):
-        self._pub = session.declare_publisher(keys.skeleton(prefix, sensor_id),
-                                              encoding=messages.encoding("teleop.SkeletonFrame"))
-        self._sensor_id, self._period = sensor_id, 1.0 / fps
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="selftest-sensor", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        base = {
-            "hip_center": (0.0, 0.10, 2.0), "spine": (0.0, -0.05, 2.0), "shoulder_center": (0.0, -0.40, 2.0),
-            "head": (0.0, -0.60, 2.0), "shoulder_left": (0.18, -0.38, 2.0), "elbow_left": (0.22, -0.10, 2.0),
-            "wrist_left": (0.23, 0.12, 2.0), "hand_left": (0.23, 0.20, 2.0), "shoulder_right": (-0.18, -0.38, 2.0),
-            "elbow_right": (-0.22, -0.20, 1.80), "wrist_right": (-0.22, -0.15, 1.58), "hand_right": (-0.22, -0.14, 1.50),
-            "hip_left": (0.10, 0.12, 2.0), "knee_left": (0.10, 0.55, 2.0), "ankle_left": (0.10, 0.95, 2.0),
-            "foot_left": (0.10, 1.00, 1.92), "hip_right": (-0.10, 0.12, 2.0), "knee_right": (-0.10, 0.55, 2.0),
-            "ankle_right": (-0.10, 0.95, 2.0), "foot_right": (-0.10, 1.00, 1.92),
-        }
-        seq, t0 = 0, time.monotonic()
-        while not self._stop.wait(self._period):
-            seq += 1
-            t = time.monotonic() - t0
-            joints = dict(base)
-            hx, hy, hz = base["hand_right"]
-            joints["hand_right"] = (hx + 0.15 * math.sin(t), hy + 0.10 * math.sin(2 * t), hz)
-            frame = messages.skeleton_frame(self._sensor_id, seq, time.time_ns(), {1: joints})
-            self._pub.put(messages.encode(frame))
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join()
-        self._pub.undeclare()
-
-
 def run_demo(args: argparse.Namespace) -> int:
     prefix, sensor_id, robot_id, daemon_id = "teleop", "kinect0", "arm0", "teleopd0"
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = loopback.loopback_endpoint()
     logdir = Path(args.logdir) if args.logdir else Path(tempfile.mkdtemp(prefix="teleopd-demo-"))
     logdir.mkdir(parents=True, exist_ok=True)
     stop = threading.Event()
@@ -241,35 +145,19 @@ def run_demo(args: argparse.Namespace) -> int:
     # Every child starts before this process opens a Zenoh session (never fork after opening one).
     # The daemon listens; everyone else connects to it. No multicast: nothing leaks onto the LAN.
     peer = ["-m", "peer", "-e", endpoint]
-    daemon_args = ["run", "-l", endpoint]
-    off: list[str] = []
-    if args.config:
-        daemon_args += ["--config", args.config]
-    elif off := stages_without_models():
-        # Without its shipped weights a stage cannot load; run the rest rather than nothing.
-        toml = logdir / "demo.toml"
-        toml.write_text("[[bindings]]\n" + "".join(f"[bindings.{stage}]\nenabled = false\n" for stage in off))
-        daemon_args += ["--config", str(toml)]
-    children = [Child("daemon", daemon_args, logdir)]
-    use_sim = sim_available()
-    if use_sim:
-        children.append(Child("sim", ["sim", "--scenario", args.scenario, *peer], logdir))
-    dashboard = "not in this build"
-    if has_subcommand("dashboard") and not args.no_dashboard:
-        http = f"127.0.0.1:{args.http_port or free_port()}"
+    daemon_args = ["run", "-l", endpoint, *(["--config", args.config] if args.config else [])]
+    children = [Child("daemon", daemon_args, logdir),
+                Child("sim", ["sim", "--scenario", args.scenario, *peer], logdir)]
+    dashboard = "off (--no-dashboard)"
+    if not args.no_dashboard:
+        http = f"127.0.0.1:{args.http_port or loopback.free_port()}"
         children.append(Child("dashboard", ["dashboard", "--http", http, *peer], logdir))
         dashboard = f"http://{http}/"
-    elif args.no_dashboard:
-        dashboard = "off (--no-dashboard)"
 
     import zenoh
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
     session = None
-    monitor = selftest = None
+    monitor = None
     tty = sys.stdout.isatty()
     t0 = time.monotonic()
     code = 0
@@ -279,15 +167,14 @@ def run_demo(args: argparse.Namespace) -> int:
             if not children[0].alive():
                 raise RuntimeError("the daemon exited during start-up")
             try:
-                session = zenoh.open(conf)
+                session = loopback.open_session(connect=endpoint)
             except zenoh.ZError:
                 time.sleep(0.2)
         if session is None:
             return 130
         monitor = Monitor(session, prefix, sensor_id, robot_id, daemon_id)
-        sensor = f"teleopd sim --scenario {args.scenario}" if use_sim else "built-in self-test skeletons (no simulator in this build)"
+        sensor = f"teleopd sim --scenario {args.scenario}"
         print(f"teleopd demo: logs in {logdir}; dashboard {dashboard}", flush=True)
-        ready = False
         last_plain = 0.0
         while not stop.is_set():
             elapsed = time.monotonic() - t0
@@ -296,15 +183,10 @@ def run_demo(args: argparse.Namespace) -> int:
             dead = [c for c in children if not c.alive()]
             if dead:
                 raise RuntimeError(f"{dead[0].name} exited with {dead[0].proc.returncode}")
-            if not ready and any(r.ok is not None for r in session.liveliness().get(
-                    keys.liveliness(prefix, daemon_id), timeout=0.5)):
-                ready = True
-                if not use_sim:
-                    selftest = _SelfTestSensor(session, prefix, sensor_id)
             latest, counts = monitor.snapshot()
             screen = render(latest, counts, elapsed=elapsed, seconds=args.seconds, endpoint=endpoint,
                             dashboard=dashboard, sensor=sensor, children=children,
-                            width=shutil.get_terminal_size().columns, off=tuple(off))
+                            width=shutil.get_terminal_size().columns)
             if tty:
                 sys.stdout.write("\x1b[H\x1b[J" + screen + "\n")  # redraw in place
                 sys.stdout.flush()
@@ -314,7 +196,7 @@ def run_demo(args: argparse.Namespace) -> int:
             stop.wait(REFRESH_S)
         latest, counts = monitor.snapshot()
         print(render(latest, counts, elapsed=time.monotonic() - t0, seconds=args.seconds, endpoint=endpoint,
-                     dashboard=dashboard, sensor=sensor, children=children, off=tuple(off)), flush=True)
+                     dashboard=dashboard, sensor=sensor, children=children), flush=True)
     except RuntimeError as e:
         code = 1
         print(f"\nteleopd demo: {e}", file=sys.stderr)
@@ -322,8 +204,6 @@ def run_demo(args: argparse.Namespace) -> int:
             if c.log.exists():
                 print(f"--- {c.name} ({c.log}) ---\n{c.tail()}", file=sys.stderr)
     finally:
-        if selftest is not None:
-            selftest.close()
         if monitor is not None:
             monitor.close()
         if session is not None:
@@ -337,17 +217,13 @@ def run_demo(args: argparse.Namespace) -> int:
     return code
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    return run_demo(args)
-
-
 def add_parser(sub) -> None:
     """Register `teleopd demo`."""
     p = sub.add_parser("demo", help="sensor simulator + daemon + dashboard on loopback, with a live summary")
     p.add_argument("--seconds", type=float, default=0, help="stop after this long (default: until Ctrl-C)")
-    p.add_argument("--scenario", default="mix", help="simulator scenario (default: mix)")
+    p.add_argument("--scenario", default="mix", choices=SCENARIOS, help="simulator scenario (default: mix)")
     p.add_argument("--config", help="daemon TOML config (default: built-in defaults)")
     p.add_argument("--http-port", type=int, default=0, help="dashboard port (default: a free one)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     p.add_argument("--logdir", help="where the children's logs go (default: a new temporary directory)")
-    p.set_defaults(func=cmd_demo)
+    p.set_defaults(func=run_demo)

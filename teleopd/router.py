@@ -10,7 +10,6 @@ import threading
 
 import zenoh
 
-from . import logs
 from .service import Notifier
 
 log = logging.getLogger("teleopd.router")
@@ -65,7 +64,6 @@ def run(conf: zenoh.Config, stop: threading.Event | None = None, notifier: Notif
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    logs.setup(args.log_level)
     try:
         conf = router_config(args.config or "", args.listen, args.connect, args.multicast_scouting)
     except Exception as e:  # zenoh reports a bad file or key as a generic error; name the file
@@ -82,5 +80,4 @@ def add_parser(sub) -> None:
                    help=f"endpoint to listen on (repeatable; default {DEFAULT_LISTEN} without --config)")
     p.add_argument("-e", "--connect", action="append", metavar="ENDPOINT", help="another router to connect to")
     p.add_argument("--multicast-scouting", action="store_true", help="enable multicast scouting (off by default)")
-    p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
     p.set_defaults(func=cmd_router)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import asyncio
+import dataclasses
 import logging
 import os
 import signal
@@ -260,3 +262,56 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
         loop.remove_signal_handler(signal.SIGHUP)
         notifier.close()
     return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from . import logs
+    from .bus import apply_zenoh_args
+    from .config import load
+
+    def configure() -> Config:  # also what SIGHUP re-runs, so command-line overrides survive a reload
+        config = load(args.config) if args.config else Config()
+        config = dataclasses.replace(config, zenoh=apply_zenoh_args(config.zenoh, args))
+        if args.daemon_id:
+            config = dataclasses.replace(config, daemon_id=args.daemon_id)
+        if args.log_level:
+            config = dataclasses.replace(config, log_level=args.log_level)
+        return config
+
+    try:
+        config = configure()
+    except ConfigError as e:
+        print(f"teleopd: bad config: {e}", file=sys.stderr)
+        return 2
+    logs.setup(config.log_level)
+    code = asyncio.run(serve(config, configure if args.config else None))
+    exit_process(code)  # ends the process: interpreter teardown after torch takes seconds
+    return code
+
+
+def cmd_check_config(args: argparse.Namespace) -> int:
+    from .config import load
+
+    try:
+        config = load(args.file)
+    except ConfigError as e:
+        print(f"{args.file}: {e}", file=sys.stderr)
+        return 1
+    print(f"{args.file}: ok ({len(config.bindings)} binding(s): "
+          + ", ".join(f"{b.sensor_id}->{b.robot_id}" for b in config.bindings) + ")")
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register `teleopd run` and `teleopd check-config`."""
+    from .bus import add_zenoh_args
+
+    run = sub.add_parser("run", help="run the daemon")
+    run.add_argument("--config", "-c", help="TOML config (default: built-in defaults, see deploy/teleopd.toml)")
+    run.add_argument("--daemon-id", help="override daemon_id")
+    add_zenoh_args(run)
+    run.set_defaults(func=cmd_run)
+
+    check = sub.add_parser("check-config", help="validate a TOML config and report the bad key")
+    check.add_argument("file")
+    check.set_defaults(func=cmd_check_config)

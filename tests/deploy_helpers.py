@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import zenoh
 
-from .conftest import ROOT, DaemonProcess, free_port, stop_process
+from teleopd import loopback
+from teleopd.loopback import free_port
+
+from .conftest import ROOT
 
 ZENOH_DIR = ROOT / "deploy" / "zenoh"
 CERTS_IN_FILES = "/etc/teleopd/zenoh/certs/"
@@ -72,17 +73,12 @@ def cannot_connect(config_file: Path | None = None, **kw) -> bool:
     return False
 
 
-class RouterProcess:
+class RouterProcess(loopback.Child):
     """`teleopd router -c FILE` in a subprocess; ready once it logs its zid."""
 
     def __init__(self, tmp: Path, config_file: Path, extra: list[str] | None = None, netns: str | None = None):
-        self.log = tmp / f"router-{config_file.stem}.log"
-        self._log_file = open(self.log, "w")
-        args = [sys.executable, "-m", "teleopd", "router", "-c", str(config_file), *(extra or [])]
-        if netns:
-            args = ["ip", "netns", "exec", netns, *args]
-        self.proc = subprocess.Popen(args, stdout=self._log_file, stderr=subprocess.STDOUT, cwd=ROOT,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        super().__init__(["router", "-c", str(config_file), *(extra or [])], tmp / f"router-{config_file.stem}.log",
+                         netns=netns, cwd=ROOT)
 
     def wait_ready(self, timeout: float = 30.0) -> None:
         deadline = time.monotonic() + timeout
@@ -93,10 +89,6 @@ class RouterProcess:
                 return
             time.sleep(0.05)
         raise AssertionError(f"router not ready after {timeout}s:\n{self.log.read_text()}")
-
-    def stop(self) -> None:
-        stop_process(self.proc)
-        self._log_file.close()
 
 
 def tls_endpoint() -> str:
@@ -114,23 +106,8 @@ def wait_for(predicate, timeout: float = 20.0, what: str = "condition"):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-class ConfiguredDaemon(DaemonProcess):
+class ConfiguredDaemon(loopback.DaemonProcess):
     """`teleopd run` with only its config file deciding the Zenoh side (no loopback listen endpoint added)."""
 
     def __init__(self, tmp: Path, config_text: str, netns: str | None = None, name: str = "daemon"):
-        self.endpoint = ""
-        self.config = tmp / f"{name}.toml"
-        self.config.write_text(config_text)
-        self.log = tmp / f"{name}.log"
-        self._log_file = open(self.log, "w")
-        args = [sys.executable, "-m", "teleopd", "run", "--config", str(self.config)]
-        if netns:
-            args = ["ip", "netns", "exec", netns, *args]
-        self.proc = subprocess.Popen(args, stdout=self._log_file, stderr=subprocess.STDOUT, cwd=ROOT,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-        self._log_file.close()
+        super().__init__(tmp, config_text, listen=False, netns=netns, name=name, cwd=ROOT)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import threading
@@ -15,14 +14,9 @@ import numpy as np
 import zenoh
 
 from teleopd import messages
+from teleopd.loopback import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _validator(name: str):
@@ -36,7 +30,7 @@ def _jsonable(msg: dict) -> dict:
 
 
 def test_sim_publishes_valid_depth_skeleton_and_truth_over_zenoh():
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     # The publisher starts (and listens) before this process opens any Zenoh session.
     proc = subprocess.Popen(
         [sys.executable, "-m", "teleopd", "sim", "--scenario", "dropouts", "--seed", "3", "--seconds", "6",
@@ -111,7 +105,7 @@ def test_sim_exits_cleanly_on_sigterm():
     import signal
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "teleopd", "sim", "--scenario", "mix", "-m", "peer", "-l", f"tcp/127.0.0.1:{_free_port()}"],
+        [sys.executable, "-m", "teleopd", "sim", "--scenario", "mix", "-m", "peer", "-l", f"tcp/127.0.0.1:{free_port()}"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     try:

@@ -26,6 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import harness  # noqa: E402
+from teleopd import loopback  # noqa: E402
 
 FRAME_MS = 1000.0 / 30
 
@@ -40,8 +41,8 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
     """One daemon with `n_streams` bindings, each stream at `fps`: latency, delivery, CPU, RSS."""
     config = "".join(harness.binding_toml(f"kinect{i}", f"arm{i}", extra_toml) for i in range(n_streams))
     daemon = harness.Daemon(config)
-    sensor_sess = harness.session(connect=[daemon.endpoint])
-    consumer_sess = harness.session(connect=[daemon.endpoint])
+    sensor_sess = loopback.open_session(connect=[daemon.endpoint])
+    consumer_sess = loopback.open_session(connect=[daemon.endpoint])
     try:
         daemon.wait_ready(consumer_sess)
         rss_idle = harness.rss_mb(daemon.proc.pid)

@@ -27,6 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import harness  # noqa: E402
+from teleopd import loopback  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -52,8 +53,8 @@ def main(argv: list[str] | None = None) -> dict:
     daemon = harness.Daemon(harness.binding_toml("kinect0", "arm0", stages_off + (args.config or "")))
     echo = harness.Echo()
     endpoints = [daemon.endpoint, echo.endpoint]
-    sensor_sess = harness.session(connect=endpoints)
-    consumer_sess = harness.session(connect=endpoints)
+    sensor_sess = loopback.open_session(connect=endpoints)
+    consumer_sess = loopback.open_session(connect=endpoints)
     try:
         daemon.wait_ready(consumer_sess)
         echo.wait_ready(consumer_sess)

@@ -24,6 +24,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import harness  # noqa: E402
+from teleopd import loopback  # noqa: E402
 from teleopd import messages  # noqa: E402
 from teleopd.bus import Publisher  # noqa: E402
 from teleopd.config import BindingConfig, GestureConfig, HandConfig, MappingConfig, from_dict  # noqa: E402
@@ -143,9 +144,9 @@ def main(argv: list[str] | None = None) -> dict:
 
     stages["motion limiter"] = limit
 
-    endpoint = f"tcp/127.0.0.1:{harness.free_port()}"
-    pub_sess = harness.session(listen=[endpoint])
-    sub_sess = harness.session(connect=[endpoint])
+    endpoint = f"tcp/127.0.0.1:{loopback.free_port()}"
+    pub_sess = loopback.open_session(listen=[endpoint])
+    sub_sess = loopback.open_session(connect=[endpoint])
     got = {"n": 0}
     sub = sub_sess.declare_subscriber("teleop/robot/arm0/*", lambda s: got.__setitem__("n", got["n"] + 1))
     pubs = {k: Publisher(pub_sess, f"teleop/robot/arm0/{k}", schema, command=True)

@@ -9,10 +9,8 @@ the sensor's put and the consumer's receipt are on one clock even when they live
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,31 +26,12 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from teleopd import messages  # noqa: E402
+from teleopd import loopback, messages  # noqa: E402
 from tests.frames import INTRINSICS, STANDING  # noqa: E402
 
 FLOOR_PREFIX = "floor"  # the echo process reads floor/sensor/<id>/{depth,skeleton}, answers floor/robot/<robot>/joints
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 PAGE = os.sysconf("SC_PAGE_SIZE")
-
-
-def free_port() -> int:
-    """A TCP port free right now on loopback."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def session(connect: list[str] | None = None, listen: list[str] | None = None, mode: str = "peer") -> zenoh.Session:
-    """A Zenoh session on explicit endpoints only (no multicast scouting)."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    if connect:
-        conf.insert_json5("connect/endpoints", json.dumps(connect))
-    if listen:
-        conf.insert_json5("listen/endpoints", json.dumps(listen))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
 
 
 # --- what the sensor streams: a standing user whose right hand traces a slow circle ---
@@ -298,33 +277,22 @@ def binding_toml(sensor_id: str, robot_id: str, extra: str = "") -> str:
     return f'[[bindings]]\nsensor_id = "{sensor_id}"\nrobot_id = "{robot_id}"\n{extra}\n'
 
 
-class Daemon:
-    """`teleopd run` as a subprocess on a free loopback port, with CPU and RSS read from /proc."""
+class Daemon(loopback.DaemonProcess):
+    """`teleopd run` as a subprocess on a free loopback port (or connecting to `endpoint`), one torch thread."""
 
     def __init__(self, config_text: str, workdir: Path | None = None, extra_args: list[str] | None = None,
                  endpoint: str | None = None):
         self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="teleopd-bench-")
-        workdir = Path(workdir or self._tmp.name)
-        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
-        self.config = workdir / "teleopd.toml"
-        self.config.write_text(config_text)
-        self.log = workdir / "daemon.log"
-        self._log = open(self.log, "w")
-        args = [sys.executable, "-m", "teleopd", "run", "--config", str(self.config), *(extra_args or [])]
-        if endpoint is None:
-            args += ["-l", self.endpoint]
-        self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT, cwd=ROOT,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"})
+        super().__init__(Path(workdir or self._tmp.name), config_text, extra_args, listen=endpoint is None,
+                         cwd=ROOT, env={"OMP_NUM_THREADS": "1"})
+        if endpoint is not None:
+            self.endpoint = endpoint
 
     def wait_ready(self, sess: zenoh.Session, daemon_id: str = "teleopd0", timeout: float = 120.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"daemon exited with {self.proc.returncode}:\n{self.log.read_text()}")
-            if any(r.ok is not None for r in sess.liveliness().get(f"teleop/daemon/{daemon_id}", timeout=1.0)):
-                return
-            time.sleep(0.1)
-        raise RuntimeError(f"daemon not ready after {timeout}s:\n{self.log.read_text()}")
+        try:
+            super().wait_ready(sess, daemon_id, timeout)
+        except AssertionError as e:
+            raise RuntimeError(str(e)) from None
 
     def status(self, sess: zenoh.Session, daemon_id: str = "teleopd0") -> dict:
         for reply in sess.get(f"teleop/daemon/{daemon_id}/status", timeout=5.0):
@@ -333,14 +301,7 @@ class Daemon:
         raise RuntimeError("no Status reply")
 
     def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._log.close()
+        super().stop()
         return self.proc.returncode
 
 
@@ -361,7 +322,7 @@ def rss_mb(pid: int) -> float:
 def run_echo(listen: str) -> None:
     """Subscribe to floor/sensor/*/{depth,skeleton}; put every skeleton payload back on floor/robot/<id>/joints
     with the daemon's command QoS. Runs until SIGTERM."""
-    sess = session(listen=[listen])
+    sess = loopback.open_session(listen=listen)
     pubs: dict[str, zenoh.Publisher] = {}
     lock = threading.Lock()
 
@@ -398,7 +359,7 @@ class Echo:
     """The floor process (`harness.py echo`) as a subprocess."""
 
     def __init__(self):
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.endpoint = loopback.loopback_endpoint()
         self.proc = subprocess.Popen([sys.executable, __file__, "echo", "--listen", self.endpoint], cwd=ROOT,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         line = self.proc.stdout.readline()

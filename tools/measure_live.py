@@ -6,7 +6,7 @@ what the dashboard dropped, and what the recorder stored (`teleopd info`).
 """
 import os, signal, subprocess, sys, time, json
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
-from tests.conftest import free_port
+from teleopd.loopback import free_port
 from playwright.sync_api import sync_playwright
 PY = sys.executable
 TMP = __import__("tempfile").mkdtemp(prefix="teleopd-live-")

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from teleopd import messages, recording  # noqa: E402
-from tests.conftest import free_port  # noqa: E402
+from teleopd.loopback import free_port  # noqa: E402
 from tests.frames import depth, skeleton  # noqa: E402
 
 

@@ -23,6 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import harness  # noqa: E402
+from teleopd import loopback  # noqa: E402
 
 DOC = harness.ROOT / "docs" / "RELIABILITY.md"
 
@@ -49,8 +50,8 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
     """
     config = "".join(harness.binding_toml(f"kinect{i}", f"arm{i}", extra_toml) for i in range(streams))
     daemon = harness.Daemon(config)
-    sensor_sess = harness.session(connect=[daemon.endpoint])
-    consumer_sess = harness.session(connect=[daemon.endpoint])
+    sensor_sess = loopback.open_session(connect=[daemon.endpoint])
+    consumer_sess = loopback.open_session(connect=[daemon.endpoint])
     samples: list[dict] = []
     stalled = None
     try:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import logging
 import sys
 
 
@@ -13,8 +12,6 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     from ..config import ZenohConfig
     from .server import Target, parse_http, serve
 
-    logging.basicConfig(level=(args.log_level or "warning").upper(), stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         parse_http(args.http)
     except ValueError as e:
@@ -38,6 +35,5 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--daemon-id", default="teleopd0")
     p.add_argument("--depth-width", type=int, default=160, help="depth preview width in pixels")
     p.add_argument("--depth-fps", type=float, default=15.0, help="depth preview rate cap")
-    p.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     add_zenoh_args(p)
-    p.set_defaults(func=cmd_dashboard)
+    p.set_defaults(func=cmd_dashboard, log_level_default="warning")

@@ -114,21 +114,22 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point with the same options as `teleopd sim`."""
-    from ..bus import add_zenoh_args, apply_zenoh_args
+def cmd_sim(args: argparse.Namespace) -> int:
+    from ..bus import apply_zenoh_args
 
-    ap = argparse.ArgumentParser(prog="teleopd-sim", description="simulated Kinect sensor host")
-    ap.add_argument("--scenario", default="mix")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--fps", type=float, default=30.0)
-    ap.add_argument("--seconds", type=float, default=0)
-    ap.add_argument("--sensor-id", default="kinect0")
-    add_zenoh_args(ap)
-    args = ap.parse_args(argv)
-    logging.basicConfig(level="INFO")
-    return asyncio.run(run_publisher(args, apply_zenoh_args(ZenohConfig(), args)))
+    return asyncio.run(run_publisher(args, apply_zenoh_args(ZenohConfig(), args))) or 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register `teleopd sim`."""
+    from ..bus import add_zenoh_args
+    from .scenarios import SCENARIOS
+
+    p = sub.add_parser("sim", help="simulated Kinect sensor host")
+    p.add_argument("--scenario", default="mix", choices=SCENARIOS)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--seconds", type=float, default=0, help="stop after this long (default: until stopped)")
+    p.add_argument("--sensor-id", default="kinect0")
+    add_zenoh_args(p)
+    p.set_defaults(func=cmd_sim)
