@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
+
+from .messages import GESTURE_ACTIONS
 
 
 class ConfigError(ValueError):
@@ -73,8 +76,8 @@ class GestureConfig:
     # gesture can look like another one, and the window's label is final only once the motion settles.
     settle_frames: int = 1  # newest frame differences that must all be still (0 = emit at once)
     settle_motion: float = 0.0015  # "still": mean per-pixel change of the [0, 1] body crop below this
-    # gesture label -> action ("pause", "resume", "toggle_mode", "none")
-    bindings: dict[str, str] = field(default_factory=lambda: {"stop": "pause", "circle": "resume"})
+    # gesture label -> action (messages.GESTURE_ACTIONS)
+    actions: dict[str, Literal[GESTURE_ACTIONS]] = field(default_factory=lambda: {"stop": "pause", "circle": "resume"})
 
 
 @dataclass(frozen=True)
@@ -256,11 +259,6 @@ def _check(config: Config) -> Config:
                 raise ConfigError(f"{where}.hand.{key}: must be >= 0 (0 = off), got {getattr(b.hand, key)}")
         if not 0.0 < b.gesture.threshold <= 1.0:
             raise ConfigError(f"{where}.gesture.threshold: must be in (0, 1], got {b.gesture.threshold}")
-        for label, action in b.gesture.bindings.items():
-            if action not in ("pause", "resume", "toggle_mode", "none"):
-                raise ConfigError(
-                    f"{where}.gesture.bindings.{label}: {action!r} is not one of pause, resume, toggle_mode, none"
-                )
     if config.status_period_s <= 0:
         raise ConfigError(f"status_period_s: must be > 0, got {config.status_period_s}")
     if not config.zenoh.prefix or "*" in config.zenoh.prefix:
@@ -270,7 +268,18 @@ def _check(config: Config) -> Config:
 
 def from_dict(data: dict[str, Any]) -> Config:
     """Build and check a Config from a plain dict (a parsed TOML document)."""
-    return _check(_build(Config, data, ""))
+    return _check(_build(Config, _renamed_keys(data), ""))
+
+
+def _renamed_keys(data: dict[str, Any]) -> dict[str, Any]:
+    """Older key names still read, with a warning: `gesture.bindings` is now `gesture.actions`."""
+    for i, binding in enumerate(data.get("bindings", []) if isinstance(data.get("bindings"), list) else []):
+        gesture = binding.get("gesture") if isinstance(binding, dict) else None
+        if isinstance(gesture, dict) and "bindings" in gesture and "actions" not in gesture:
+            logging.getLogger("teleopd.config").warning(
+                "bindings[%d].gesture.bindings is now called gesture.actions; please rename it", i)
+            gesture["actions"] = gesture.pop("bindings")
+    return data
 
 
 def load(path: str | Path) -> Config:

@@ -24,6 +24,7 @@ JOINT_NAMES = (
 GESTURES = ("circle", "point_left", "point_right", "stop", "turn_around", "stand")
 HAND_STATES = ("open", "closed", "unknown")
 ROBOT_STATES = ("no_user", "tracking", "paused", "hold")
+GESTURE_ACTIONS = ("pause", "resume", "toggle_mode", "none")  # what a gesture may do to its arm
 MODES = ("direct", "mirror")
 
 
@@ -196,7 +197,7 @@ RECORDS: dict[str, Checker] = {
     "teleop.GestureEvent": _record(
         {"sensor_id": _str, **STAMPED, "body_id": _int(0, 2**31 - 1), "label": _enum(*GESTURES),
          "confidence": PROB, "scores": _map(PROB, len(GESTURES))},
-        {"action": _enum("pause", "resume", "toggle_mode", "none")},
+        {"action": _enum(*GESTURE_ACTIONS)},
     ),
     "teleop.JointCommand": _record(
         {"robot_id": _str, **STAMPED, "source": SOURCE, "names": _list(_str, 1, 64),

@@ -25,7 +25,6 @@ import numpy as np
 from teleopd.config import SafetyConfig
 from teleopd.ik.model import Robot
 
-STATES = ("no_user", "tracking", "paused", "hold")
 MAX_DT_S = 0.1  # a longer gap between steps (a stalled loop, a clock jump) is treated as this long
 MIN_DT_S = 1e-4  # steps closer than this are the same instant
 GLITCH_CONFIRM_FRAMES = 3  # a jumped hand that stays put this many frames is a real move, not a glitch

@@ -27,7 +27,7 @@ def test_reference_config_matches_defaults():
     ("[[bindings]]\n[bindings.safety]\nhold_after_ms = -1.0", "bindings[0].safety.hold_after_ms: must be > 0"),
     ("[[bindings]]\nsensor_id = 'a/b'", "bindings[0].sensor_id"),
     ("[[bindings]]\n[[bindings]]", "bindings[1].sensor_id: 'kinect0' is bound twice"),
-    ("[[bindings]]\n[bindings.gesture]\nbindings = { stop = 'explode' }", "bindings[0].gesture.bindings.stop"),
+    ("[[bindings]]\n[bindings.gesture]\nactions = { stop = 'explode' }", "bindings[0].gesture.actions.stop"),
     ("status_period_s = [", "not valid TOML"),
 ])
 def test_bad_config_names_the_key(tmp_path, text, message, capsys):
@@ -42,3 +42,9 @@ def test_bad_config_names_the_key(tmp_path, text, message, capsys):
 def test_check_config_ok(capsys):
     assert main(["check-config", str(REFERENCE)]) == 0
     assert "kinect0->arm0" in capsys.readouterr().out
+
+
+def test_old_gesture_bindings_key_is_read_as_actions():
+    """A config written with the old `gesture.bindings` name still loads, as `gesture.actions`."""
+    loaded = config.from_dict({"bindings": [{"gesture": {"bindings": {"stop": "toggle_mode"}}}]})
+    assert loaded.bindings[0].gesture.actions == {"stop": "toggle_mode"}

@@ -292,7 +292,7 @@ docs/results/gesture.md.
 **Limits**: synthetic people and sensor only; right-handed performances; users roughly facing the
 sensor (yaw within ±34°) at 1.6–3.5 m; one user in the crop. Real Kinect data, left-handed users or
 other gesture styles are untested. A misrecognition can only pause/resume/toggle mode (never move
-the arm), see the daemon's gesture bindings.
+the arm), see the daemon's gesture actions.
 """
     (gm.SHIPPED.parent / "MODEL_CARD.md").write_text(text)
 

@@ -40,7 +40,7 @@ class GestureStage:
         result = self.recognizer.push(frame.depth, frame.intrinsics, joints, frame.stamp_ns / 1e9, frame.seq)
         if result is None:
             return
-        action = self.cfg.bindings.get(result.label, "none")
+        action = self.cfg.actions.get(result.label, "none")
         self.last_label = result.label
         self.arm.apply(action)
         frame.outputs.append(("gesture", messages.make(
