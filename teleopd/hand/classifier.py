@@ -154,7 +154,9 @@ def _fast_single_image(model: HandNet) -> torch.nn.Module:
     try:
         with torch.inference_mode(), warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # TorchScript still works in torch 2.13
-            return torch.jit.freeze(torch.jit.trace(fast, torch.zeros(1, 1, SIDE, SIDE)))
+            # check_trace off: its re-run comparison imports torch.testing, ~3 s of start-up; the tests
+            # compare this network with the eager one instead.
+            return torch.jit.freeze(torch.jit.trace(fast, torch.zeros(1, 1, SIDE, SIDE), check_trace=False))
     except Exception:  # pragma: no cover - TorchScript unavailable: the eager copy is still exact
         return fast
 
