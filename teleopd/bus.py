@@ -28,6 +28,8 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--zenoh-config", metavar="FILE", help="native Zenoh JSON5 config (TLS, auth, ACL)")
     parser.add_argument("--multicast-scouting", action="store_true", default=None, help="enable multicast scouting")
     parser.add_argument("--prefix", help="key prefix (default: teleop)")
+    parser.add_argument("--shared-memory", action=argparse.BooleanOptionalAction, default=None,
+                        help="Zenoh shared memory for large payloads to processes on this host (default: on)")
 
 
 def apply_zenoh_args(cfg: ZenohConfig, args: argparse.Namespace) -> ZenohConfig:
@@ -35,7 +37,7 @@ def apply_zenoh_args(cfg: ZenohConfig, args: argparse.Namespace) -> ZenohConfig:
     changes: dict[str, Any] = {}
     for name, attr in (("mode", "mode"), ("listen", "listen"), ("connect", "connect"),
                        ("config_file", "zenoh_config"), ("multicast_scouting", "multicast_scouting"),
-                       ("prefix", "prefix")):
+                       ("prefix", "prefix"), ("shared_memory", "shared_memory")):
         value = getattr(args, attr, None)
         if value is not None:
             changes[name] = value
@@ -51,6 +53,7 @@ def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
     if cfg.connect:
         conf.insert_json5("connect/endpoints", json.dumps(cfg.connect))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
+    conf.insert_json5("transport/shared_memory/enabled", json.dumps(cfg.shared_memory))
     return conf
 
 

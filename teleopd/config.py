@@ -29,6 +29,9 @@ class ZenohConfig:
     prefix: str = "teleop"
     # Path of a native Zenoh JSON5 config applied first (TLS, auth, ACL); the keys above override it.
     config_file: str = ""
+    # Zenoh's shared-memory transport: large payloads (depth frames) between processes on one host go
+    # through /dev/shm instead of the loopback socket. Both ends must have it on; off forces the socket.
+    shared_memory: bool = True
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ def loopback_endpoint(scheme: str = "tcp") -> str:
 
 
 def session_config(connect: list[str] | str | None = None, listen: list[str] | str | None = None,
-                   mode: str = "peer", config_file: str | Path | None = None) -> zenoh.Config:
+                   mode: str = "peer", config_file: str | Path | None = None,
+                   shared_memory: bool = True) -> zenoh.Config:
     """A Zenoh config on explicit endpoints only: no multicast scouting, fast reconnects."""
     conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
@@ -42,13 +43,15 @@ def session_config(connect: list[str] | str | None = None, listen: list[str] | s
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps([listen] if isinstance(listen, str) else listen))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/shared_memory/enabled", json.dumps(shared_memory))
     return conf
 
 
 def open_session(connect: list[str] | str | None = None, listen: list[str] | str | None = None,
-                 mode: str = "peer", config_file: str | Path | None = None) -> zenoh.Session:
+                 mode: str = "peer", config_file: str | Path | None = None,
+                 shared_memory: bool = True) -> zenoh.Session:
     """Open a session built by `session_config`."""
-    return zenoh.open(session_config(connect, listen, mode, config_file))
+    return zenoh.open(session_config(connect, listen, mode, config_file, shared_memory))
 
 
 class Child:

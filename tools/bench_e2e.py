@@ -1,5 +1,5 @@
 """Benchmark: end-to-end latency at 30 fps, one sensor: the sensor's put of a depth+skeleton pair to the
-JointCommand received by a subscriber in another process than the daemon (issue 9 goal: p50 <= 3 ms, p99 <= 10 ms).
+JointCommand received by a subscriber in another process than the daemon (goal: p50 <= 1.5x and p99 <= 2x the floor).
 
 Beside it, in the same run and interleaved round by round, the bare Zenoh floor: the same payloads sent over
 the same kind of links to a trivial Python subscriber process that echoes each skeleton payload back with the
@@ -10,7 +10,7 @@ Topology: this process holds the sensor session and the consumer session (separa
 connected to the daemon and to the echo process); the daemon and the echo process are subprocesses. The
 latency clock is CLOCK_MONOTONIC, shared by all processes on the machine.
 
-    .venv/bin/python tools/bench_e2e.py [--seconds 10] [--rounds 3] [--json out.json]
+    .venv/bin/python tools/bench_e2e.py [--seconds 10] [--rounds 3] [--no-shared-memory] [--json out.json]
 """
 
 from __future__ import annotations
@@ -43,6 +43,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--garbage", type=int, default=10,
                         help="a third interleaved target: the daemon with this many bad payloads before each frame "
                              "(0: off)")
+    parser.add_argument("--shared-memory", action=argparse.BooleanOptionalAction, default=True,
+                        help="Zenoh shared memory between the processes, for sensor, daemon, echo and consumer alike")
     parser.add_argument("--json", help="write the result here")
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
     args = parser.parse_args(argv)
@@ -50,11 +52,13 @@ def main(argv: list[str] | None = None) -> dict:
     stages_off, notes = harness.stage_toml(args.disable)
     for note in notes:
         print(f"note: {note}")
-    daemon = harness.Daemon(harness.binding_toml("kinect0", "arm0", stages_off + (args.config or "")))
-    echo = harness.Echo()
+    shm = args.shared_memory
+    daemon = harness.Daemon(f"[zenoh]\nshared_memory = {str(shm).lower()}\n"
+                            + harness.binding_toml("kinect0", "arm0", stages_off + (args.config or "")))
+    echo = harness.Echo(shared_memory=shm)
     endpoints = [daemon.endpoint, echo.endpoint]
-    sensor_sess = loopback.open_session(connect=endpoints)
-    consumer_sess = loopback.open_session(connect=endpoints)
+    sensor_sess = loopback.open_session(connect=endpoints, shared_memory=shm)
+    consumer_sess = loopback.open_session(connect=endpoints, shared_memory=shm)
     try:
         daemon.wait_ready(consumer_sess)
         echo.wait_ready(consumer_sess)
@@ -107,7 +111,7 @@ def main(argv: list[str] | None = None) -> dict:
     dirty = np.concatenate(counted["garbage"]) if "garbage" in counted else np.zeros(0)
     b = status["bindings"][0]
     result = {
-        "fps": 30, "source": args.source, "notes": notes, "seconds_per_round": args.seconds, "rounds": args.rounds,
+        "fps": 30, "source": args.source, "shared_memory": shm, "notes": notes, "seconds_per_round": args.seconds, "rounds": args.rounds,
         "daemon_ms": harness.summary(ours), "floor_ms": harness.summary(floor),
         "garbage_per_frame": args.garbage, "daemon_with_garbage_ms": harness.summary(dirty),
         "garbage_ratio_p50": float(np.median(dirty) / np.median(ours)) if dirty.size and ours.size else None,
@@ -148,7 +152,7 @@ def garbage_note(r: dict) -> str:
 
 def markdown(r: dict, command: str) -> str:
     d, f = r["daemon_ms"], r["floor_ms"]
-    ok = d["p50"] <= 3.0 and d["p99"] <= 10.0
+    ok = d["p50"] <= 1.5 * f["p50"] and d["p99"] <= 2.0 * f["p99"]
     rows = [
         f"| daemon (sensor put → JointCommand received) | {d['n']} | {d['p50']:.2f} | {d['p99']:.2f} | {d['max']:.2f} |",
         f"| bare Zenoh floor (same payloads, trivial echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | {f['max']:.2f} |",
@@ -170,7 +174,7 @@ session; daemon and echo are separate processes.
 
 Daemon's own share at p50: **{_f(r['daemon_share_p50_ms'])} ms** (ratio daemon/floor {_f(r['ratio_p50'])}×); per-round p50 daemon
 {[round(x, 2) for x in r['daemon_round_p50_ms'] if x is not None]} ms, floor {[round(x, 2) for x in r['floor_round_p50_ms'] if x is not None]} ms.
-Goal p50 ≤ 3 ms, p99 ≤ 10 ms: **{'met' if ok else 'not met'}**.{garbage_note(r)} Frames without a command: {r['frames_without_command']['daemon']}
+Goal p50 ≤ 1.5× and p99 ≤ 2× the floor's (p99 ratio {d['p99'] / f['p99']:.2f}×): **{'met' if ok else 'not met'}**.{garbage_note(r)} Frames without a command: {r['frames_without_command']['daemon']}
 (daemon), {r['frames_without_command']['floor']} (floor); command states seen: {r['command_states']}.
 
 Per stage, inside the daemon (Status `bindings[0].latency_ms`, ms, last ≤ 1024 frames; `e2e` is the skeleton's
@@ -190,7 +194,7 @@ def report(r: dict) -> str:
     lines = [
         f"end to end, 1 sensor at 30 fps, {r['rounds']} rounds x {r['seconds_per_round']:.0f} s, "
         f"{d['n']} frames (daemon) / {f['n']} (floor):",
-        f"  daemon: p50 {d['p50']:.2f} ms  p99 {d['p99']:.2f} ms  max {d['max']:.2f} ms   (goal p50 <= 3, p99 <= 10)",
+        f"  daemon: p50 {d['p50']:.2f} ms  p99 {d['p99']:.2f} ms  max {d['max']:.2f} ms   (goal: 1.5x / 2x the floor)",
         f"  floor : p50 {f['p50']:.2f} ms  p99 {f['p99']:.2f} ms  max {f['max']:.2f} ms   (bare Zenoh echo, same payloads)",
     ]
     if r["ratio_p50"] is not None:

@@ -319,10 +319,10 @@ def rss_mb(pid: int) -> float:
 # --- the bare-Zenoh floor: a trivial subscriber that echoes the skeleton payload back ---
 
 
-def run_echo(listen: str) -> None:
+def run_echo(listen: str, shared_memory: bool = True) -> None:
     """Subscribe to floor/sensor/*/{depth,skeleton}; put every skeleton payload back on floor/robot/<id>/joints
     with the daemon's command QoS. Runs until SIGTERM."""
-    sess = loopback.open_session(listen=listen)
+    sess = loopback.open_session(listen=listen, shared_memory=shared_memory)
     pubs: dict[str, zenoh.Publisher] = {}
     lock = threading.Lock()
 
@@ -358,9 +358,10 @@ def run_echo(listen: str) -> None:
 class Echo:
     """The floor process (`harness.py echo`) as a subprocess."""
 
-    def __init__(self):
+    def __init__(self, shared_memory: bool = True):
         self.endpoint = loopback.loopback_endpoint()
-        self.proc = subprocess.Popen([sys.executable, __file__, "echo", "--listen", self.endpoint], cwd=ROOT,
+        self.proc = subprocess.Popen([sys.executable, __file__, "echo", "--listen", self.endpoint,
+                                      *([] if shared_memory else ["--no-shared-memory"])], cwd=ROOT,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         line = self.proc.stdout.readline()
         if "echo ready" not in line:
@@ -388,9 +389,10 @@ def main() -> None:
     sub = parser.add_subparsers(dest="command", required=True)
     echo = sub.add_parser("echo", help="the bare-Zenoh floor: echo skeleton payloads back")
     echo.add_argument("--listen", required=True)
+    echo.add_argument("--no-shared-memory", action="store_true", help="the socket even to processes on this host")
     args = parser.parse_args()
     if args.command == "echo":
-        run_echo(args.listen)
+        run_echo(args.listen, shared_memory=not args.no_shared_memory)
 
 
 if __name__ == "__main__":
