@@ -104,6 +104,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return asyncio.run(run_publisher(args, _zenoh_from(args))) or 0
 
 
+def sim_profiles() -> list[str]:
+    """Names of the simulator's sensor profiles."""
+    from .sim.profiles import PROFILES
+
+    return list(PROFILES)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="teleopd", description=__doc__)
     parser.add_argument("--version", action="version", version=f"teleopd {__version__}")
@@ -134,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--fps", type=float, default=30.0)
     sim.add_argument("--seconds", type=float, default=0, help="stop after this long (default: until stopped)")
     sim.add_argument("--sensor-id", default="kinect0")
+    sim.add_argument("--sensor-profile", default="kinect_v1", choices=sim_profiles(),
+                     help="simulated camera: resolution, intrinsics, noise and holes (default: kinect_v1)")
     sim.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     add_zenoh_args(sim)
     sim.set_defaults(func=cmd_sim)

@@ -1,4 +1,4 @@
-"""Synthetic Kinect v1: articulated people and scenes ray-cast into noisy depth, skeletons and truth.
+"""Synthetic depth sensors (Kinect v1 by default; profiles.py for others): articulated people and scenes ray-cast into noisy depth, skeletons and truth.
 
     rng = np.random.default_rng(0)
     sensor = Sensor()
@@ -17,10 +17,11 @@ from ..messages import JOINT_NAMES
 from .body import ArmPose, Pose, Subject, relaxed_arm
 from .hand import HAND_POSES, HandDims, HandPose
 from .scene import Background, Frame, Person, Scene, render_frame
+from .profiles import PROFILES, profile
 from .sensor import Sensor
 from .skeleton import SkeletonModel, SkeletonParams
 
 __all__ = [
     "JOINT_NAMES", "ArmPose", "Pose", "Subject", "relaxed_arm", "HAND_POSES", "HandDims", "HandPose",
-    "Background", "Frame", "Person", "Scene", "render_frame", "Sensor", "SkeletonModel", "SkeletonParams",
+    "Background", "Frame", "Person", "Scene", "render_frame", "PROFILES", "profile", "Sensor", "SkeletonModel", "SkeletonParams",
 ]

@@ -1,6 +1,8 @@
-"""Kinect v1 sensor model: ideal depth (metres) to a mono16 millimetre image with its artefacts.
+"""Depth sensor models: ideal depth (metres) to a mono16 millimetre image with its artefacts.
 
-Applied in this order, every parameter in `Sensor`:
+`apply_noise` picks the model by `Sensor.kind`: structured light (here), active stereo
+(stereo_noise.py) or time of flight (tof_noise.py). The structured-light model (Kinect v1) is
+applied in this order, every parameter in `Sensor`:
 0. (optional, gap_fill_px > 1) foreground fattening: narrow background gaps between foreground
    parts (between spread fingers) fill with foreground depth, as block matching does.
 1. IR shadow: a surface point the projector cannot see (another surface in front of it on the
@@ -52,10 +54,15 @@ def noise_bank(corr: float, corr_px: float) -> np.ndarray:
 def _normals(rng: np.random.Generator, shape: tuple[int, int], sensor: Sensor) -> np.ndarray:
     """Unit-variance noise for one image: a window at a random offset of the fixed bank (drawing
     307k normals afresh costs ~3 ms per VGA frame)."""
+    return bank_window(rng, shape, sensor.noise_corr, sensor.noise_corr_px)
+
+
+def bank_window(rng: np.random.Generator, shape: tuple[int, int], corr: float, corr_px: float) -> np.ndarray:
+    """A (h, w) window at a random offset of noise_bank(corr, corr_px) (read-only)."""
     h, w = shape
     if h > _BANK_SIDE or w > _BANK_SIDE:
         return rng.standard_normal(shape, dtype=np.float32)
-    bank = noise_bank(sensor.noise_corr, sensor.noise_corr_px)
+    bank = noise_bank(corr, corr_px)
     oy = int(rng.integers(0, _BANK_SIDE - h + 1))
     ox = int(rng.integers(0, _BANK_SIDE - w + 1))
     return bank[oy:oy + h, ox:ox + w]
@@ -76,6 +83,23 @@ def shadow_mask(z: np.ndarray, sensor: Sensor) -> np.ndarray:
     shadow = np.zeros(z.shape, dtype=bool)
     np.greater(up[:, :-1], m[:, 1:] + np.float32(0.25), out=shadow[:, :-1])
     return shadow[:, ::-1] if flip else shadow
+
+
+def range_cut(mm: np.ndarray, sensor: Sensor) -> np.ndarray:
+    """Pixels whose reading lies outside [min_range, max_range]."""
+    return (mm < np.float32(sensor.min_range_m * 1000.0)) | (mm > np.float32(sensor.max_range_m * 1000.0))
+
+
+def mixed_pixels(z: np.ndarray, idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Depths between the nearest and farthest 3×3 neighbour of the flat indices idx ("flying
+    pixels": one pixel's footprint straddles an edge); where the far side is nothing, the near one."""
+    import cv2
+
+    k = np.ones((3, 3), np.uint8)
+    lo = cv2.erode(z, k).ravel()[idx]
+    hi = cv2.dilate(z, k).ravel()[idx]
+    hi = np.where(hi >= BIG, lo, hi)
+    return lo + rng.random(idx.size, dtype=np.float32) * (hi - lo)
 
 
 def edge_mask(z: np.ndarray, rel: float) -> np.ndarray:
@@ -116,8 +140,28 @@ def fill_gaps(z: np.ndarray, px: int) -> np.ndarray:
     return np.float32(1.0) / near
 
 
-def apply_noise(z: np.ndarray, sensor: Sensor, rng: np.random.Generator) -> np.ndarray:
-    """uint16 millimetre image from ideal depth z (metres, float32, inf = nothing)."""
+def apply_noise(z: np.ndarray, sensor: Sensor, rng: np.random.Generator, origin: tuple[int, int] = (0, 0),
+                albedo: np.ndarray | None = None) -> np.ndarray:
+    """uint16 millimetre image from ideal depth z (metres, float32, inf = nothing).
+
+    origin: (u, v) of z's first pixel in the full image (stereo's invalid border band depends on
+    it); albedo: per-pixel near-infrared reflectance (time of flight; None = 1 everywhere).
+    """
+    if sensor.kind == "active_stereo":
+        from .stereo_noise import stereo_noise
+
+        return stereo_noise(z, sensor, rng, origin)
+    if sensor.kind == "tof":
+        from .tof_noise import tof_noise
+
+        return tof_noise(z, sensor, rng, albedo)
+    if sensor.kind != "structured_light":
+        raise ValueError(f"unknown sensor kind {sensor.kind!r} (known: structured_light, active_stereo, tof)")
+    return structured_light_noise(z, sensor, rng)
+
+
+def structured_light_noise(z: np.ndarray, sensor: Sensor, rng: np.random.Generator) -> np.ndarray:
+    """The Kinect v1 model of the module docstring."""
     h, w = z.shape
     zf = np.minimum(z, BIG)
     if sensor.gap_fill_px > 1:

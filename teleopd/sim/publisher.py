@@ -22,6 +22,7 @@ from ..bus import Publisher, open_session
 from ..config import ZenohConfig
 from .alloc import tune_allocator
 from .scenarios import play
+from .profiles import DEFAULT_PROFILE, PROFILES, profile
 from .sensor import Sensor
 
 log = logging.getLogger("teleopd.sim")
@@ -50,7 +51,7 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
                 pass
 
     on_signals()
-    sensor = Sensor()
+    sensor = profile(getattr(args, "sensor_profile", DEFAULT_PROFILE))
     fps = float(args.fps)
     period = 1.0 / fps
     sid = args.sensor_id
@@ -65,8 +66,8 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
         pub_skel = Publisher(session, keys.skeleton(zcfg.prefix, sid), "teleop.SkeletonFrame")
         pub_truth = Publisher(session, keys.truth(zcfg.prefix, sid), "teleop.GroundTruth")
         pubs = [pub_depth, pub_skel, pub_truth]
-        log.info("sim: scenario %s seed %s at %.1f fps on %s/sensor/%s/{depth,skeleton,truth}",
-                 args.scenario, args.seed, fps, zcfg.prefix, sid)
+        log.info("sim: scenario %s seed %s at %.1f fps, sensor profile %s (%dx%d), on %s/sensor/%s/{depth,skeleton,truth}",
+                 args.scenario, args.seed, fps, sensor.name, sensor.width, sensor.height, zcfg.prefix, sid)
         t0 = time.monotonic()
         due = t0
         seq = 0
@@ -124,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--seconds", type=float, default=0)
     ap.add_argument("--sensor-id", default="kinect0")
+    ap.add_argument("--sensor-profile", default=DEFAULT_PROFILE, choices=list(PROFILES))
     add_zenoh_args(ap)
     args = ap.parse_args(argv)
     logging.basicConfig(level="INFO")

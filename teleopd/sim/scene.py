@@ -10,7 +10,7 @@ import numpy as np
 
 from .body import Pose, Subject, person_in_ground
 from .noise import apply_noise
-from .raycast import CLUTTER, FLOOR, WALL, Primitives, render
+from .raycast import CLUTTER, FLOOR, PERSON_BASE, RIGHT_HAND, LEFT_HAND, WALL, Primitives, render
 from .sensor import Sensor
 from .skeleton import SkeletonModel
 
@@ -35,6 +35,8 @@ class Scene:
     back_wall_z: float | None = 4.5  # m from the camera; beyond max range it reads 0
     side_wall_x: float | None = None  # signed x of a side wall (m)
     boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)  # centre, R, half (F)
+    # Near-infrared reflectance per label code (time-of-flight sensors only); missing: default_albedo.
+    albedo: dict[int, float] = field(default_factory=dict)
 
     def with_people(self, people: list[Person]) -> "Scene":
         """The same stage with other people in it (no people: the static part alone)."""
@@ -97,7 +99,20 @@ class Frame:
 
 def noise_margin(sensor: Sensor) -> int:
     """Pixels of context the noise model needs beyond a roi (shadow casters lie toward the projector)."""
-    return int(math.ceil(sensor.fx * abs(sensor.projector_x_m) / sensor.min_range_m)) + 3
+    return int(math.ceil(sensor.fx * abs(sensor.projector_x_m) / sensor.min_range_m)) + sensor.context_px
+
+
+def default_albedo(label: int) -> float:
+    """Near-infrared reflectance of a label code: skin 0.6, clothing 0.5, floor 0.35, wall 0.7, clutter 0.4."""
+    if label >= PERSON_BASE:
+        return 0.6 if (label - PERSON_BASE) % 4 in (RIGHT_HAND, LEFT_HAND) else 0.5
+    return {FLOOR: 0.35, WALL: 0.7, CLUTTER: 0.4}.get(label, 0.5)
+
+
+def albedo_image(labels: np.ndarray, overrides: dict[int, float]) -> np.ndarray:
+    """Per-pixel albedo (float32) of a label image."""
+    lut = np.array([overrides.get(i, default_albedo(i)) for i in range(256)], dtype=np.float32)
+    return lut[labels]
 
 
 def render_frame(scene: Scene, sensor: Sensor, rng: np.random.Generator,
@@ -114,11 +129,11 @@ def render_frame(scene: Scene, sensor: Sensor, rng: np.random.Generator,
     W, H = sensor.width, sensor.height
     roi = roi or (0, 0, W, H)
     u0, v0, u1, v1 = roi
-    m = noise_margin(sensor)
-    lm, rm = (3, m) if sensor.projector_x_m >= 0 else (m, 3)
+    m, c = noise_margin(sensor), sensor.context_px
+    lm, rm = (c, m) if sensor.projector_x_m >= 0 else (m, c)
     # The rendered window: the roi plus noise context, clipped to the image.
-    ru0, rv0 = max(0, u0 - lm), max(0, v0 - 3)
-    ru1, rv1 = min(W, u1 + rm), min(H, v1 + 3)
+    ru0, rv0 = max(0, u0 - lm), max(0, v0 - c)
+    ru1, rv1 = min(W, u1 + rm), min(H, v1 + c)
     people = scene.people_in_camera()
     out_depth = np.zeros((v1 - v0, u1 - u0), dtype=np.uint16)
     out_ideal = np.full((v1 - v0, u1 - u0), np.inf, dtype=np.float32)
@@ -137,7 +152,8 @@ def render_frame(scene: Scene, sensor: Sensor, rng: np.random.Generator,
             R, t = scene.camera_from_floor()
             prims.extend(Primitives(boxes=[(c, Q, hx, CLUTTER) for c, Q, hx in moving_boxes]).transformed(R, t))
         z, lab = render(prims, sensor, (ru0, rv0, ru1, rv1), z, lab)
-        depth = apply_noise(z, sensor, rng)
+        albedo = albedo_image(lab, scene.albedo) if sensor.kind == "tof" else None
+        depth = apply_noise(z, sensor, rng, (ru0, rv0), albedo)
         # Paste the roi part of the rendered window.
         cu0, cv0 = max(u0, ru0), max(v0, rv0)
         cu1, cv1 = min(u1, ru1), min(v1, rv1)

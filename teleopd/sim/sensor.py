@@ -1,9 +1,10 @@
-"""Kinect v1 depth sensor: intrinsics, range and the parameters of its noise model."""
+"""A depth sensor: intrinsics, range, its measuring principle and the parameters of its noise model."""
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,13 +12,17 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Sensor:
-    """A structured-light depth camera (defaults: Kinect v1 depth stream, 640×480 at 30 fps).
+    """A depth camera (defaults: the Kinect v1 structured-light depth stream, 640×480 at 30 fps).
 
     Frames: the optical frame (x right, y down, z forward, metres). The IR projector sits on the
     optical x axis at `projector_x_m` (Kinect v1: 7.5 cm to the camera's right, so IR shadows fall
-    on the image-left side of foreground objects, the side facing away from the projector).
+    on the image-left side of foreground objects, the side facing away from the projector). For
+    active stereo it is the second imager (occlusion bands); time of flight has none (0).
+    `kind` picks the noise model (noise.py); profiles.py holds the named real sensors.
     """
 
+    name: str = "kinect_v1"
+    kind: str = "structured_light"  # structured_light | active_stereo | tof
     width: int = 640
     height: int = 480
     fx: float = 580.0  # px
@@ -46,6 +51,32 @@ class Sensor:
     hole_p: float = 0.0005  # isolated 0 readings anywhere
     thin_px: int = 2  # structures at most this many px wide across a depth edge usually vanish
     thin_dropout_p: float = 0.7
+    # Active stereo (kind "active_stereo", stereo_noise.py): sub-pixel disparity noise, so sigma_z
+    # grows with z^2; the matching window fattens foreground into the background beside it; mixed
+    # ("flying") pixels at edges; clustered speckle holes where matching fails.
+    disparity_sigma_px: float = 0.08
+    fatten_px: int = 2
+    flying_p: float = 0.3  # edge pixel takes a depth between foreground and background
+    speckle_frac: float = 0.01  # fraction of the image in speckle holes
+    speckle_px: float = 2.0  # their size (smoothing of the field that is thresholded)
+    # Time of flight (kind "tof", tof_noise.py): sigma_z = (a + b z) / sqrt(albedo cos θ); multipath
+    # pulls pixels near a farther surface back by up to `multipath_max_m`; reflectance dropouts when
+    # albedo cos θ / z^2 falls below `min_amplitude`; nothing beyond max_range_m (the range cut).
+    tof_sigma_a_mm: float = 1.0
+    tof_sigma_b_mm: float = 1.2  # per metre
+    multipath_gain: float = 0.15
+    multipath_px: float = 3.0
+    multipath_max_m: float = 0.04
+    min_amplitude: float = 0.02  # albedo · cos θ / z² (z in m) below this reads 0
+
+    @property
+    def context_px(self) -> int:
+        """Pixels of ideal depth the noise model reads around a pixel (besides shadow casters)."""
+        if self.kind == "active_stereo":
+            return max(3, self.fatten_px + 2)
+        if self.kind == "tof":
+            return max(3, int(math.ceil(3 * self.multipath_px)) + 1)
+        return 3
 
     @property
     def intrinsics(self) -> dict[str, float]:
@@ -58,8 +89,13 @@ class Sensor:
         return self.fx * self.baseline_m
 
     def sigma_z(self, z_m: np.ndarray | float) -> np.ndarray | float:
-        """Axial noise standard deviation (metres) at depth z (metres)."""
-        return (self.sigma_a_mm + self.sigma_b_mm * (np.asarray(z_m) - self.sigma_z0_m) ** 2) * 1e-3
+        """Axial noise standard deviation (metres) at depth z (metres), head-on at albedo 1."""
+        z = np.asarray(z_m)
+        if self.kind == "active_stereo":
+            return z * z * self.disparity_sigma_px / self.fb
+        if self.kind == "tof":
+            return (self.tof_sigma_a_mm + self.tof_sigma_b_mm * z) * 1e-3
+        return (self.sigma_a_mm + self.sigma_b_mm * (z - self.sigma_z0_m) ** 2) * 1e-3
 
     def quantum_m(self, z_m: np.ndarray | float) -> np.ndarray | float:
         """Depth step (metres) of one disparity quantum at depth z: z^2 / (fb * subpixel)."""
