@@ -42,7 +42,8 @@ class HandConfig:
 
     enabled: bool = True
     side: Literal["right", "left"] = "right"
-    crop_k: float = 62.0  # L = K / d pixels, d in metres
+    crop_k: float = 62.0  # L = K / d pixels, d in metres, at Kinect v1's fx = 580 px (K = 580 px × crop_half_m)
+    crop_half_m: float = 0.0  # metric half-window S of L = fx·S/d with each frame's own fx; 0 = crop_k / 580 px
     threshold_mm: float = 150.0  # T of the segmentation D_min + T
     occluder_margin_mm: float = 200.0  # readings this far in front of the hand are occluders; 0 = off
     surface_step_mm: float = 100.0  # D_min only over the surface connected to the hand by steps <= this; 0 = off
@@ -251,7 +252,7 @@ def _check(config: Config) -> Config:
         for key, value in positive.items():
             if value <= 0:
                 raise ConfigError(f"{where}.{key}: must be > 0, got {value}")
-        for key in ("occluder_margin_mm", "surface_step_mm"):
+        for key in ("occluder_margin_mm", "surface_step_mm", "crop_half_m"):
             if getattr(b.hand, key) < 0:
                 raise ConfigError(f"{where}.hand.{key}: must be >= 0 (0 = off), got {getattr(b.hand, key)}")
         if not 0.0 < b.gesture.threshold <= 1.0:

@@ -88,11 +88,11 @@ def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: flo
             proc.wait()
 
 
-def run_sim(scenario: str, seed: int, endpoint: str, timeout: float) -> None:
+def run_sim(scenario: str, seed: int, endpoint: str, timeout: float, profile: str = "kinect_v1") -> None:
     """Play one simulator scenario to the end into `endpoint` (`teleopd sim` as a subprocess)."""
     sim = subprocess.run(
         [sys.executable, "-m", "teleopd", "sim", "--scenario", scenario, "--seed", str(seed),
-         "-e", endpoint, "--log-level", "warning"],
+         "--sensor-profile", profile, "-e", endpoint, "--log-level", "warning"],
         cwd=ROOT, capture_output=True, text=True, timeout=timeout)
     assert sim.returncode == 0, sim.stderr
 

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from teleopd.config import HandConfig
-from teleopd.hand.crop import SIDE, crop_hand, project
+from teleopd.hand.crop import SIDE, crop_hand, crop_settings, project
 
 K = {"fx": 580.0, "fy": 580.0, "cx": 319.5, "cy": 239.5}
 BIN = HandConfig(representation="binarized")
+SEG = HandConfig(representation="segmented")
 
 
 def scene(hand_uv=(400, 200), hand_mm=2000, half=20, wall_mm=3500):
@@ -168,3 +169,31 @@ def test_crop_follows_the_reported_skeleton(rendered):
         body = next(b for b in frame.bodies if b["body_id"] == gt["body_id"])
         crop = crop_hand(frame.depth, intr, body["joints"]["hand_right"])
         assert crop.pixel == tuple(int(round(c)) for c in project(body["joints"]["hand_right"], intr))
+
+
+# --- metric window: L = fx·S/d with each frame's own intrinsics ---------------------------------
+
+
+@pytest.mark.parametrize("name", ["kinect_v1", "realsense_d435", "azure_kinect_nfov"])
+def test_window_covers_the_same_metric_size_at_every_sensor_profile(name):
+    """The crop window spans 2·S = 2·62/580 m at the hand whatever the camera's focal length."""
+    from teleopd.sim.profiles import profile
+
+    s = profile(name)
+    depth = np.full((s.height, s.width), 2000, np.uint16)
+    crop = crop_hand(depth, s.intrinsics, (0.05, -0.02, 2.0), BIN)
+    x0, y0, x1, y1 = crop.box
+    side_m = (x1 - x0) * 2.0 / s.fx
+    assert abs(side_m - 2 * 62.0 / 580.0) <= 2 * 2.0 / s.fx  # up to rounding L to whole pixels
+    assert (y1 - y0) == (x1 - x0)
+
+
+def test_crop_half_m_equal_to_k_over_580_crops_identically():
+    """hand.crop_half_m = 62/580 m is the default crop_k = 62 on every camera."""
+    rng = np.random.default_rng(3)
+    depth = (1500 + rng.integers(0, 300, (480, 848))).astype(np.uint16)
+    intr = {"fx": 425.0, "fy": 425.0, "cx": 423.5, "cy": 239.5}
+    a = crop_hand(depth, intr, (0.1, 0.0, 1.6), SEG)
+    b = crop_hand(depth, intr, (0.1, 0.0, 1.6), replace(SEG, crop_half_m=62.0 / 580.0))
+    assert a.box == b.box and np.array_equal(a.image, b.image)
+    assert crop_settings(replace(SEG, crop_half_m=62.0 / 580.0))["crop_k"] == pytest.approx(62.0)

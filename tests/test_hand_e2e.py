@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import pytest
 
 from teleopd import messages
 
@@ -14,7 +15,13 @@ ALLOWANCE_FRAMES = 15  # after a true transition the command may lag (paper 1 sc
 FLOOR = 0.90  # agreement on scored frames; the shipped model's measured figures are in docs/results/hand.md
 
 
-def test_gripper_follows_ground_truth(daemon):
+@pytest.mark.parametrize("profile", [
+    "kinect_v1",
+    pytest.param("realsense_d435", marks=pytest.mark.slow),
+    pytest.param("azure_kinect_nfov", marks=pytest.mark.slow),
+])
+def test_gripper_follows_ground_truth(daemon, profile):
+    """At every sensor profile, the unchanged daemon's gripper command follows the true hand state."""
     d = daemon("[[bindings]]\n[bindings.gesture]\nenabled = false\n")
     s = client_session(d.endpoint)
     truth: dict[int, dict] = {}
@@ -42,7 +49,7 @@ def test_gripper_follows_ground_truth(daemon):
             s.declare_subscriber("teleop/sensor/kinect0/hand", on_hand)]
     try:
         d.wait_ready(s)
-        run_sim("pick_and_place", 11, d.endpoint, timeout=120)
+        run_sim("pick_and_place", 11, d.endpoint, timeout=180, profile=profile)
         with lock:
             seqs = sorted(gripper)
             assert len(seqs) >= 100, f"only {len(seqs)} gripper commands answered sensor frames"
@@ -56,7 +63,7 @@ def test_gripper_follows_ground_truth(daemon):
         for c in change:
             scored[c: c + ALLOWANCE_FRAMES] = False
         agreement = float(np.mean(commands[scored] == labels[scored]))
-        print(f"gripper agrees with ground truth on {agreement:.1%} of {scored.sum()} scored frames")
+        print(f"{profile}: gripper agrees with ground truth on {agreement:.1%} of {scored.sum()} scored frames")
         assert set(labels[scored]) == {"open", "closed"}, "the scenario closes and opens the hand"
         assert agreement >= FLOOR
     finally:

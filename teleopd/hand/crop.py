@@ -2,10 +2,12 @@
 
 Scale. The paper writes L = K / d with K = 62 and d in millimetres, which would give windows of a
 few hundredths of a pixel; d must be in metres. Then L = 62 / 2.0 = 31 px at 2 m, a 62 px window,
-and in metric terms the half-window is K / f ≈ 62 / 580 ≈ 0.107 m at the Kinect v1 focal length:
+and in metric terms the half-window is S = K / f ≈ 62 / 580 ≈ 0.107 m at the Kinect v1 focal length:
 a 21 cm square, just over a spread adult hand (palm 7–10 cm + fingers), as the paper's "smallest K
-covering the whole hand" rule intends. K is therefore tied to the sensor's focal length (~580 px);
-for another sensor scale it by f / 580.
+covering the whole hand" rule intends. K is tied to the Kinect's focal length, so the crop uses the
+metric size instead: L = fx · S / d with each frame's own fx (`hand.crop_half_m`, or by default
+S = hand.crop_k / 580 px, which gives the paper's windows exactly at f = 580 px). The same window
+then covers the same 21 cm of hand on a D435 (f ≈ 425) or an Azure Kinect (f ≈ 504).
 
 Segmentation. The hand is taken to be the nearest surface in the window: pixels within
 [D_min, D_min + T] are foreground. T = 150 mm keeps a fist or a hand pointing at the sensor
@@ -48,7 +50,7 @@ class HandCrop:
     image: np.ndarray | None  # (50, 50) float32 in [0, 1], None when the state is unknown
     reason: str  # "" when image is set, else e.g. "no_depth", "too_far", "outside_image"
     box: tuple[int, int, int, int] | None  # x0, y0, x1, y1 (exclusive) in the depth image, may exceed it
-    depth_m: float  # d used for L = K / d (0 when unknown before it was measured)
+    depth_m: float  # d used for L = fx·S / d (0 when unknown before it was measured)
     pixel: tuple[int, int] | None = None  # projected hand pixel (u, v)
 
     @property
@@ -61,9 +63,25 @@ class HandCrop:
         return None if self.image is None else (self.image * 255.0 + 0.5).astype(np.uint8)
 
 
+KINECT_V1_FX = 580.0  # px: the focal length paper 1's K = 62 belongs to
+
+
+def crop_half_m(cfg: HandConfig) -> float:
+    """S of L = fx·S/d (metres): hand.crop_half_m, or hand.crop_k at Kinect v1's focal length."""
+    return cfg.crop_half_m if cfg.crop_half_m > 0 else cfg.crop_k / KINECT_V1_FX
+
+
+def window_k(cfg: HandConfig, fx: float) -> float:
+    """fx·S (px·m): the K of L = K / d for a camera of focal length fx (= crop_k at f = 580 px)."""
+    return fx * cfg.crop_half_m if cfg.crop_half_m > 0 else fx * cfg.crop_k / KINECT_V1_FX
+
+
 def crop_settings(cfg: HandConfig) -> dict[str, float]:
-    """The crop settings a model is trained with and must be run with."""
-    return {k: float(getattr(cfg, k)) for k in PREPROCESSING}
+    """The crop settings a model is trained with and must be run with (crop_k: the Kinect v1 K of S)."""
+    out = {k: float(getattr(cfg, k)) for k in PREPROCESSING}
+    if cfg.crop_half_m > 0:
+        out["crop_k"] = cfg.crop_half_m * KINECT_V1_FX
+    return out
 
 
 def project(joint: Sequence[float], intrinsics: Mapping[str, float]) -> tuple[float, float] | None:
@@ -160,8 +178,9 @@ def crop_hand(
     u, v = int(round(uv[0])), int(round(uv[1]))
     if not (0 <= u < w and 0 <= v < h):
         return HandCrop(None, "outside_image", None, 0.0, (u, v))
+    k = window_k(cfg, float(intrinsics["fx"]))
     # Search a quarter of the expected half-window for a reading when the hand pixel has none.
-    radius = max(2, int(cfg.crop_k / max(float(joint[2]), 0.3) / 4))
+    radius = max(2, int(k / max(float(joint[2]), 0.3) / 4))
     d_mm = hand_depth_mm(depth, u, v, radius)
     if d_mm == 0:
         return HandCrop(None, "no_depth", None, 0.0, (u, v))
@@ -170,7 +189,7 @@ def crop_hand(
         return HandCrop(None, "too_near", None, d, (u, v))
     if d > cfg.max_depth_m:
         return HandCrop(None, "too_far", None, d, (u, v))
-    half = max(2, int(round(cfg.crop_k / d)))  # L = K / d pixels
+    half = max(2, int(round(k / d)))  # L = fx·S / d pixels
     x0, y0 = u - half, v - half
     box = (x0, y0, x0 + 2 * half, y0 + 2 * half)
     near_limit = min(d_mm, float(joint[2]) * 1000.0) - cfg.occluder_margin_mm if cfg.occluder_margin_mm > 0 else 0.0

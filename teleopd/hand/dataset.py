@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -17,8 +16,9 @@ def load(path: str | Path, cfg: HandConfig = HandConfig(), progress: bool = Fals
     """Arrays of the dataset plus "image" (N, 50, 50) float32 and "ok" (crop succeeded) and "reason".
 
     Each stored window is a nearest-neighbour resample of the full frame around the SKELETON hand
-    joint; a crop-space camera (fx·scale, (cx − u0)·scale) and K·scale make `crop_hand` see the
-    window as it would see the full frame, so training and the daemon share one preprocessing.
+    joint; a crop-space camera (fx·scale, (cx − u0)·scale) makes `crop_hand` (whose window is
+    L = fx·S/d) see the window as it would see the full frame, so training and the daemon share one
+    preprocessing.
     """
     with np.load(path, allow_pickle=False) as z:
         data = {k: z[k] for k in z.files}
@@ -29,7 +29,6 @@ def load(path: str | Path, cfg: HandConfig = HandConfig(), progress: bool = Fals
     ok = np.zeros(n, bool)
     reasons = np.empty(n, dtype=object)
     fx, fy, cx, cy = sensor["fx"], sensor["fy"], sensor["cx"], sensor["cy"]
-    cfg_by_scale: dict[float, HandConfig] = {}
     for i in tqdm(range(n), desc="crop", disable=not progress, leave=False, unit="img"):
         s = float(data["scale"][i])
         u0, v0 = (float(c) for c in data["origin"][i])
@@ -37,10 +36,7 @@ def load(path: str | Path, cfg: HandConfig = HandConfig(), progress: bool = Fals
         z = float(data["hand_depth_m"][i])
         k = {"fx": fx * s, "fy": fy * s, "cx": (cx - u0) * s, "cy": (cy - v0) * s}
         joint = ((u - cx) * z / fx, (v - cy) * z / fy, z)
-        c = cfg_by_scale.get(s)
-        if c is None:
-            c = cfg_by_scale[s] = dataclasses.replace(cfg, crop_k=cfg.crop_k * s)
-        crop = crop_hand(crops[i], k, joint, c)
+        crop = crop_hand(crops[i], k, joint, cfg)
         reasons[i] = crop.reason
         if crop.ok:
             images[i], ok[i] = crop.image, True
