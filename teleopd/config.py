@@ -56,6 +56,10 @@ class HandConfig:
     llr_threshold: float = 10.0  # |cumulative log-likelihood ratio| needed to switch (tuned: docs/results/hand.md)
     llr_clip: float = 4.0  # per-frame evidence cap: one confident error (< threshold) can never switch
     publish_crop: Literal["auto", "always", "never"] = "auto"  # auto: only while someone subscribes
+    # Abstain ("unknown", reason "uncertain", the gripper keeps its state) when the calibrated
+    # probability of the more likely state is below this, or the crop is outside the model's
+    # training range; 0.5 = only the training-range check.
+    uncertain_below: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -255,6 +259,8 @@ def _check(config: Config) -> Config:
         for key in ("occluder_margin_mm", "surface_step_mm", "crop_half_m"):
             if getattr(b.hand, key) < 0:
                 raise ConfigError(f"{where}.hand.{key}: must be >= 0 (0 = off), got {getattr(b.hand, key)}")
+        if not 0.0 <= b.hand.uncertain_below < 1.0:
+            raise ConfigError(f"{where}.hand.uncertain_below: must be in [0, 1), got {b.hand.uncertain_below}")
         if not 0.0 < b.gesture.threshold <= 1.0:
             raise ConfigError(f"{where}.gesture.threshold: must be in (0, 1], got {b.gesture.threshold}")
         for label, action in b.gesture.bindings.items():

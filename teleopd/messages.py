@@ -187,7 +187,8 @@ RECORDS: dict[str, Checker] = {
     "teleop.HandState": _record(
         {"sensor_id": _str, **STAMPED, "body_id": _int(0, 2**31 - 1), "hand": _enum("right", "left"),
          "raw": _enum(*HAND_STATES), "p_closed": PROB, "filtered": _enum(*HAND_STATES)},
-        {"reason": _str, "depth_m": NONNEG, "box": _list(_int(-MAX_DIM, 2 * MAX_DIM), 4, 4)},
+        {"reason": _str, "depth_m": NONNEG, "box": _list(_int(-MAX_DIM, 2 * MAX_DIM), 4, 4),
+         "p_closed_calibrated": PROB},
     ),
     "teleop.HandCrop": _record(
         {"sensor_id": _str, **STAMPED, "width": DIM, "height": DIM, "encoding": _enum("mono8"),

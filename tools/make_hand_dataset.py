@@ -3,6 +3,7 @@
     .venv/bin/python tools/make_hand_dataset.py --out data/hand.npz            # 20 subjects × 8000 (paper scale)
     .venv/bin/python tools/make_hand_dataset.py --subjects 20 --per-subject 1000 --out data/hand20k.npz
     .venv/bin/python tools/make_hand_dataset.py --small --out /tmp/hand_small.npz  # 4 × 40, for tests
+    .venv/bin/python tools/make_hand_dataset.py --variety --renderer ellipsoid --sensor-profile realsense_d435 ...
 
 Each sample is one full 640×480 synthetic frame (only the window below is rendered), with the
 skeleton's right-hand joint drawn from the tracker error model (jitter, 10% hand-joint errors), so
@@ -20,7 +21,7 @@ Format (one compressed .npz; N samples; balanced open/closed within every subjec
   hand_depth_m   (N,) float32      skeleton hand joint z (m) = the d of L = K/d
   true_uv        (N, 2) float32    projected true hand centre; true_depth_m (N,) its z
   origin         (N, 2) int32      (u0, v0) of the window in the full frame (may be < 0: zero padding)
-  half           (N,) int16        h = ceil(1.5 · K / d) px with K = 62 (window side 2h)
+  half           (N,) int16        h = ceil(1.5 · fx · S / d) px, S = 62 / 580 m (window side 2h)
   scale          (N,) float32      S / (2h): crop px per full-frame px
   hand_error     (N,) bool         skeleton hand joint deliberately 3–8 cm off (tracker error)
   orientation    (N,) uint8        orientation_names: palm_to_sensor, sideways, fingers_to_sensor, palm_down, random
@@ -28,10 +29,14 @@ Format (one compressed .npz; N samples; balanced open/closed within every subjec
                                    the direction to the sensor (0 = pointing at / facing the sensor)
   body_distance_m, yaw_deg (N,) float32  the user's floor distance and body yaw
   visible_px     (N,) int32        right-hand pixels visible in the full-res window (before noise)
-  attrs: K, size, seed, sensor (json), kind_names, label_names, split_names, orientation_names
+  held           (N,) uint8        held_names: none, handle, box (in a closed hand), under_palm (--variety)
+  near_body      (N,) bool         hand held close in front of the body (--variety)
+  family         (N,) uint8        family_names: hand geometry family of the subject (--variety)
+  attrs: K, size, seed, sensor (json), profile, renderer, variety, kind_names, label_names,
+         split_names, orientation_names, held_names, family_names
 
 To re-crop like the pipeline with L = K/d around the skeleton hand: in crop pixels the hand joint
-sits at ((u - u0) · scale, (v - v0) · scale) and L_crop = K / d · scale (= S / 3 when d is unchanged).
+sits at ((u - u0) · scale, (v - v0) · scale) and L_crop = fx · S / d · scale (= size / 3 when d is unchanged).
 """
 
 from __future__ import annotations
@@ -53,21 +58,37 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from teleopd.sim import Sensor, SkeletonModel, Subject, render_frame  # noqa: E402
 from teleopd.sim.alloc import tune_allocator  # noqa: E402
+from teleopd.sim.hand import HAND_MODELS  # noqa: E402
+from teleopd.sim.profiles import PROFILES, profile  # noqa: E402
 from teleopd.sim.raycast import RIGHT_HAND, person_label  # noqa: E402
 from teleopd.sim.sampling import ORIENTATIONS, sample_hand_scene  # noqa: E402
+from teleopd.sim.variety import FAMILIES, dress_scene, varied_subject  # noqa: E402
 
-K = 62.0
+K = 62.0  # px·m at Kinect v1's 580 px
+HALF_M = K / 580.0  # the crop's metric half-window; the stored window is 1.5× it
 KINDS = ("open", "fist", "thumb_straight", "half")
+HELD = ("", "handle", "box", "under_palm")
 
 
-def subject_of(seed: int, i: int) -> Subject:
-    """Subject i of a dataset seed (independent of how many samples are drawn)."""
-    return Subject.sample(np.random.default_rng([seed, i, 0]), subject_id=i)
+def subject_of(seed: int, i: int, variety: bool = False, model: str = "capsule") -> tuple[Subject, str]:
+    """Subject i of a dataset seed (independent of how many samples are drawn) and its family."""
+    rng = np.random.default_rng([seed, i, 0])
+    if variety:
+        return varied_subject(rng, i, model)
+    return Subject.sample(rng, subject_id=i), "adult"
 
 
-def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor: Sensor, size: int):
+def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor: Sensor, size: int,
+                variety: bool = False):
     """One (crop, metadata) pair, or None when the hand is out of view or hidden."""
-    scene, meta = sample_hand_scene(rng, subject, closed)
+    if variety:
+        scene, meta = sample_hand_scene(rng, subject, closed, near_body_p=0.15,
+                                        depth_range=(max(0.85, sensor.min_range_m), min(3.9, sensor.max_range_m - 0.05)))
+        scene, dress = dress_scene(rng, scene, subject, closed)
+        meta.update(dress)
+    else:
+        scene, meta = sample_hand_scene(rng, subject, closed)
+        meta.update(held="", near_body=False)
     skel = SkeletonModel(rng)
     true_joints = scene.people_in_camera(solids=False)[0][0]
     reported, hand_error = skel.single(true_joints, scene.people[0].pose.yaw)
@@ -78,7 +99,7 @@ def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor
     u, v = sensor.project(p)
     if not (0 <= u < sensor.width and 0 <= v < sensor.height):
         return None
-    h = int(math.ceil(1.5 * K / d))
+    h = int(math.ceil(1.5 * sensor.fx * HALF_M / d))
     u0, v0 = int(round(u)) - h, int(round(v)) - h
     frame = render_frame(scene, sensor, rng, roi=(u0, v0, u0 + 2 * h, v0 + 2 * h))
     visible = int((frame.labels == person_label(0, RIGHT_HAND)).sum())
@@ -96,28 +117,35 @@ def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor
         "orientation": ORIENTATIONS.index(meta["orientation"]), "fingers_view_deg": meta["fingers_view_deg"],
         "palm_view_deg": meta["palm_view_deg"], "body_distance_m": meta["body_distance"],
         "yaw_deg": math.degrees(meta["yaw"]), "visible_px": visible,
+        "held": HELD.index(meta["held"]), "near_body": bool(meta["near_body"]),
     }
 
 
 def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_subjects: int | None = None,
-             sensor: Sensor | None = None, progress: bool = True) -> dict[str, np.ndarray]:
+             sensor: Sensor | None = None, progress: bool = True, variety: bool = False,
+             renderer: str = "capsule") -> dict[str, np.ndarray]:
     """The dataset arrays (see the module docstring)."""
     sensor = sensor or Sensor()
+    if renderer != "capsule" and not variety:
+        raise ValueError("--renderer other than capsule needs --variety")
     if test_subjects is None:
         test_subjects = max(1, round(0.2 * subjects)) if subjects > 1 else 0
     n = subjects * per_subject
     crops = np.zeros((n, size, size), dtype=np.uint16)
     rows: list[dict] = []
     bar = tqdm(total=n, desc="hand crops", unit="img", disable=not progress, smoothing=0.05)
+    families = []
     for i in range(subjects):
-        subject = subject_of(seed, i)
+        subject, family = subject_of(seed, i, variety, renderer)
+        families.append(family)
         rng = np.random.default_rng([seed, i, 1])
         for j in range(per_subject):
             closed = j % 2 == 1  # balanced within every subject
-            while (s := hand_sample(rng, subject, closed, sensor, size)) is None:
+            while (s := hand_sample(rng, subject, closed, sensor, size, variety)) is None:
                 pass
             crops[len(rows)] = s[0]
             s[1]["subject"] = i
+            s[1]["family"] = FAMILIES.index(family)
             s[1]["split"] = int(i >= subjects - test_subjects)
             rows.append(s[1])
             bar.update()
@@ -127,7 +155,8 @@ def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_su
              "hand_uv": np.float32, "hand_depth_m": np.float32, "true_uv": np.float32, "true_depth_m": np.float32,
              "origin": np.int32, "half": np.int16, "scale": np.float32, "hand_error": bool,
              "orientation": np.uint8, "fingers_view_deg": np.float32, "palm_view_deg": np.float32,
-             "body_distance_m": np.float32, "yaw_deg": np.float32, "visible_px": np.int32}
+             "body_distance_m": np.float32, "yaw_deg": np.float32, "visible_px": np.int32,
+             "held": np.uint8, "near_body": bool, "family": np.uint8}
     for k, t in types.items():
         out[k] = np.array([r[k] for r in rows], dtype=t)
     out["K"] = np.float32(K)
@@ -138,6 +167,11 @@ def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_su
     out["label_names"] = np.array(["open", "closed"])
     out["split_names"] = np.array(["train", "test"])
     out["orientation_names"] = np.array(ORIENTATIONS)
+    out["held_names"] = np.array(HELD)
+    out["family_names"] = np.array(FAMILIES)
+    out["profile"] = np.array(sensor.name)
+    out["renderer"] = np.array(renderer)
+    out["variety"] = np.array(bool(variety))
     return out
 
 
@@ -145,7 +179,8 @@ def contact_sheet(data: dict[str, np.ndarray], path: str | Path, per_row: int = 
     """PNG: per pose kind, a row of raw crops (depth relative to the nearest reading) over their
     binarization at D_min + T inside the central 2L window (red box), as the hand stage sees them."""
     crops, kinds = data["crops"], data["kind"]
-    S = crops.shape[1]
+    fx = json.loads(str(data["sensor"]))["fx"]
+    side = crops.shape[1]
     rows = []
     for k, name in enumerate(KINDS):
         tiles = []
@@ -153,7 +188,7 @@ def contact_sheet(data: dict[str, np.ndarray], path: str | Path, per_row: int = 
             c = crops[i].astype(np.float32)
             scale = float(data["scale"][i])
             cu, cv = (data["hand_uv"][i] - data["origin"][i]) * scale
-            L = K / float(data["hand_depth_m"][i]) * scale
+            L = fx * HALF_M / float(data["hand_depth_m"][i]) * scale
             x0, y0, x1, y1 = (int(round(cu - L)), int(round(cv - L)), int(round(cu + L)), int(round(cv + L)))
             win = c[max(0, y0):y1, max(0, x0):x1]
             dmin = win[win > 0].min() if (win > 0).any() else 0.0
@@ -166,10 +201,10 @@ def contact_sheet(data: dict[str, np.ndarray], path: str | Path, per_row: int = 
             cv2.putText(t, f"{data['hand_depth_m'][i]:.1f}m {ORIENTATIONS[data['orientation'][i]][:6]}",
                         (2, 10), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (0, 255, 255), 1)
             tiles.append(t)
-        tiles += [np.zeros((2 * S, S, 3), np.uint8)] * (per_row - len(tiles))
+        tiles += [np.zeros((2 * side, side, 3), np.uint8)] * (per_row - len(tiles))
         row = np.hstack(tiles)
         label = "closed" if name in ("fist", "thumb_straight") else "open" if name == "open" else "open/closed"
-        cv2.putText(row, f"{name} ({label})", (2, 2 * S - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 255, 0), 1)
+        cv2.putText(row, f"{name} ({label})", (2, 2 * side - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 255, 0), 1)
         rows.append(row)
     cv2.imwrite(str(path), np.vstack(rows))
 
@@ -182,6 +217,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--size", type=int, default=96, help="stored crop side (px)")
     ap.add_argument("--small", action="store_true", help="4 subjects × 40 (tests)")
+    ap.add_argument("--sensor-profile", default="kinect_v1", choices=list(PROFILES))
+    ap.add_argument("--variety", action="store_true",
+                    help="hand geometry families, gloves, sleeves, watches, held objects, hands near the body")
+    ap.add_argument("--renderer", default="capsule", choices=HAND_MODELS, help="hand model (needs --variety unless capsule)")
     ap.add_argument("--out", default="data/hand.npz")
     ap.add_argument("--sheet", help="also write a contact-sheet PNG here")
     args = ap.parse_args(argv)
@@ -189,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
         args.subjects, args.per_subject = 4, 40
     tune_allocator()
     t0 = time.perf_counter()
-    data = generate(args.subjects, args.per_subject, args.seed, args.size, args.test_subjects)
+    data = generate(args.subjects, args.per_subject, args.seed, args.size, args.test_subjects,
+                    profile(args.sensor_profile), variety=args.variety, renderer=args.renderer)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.stem + ".partial.npz")

@@ -59,6 +59,10 @@ class HandClassifier:
         self.preprocessing = {k: float(preprocessing[k]) for k in PREPROCESSING}
         self.metadata = dict(metadata or {})
         self.path = path
+        # Temperature scaling (Guo et al. 2017) fitted after training; 1 = the raw softmax.
+        self.temperature = float(self.metadata.get("temperature", "1.0"))
+        # Foreground share of the training crops (0.5 and 99.5 percentiles); [0, 1] = no check.
+        self.fg_range = tuple(float(v) for v in json.loads(self.metadata.get("fg_range", "[0.0, 1.0]")))
 
     @classmethod
     def load(cls, path: str | Path | None = None, threads: int | None = 1) -> "HandClassifier":
@@ -126,6 +130,16 @@ class HandClassifier:
         m = max(logits)
         e = [math.exp(v - m) for v in logits]
         return e[1] / sum(e)
+
+    def calibrated(self, p_closed: float) -> float:
+        """Temperature-scaled p_closed: sigmoid(logit(p) / T)."""
+        p = min(max(p_closed, 1e-7), 1.0 - 1e-7)
+        return 1.0 / (1.0 + math.exp(-math.log(p / (1.0 - p)) / self.temperature))
+
+    def in_distribution(self, image: np.ndarray) -> bool:
+        """Whether the crop's foreground share lies within that of the training crops."""
+        fg = float(np.count_nonzero(image)) / image.size
+        return self.fg_range[0] <= fg <= self.fg_range[1]
 
     @torch.inference_mode()
     def predict_batch(self, images: np.ndarray, batch: int = 512) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 
 from .hand import HandDims, HandPlacement, HandPose, hand_center, hand_primitives
 from .raycast import BODY, LEFT_HAND, RIGHT_HAND, Primitives, person_label
-from .vec import cross, norm, rot_about
+from .vec import cross, norm, rot_about, unit
 
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -36,6 +36,8 @@ class Subject:
     girth: float = 1.0  # torso/limb thickness factor
     bulk: float = 0.01  # clothing thickness added to torso and limbs (m)
     hand: HandDims = field(default_factory=HandDims)
+    sleeve_m: float = 0.0  # a loose sleeve cuff this much wider than the forearm, reaching over the wrist (0 = none)
+    watch: str = ""  # wrist with a watch: "", "left" or "right"
 
     @staticmethod
     def sample(rng: np.random.Generator, subject_id: int = 0) -> "Subject":
@@ -211,6 +213,11 @@ def joints_and_prims(subject: Subject, pose: Pose, person: int = 0, solids: bool
             (J[f"knee_{side}"], J[f"ankle_{side}"], r_shank, body),
             (J[f"ankle_{side}"], J[f"foot_{side}"], 0.042 * sc, body),
         ]
+        fore = unit(J[f"wrist_{side}"] - J[f"elbow_{side}"])
+        if subject.sleeve_m > 0:  # the cuff ends just past the wrist crease
+            prims.capsules.append((J[f"elbow_{side}"], J[f"wrist_{side}"] + 0.02 * fore, r_fore + subject.sleeve_m, body))
+        if subject.watch == side:
+            prims.capsules.append((J[f"wrist_{side}"] - 0.045 * fore, J[f"wrist_{side}"] - 0.02 * fore, r_fore + 0.009, body))
         shape, place = hands[side]
         part = RIGHT_HAND if side == "right" else LEFT_HAND
         prims.extend(hand_primitives(subject.hand, shape, place, person_label(person, part)))

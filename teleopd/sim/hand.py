@@ -33,24 +33,31 @@ _FINGER_LEN = np.array([0.92, 1.0, 0.95, 0.78])  # × middle finger length
 _PHALANX = np.array([0.5, 0.3, 0.2])  # proximal, middle, distal fractions of a finger
 
 
+HAND_MODELS = ("capsule", "ellipsoid")  # this module's model, and hand_ellipsoid.py's
+
+
 @dataclass(frozen=True)
 class HandDims:
-    """Hand size of one subject (metres)."""
+    """Hand size, proportions and covering of one subject (metres), and which hand model draws it."""
 
-    palm_width: float = 0.085  # across the knuckles (7–10 cm)
+    palm_width: float = 0.085  # across the knuckles (7–10 cm adults, 5–7 cm children)
     length: float = 0.19  # wrist crease to the middle finger tip
+    palm_ratio: float = 0.47  # palm length / hand length
+    finger_scale: float = 1.0  # finger thickness factor
+    glove_m: float = 0.0  # glove thickness added to fingers and palm (0 = bare)
+    model: str = "capsule"  # HAND_MODELS
 
     @property
     def palm_length(self) -> float:
-        return 0.47 * self.length
+        return self.palm_ratio * self.length
 
     @property
     def finger_radius(self) -> float:
-        return 0.105 * self.palm_width
+        return 0.105 * self.palm_width * self.finger_scale + self.glove_m
 
     @property
     def thickness(self) -> float:
-        return 0.3 * self.palm_width
+        return 0.3 * self.palm_width + 2 * self.glove_m
 
 
 @dataclass(frozen=True)
@@ -205,7 +212,13 @@ class HandPlacement:
 
 
 def hand_primitives(dims: HandDims, pose: HandPose, place: HandPlacement, label: int) -> Primitives:
-    """The hand's solids in the parent frame of `place`."""
+    """The hand's solids in the parent frame of `place`, drawn by the model dims.model names."""
+    if dims.model == "ellipsoid":
+        from .hand_ellipsoid import ellipsoid_hand
+
+        return ellipsoid_hand(dims, pose, place, label)
+    if dims.model != "capsule":
+        raise ValueError(f"unknown hand model {dims.model!r} (known: {', '.join(HAND_MODELS)})")
     A = place.axes()
     w = place.wrist
     caps, (pc, ph) = hand_local(dims, pose)

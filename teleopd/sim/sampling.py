@@ -141,10 +141,17 @@ def random_pose(rng: np.random.Generator, subject: Subject, x: float, z: float, 
     return replace(pose, **arms)
 
 
+def near_body_target(rng: np.random.Generator) -> np.ndarray:
+    """Right hand joint relative to the right shoulder, close in front of the chest or belly."""
+    return (rng.uniform(0.17, 0.3) * FORWARD + rng.uniform(0.0, 0.25) * LEFT + rng.uniform(-0.5, -0.05) * UP)
+
+
 def sample_hand_scene(rng: np.random.Generator, subject: Subject, closed: bool,
-                      max_tries: int = 200) -> tuple[Scene, dict]:
+                      max_tries: int = 200, near_body_p: float = 0.0,
+                      depth_range: tuple[float, float] = (0.85, 3.9)) -> tuple[Scene, dict]:
     """A scene with `subject` reaching with the right hand, hand shape of the given class, and
-    metadata (orientation mode and angles, body distance, yaw). Hand depth within 0.85–3.9 m."""
+    metadata (orientation mode and angles, body distance, yaw). Hand depth within depth_range;
+    with probability near_body_p the hand is held close in front of the body."""
     for _ in range(max_tries):
         z = float(rng.uniform(1.0, 4.3))
         x = z * math.tan(rng.uniform(-0.38, 0.38))
@@ -154,7 +161,8 @@ def sample_hand_scene(rng: np.random.Generator, subject: Subject, closed: bool,
         pose = Pose(x=x, z=z, yaw=yaw, lean=float(rng.uniform(-0.05, 0.25)),
                     knee_flex=tuple(rng.uniform(0.0, 0.15, 2)), stance=float(rng.uniform(0, 0.15)))
         sh = shoulder_positions(subject, pose)
-        rel = reach_target(rng, subject, "right")
+        near = near_body_p > 0 and rng.random() < near_body_p
+        rel = near_body_target(rng) if near else reach_target(rng, subject, "right")
         R, o = body_to_ground(pose)
         hand_f = R @ (sh["right"] + rel) + o
         cam_f = np.array([0.0, -cam_h, 0.0])
@@ -188,7 +196,7 @@ def sample_hand_scene(rng: np.random.Generator, subject: Subject, closed: bool,
             scene.people.append(Person(other, random_pose(rng, other, ox, oz, float(rng.uniform(-1, 1)))))
         cam_R, cam_t = scene.camera_from_floor()
         hand_c = cam_R @ hand_f + cam_t
-        if not 0.85 <= hand_c[2] <= 3.9:
+        if not depth_range[0] <= hand_c[2] <= depth_range[1]:
             continue
         view_c = unit(hand_c)
         a_c, n_c = cam_R @ (R @ arm.fingers), cam_R @ (R @ arm.palm)
@@ -196,7 +204,7 @@ def sample_hand_scene(rng: np.random.Generator, subject: Subject, closed: bool,
             "orientation": mode,
             "fingers_view_deg": math.degrees(math.acos(np.clip(-a_c @ view_c, -1, 1))),
             "palm_view_deg": math.degrees(math.acos(np.clip(-n_c @ view_c, -1, 1))),
-            "body_distance": z, "yaw": yaw,
+            "body_distance": z, "yaw": yaw, "near_body": near,
         }
         return scene, meta
     raise RuntimeError("could not sample a hand scene")

@@ -55,8 +55,11 @@ class HandStage:
             crop, p = None, None
         else:
             crop, p = classify_hand(self.classifier, frame.depth, frame.intrinsics, joint, self.cfg)
-        state = self.filter.update(p)
-        raw = "unknown" if p is None else ("closed" if p >= 0.5 else "open")
+        calibrated = None if p is None else self.classifier.calibrated(p)
+        uncertain = calibrated is not None and (
+            max(calibrated, 1.0 - calibrated) < self.cfg.uncertain_below or not self.classifier.in_distribution(crop.image))
+        state = self.filter.update(None if uncertain else p)
+        raw = "unknown" if p is None or uncertain else ("closed" if p >= 0.5 else "open")
         if p is not None:
             self._last_p = p
         filtered = STATE_NAMES[state]
@@ -64,11 +67,15 @@ class HandStage:
         msg = messages.make("teleop.HandState", sensor_id=frame.sensor_id, seq=frame.seq, stamp_ns=frame.stamp_ns,
                             body_id=frame.body_id, hand=self.cfg.side, raw=raw,
                             p_closed=float(p if p is not None else self._last_p), filtered=filtered)
+        if calibrated is not None:
+            msg["p_closed_calibrated"] = round(calibrated, 6)
         if crop is None:
             msg["reason"] = "no_depth_frame"
         else:
             if not crop.ok:
                 msg["reason"] = crop.reason
+            elif uncertain:
+                msg["reason"] = "uncertain"
             if crop.depth_m:
                 msg["depth_m"] = round(crop.depth_m, 4)
             if crop.box is not None:
