@@ -114,7 +114,7 @@ class IKConfig:
     tolerance_rad: float = 0.005  # ...and the orientation error below this (6D goals)
     max_iterations: int = 15  # per descent (each cold-start seed has its own)
     damping: float = 1e-4  # base damping of the least-squares step, m^2
-    posture_gain: float = 0.1  # fraction of the way back to the neutral posture per iteration (null space)
+    posture_gain: float = 0.1  # redundant arms: null-space push away from the joint limits (0 = none)
     cold_restarts: int = 30  # random restarts when a cold start from the neutral posture fails
 
 

@@ -165,6 +165,90 @@ def test_warm_path_is_accurate_continuous_and_does_not_drift(name, six_d):
         assert np.all(margin > 0.01)
 
 
+def _wide_path(robot, frames, seed=1, dt=1 / 30):
+    """Every joint a sinusoid about mid-range over 87.5 % of its range, peak speeds 0.42-0.6 rad/s."""
+    rng = np.random.default_rng(seed)
+    mid, a = 0.5 * (robot.lower + robot.upper), 0.4375 * (robot.upper - robot.lower)
+    omega = rng.uniform(0.7, 1.0, robot.nq) * 0.6 / a
+    phase = rng.uniform(0, 2 * np.pi, robot.nq)
+    return mid + a * np.sin(omega * np.arange(frames)[:, None] * dt + phase)
+
+
+@pytest.mark.parametrize("name", ["default", "ur5", "z1"])
+def test_wide_path_is_tracked_within_tolerance_and_the_velocity_bound(name):
+    """A 6D path over most of every joint's range, through singularities: every frame within 1 mm / 1 degree,
+    no joint ever moving further in a frame than its velocity limit allows."""
+    robot, _ = _arm(name)
+    solver = Solver(robot)  # its own: the tracking state must start from this path
+    path = _wide_path(robot, 1500)
+    q = path[0]
+    for q_ref in path:
+        p, r = robot.fk(q_ref)
+        res = solver.solve(p, q, r, dt=1 / 30)
+        err_m, err_rad = _errors(robot, res.q, p, r)
+        assert err_m < 1e-3 and err_rad < math.radians(1)
+        assert np.all(np.abs(res.q - q) <= robot.velocity / 30 + 1e-12)
+        q = res.q
+
+
+def test_warm_solve_on_a_7dof_arm_stays_on_the_branch_it_starts_on():
+    """Panda, 6D: from a posture half a frame's motion away, the warm solution is that posture's neighbour,
+    although the same goal has solutions radians away (the ones a cold start finds)."""
+    robot, solver = _arm("panda")
+    rng = np.random.default_rng(5)
+    inner = 0.15 * (robot.upper - robot.lower)
+    far = 0
+    for _ in range(50):
+        q_a = rng.uniform(robot.lower + inner, robot.upper - inner)
+        q_b = q_a + rng.uniform(-0.5, 0.5, robot.nq) * robot.velocity / 30
+        p, r = robot.fk(q_b)
+        res = solver.solve(p, q_a, r, dt=1 / 30)
+        assert res.reachable and np.max(np.abs(res.q - q_b)) < 0.1
+        far += np.max(np.abs(solver.solve(p, None, r).q - q_b)) > 0.5
+    assert far > 10  # the goals do have other branches
+
+
+def test_reset_starts_tracking_from_a_measured_posture():
+    """reset(q) then track(): the solution continues from q (not from the neutral posture), and track goes on
+    from its own last solution."""
+    robot = _load("ur5")
+    solver = Solver(robot)
+    q_measured = robot.neutral + np.array([0.8, -0.4, 0.5, 0.3, -0.6, 0.9])
+    p, r = robot.fk(q_measured + 0.01)
+    solver.reset(q_measured)
+    first = solver.track(p, r)
+    assert first.reachable and np.max(np.abs(first.q - q_measured)) < 0.05
+    p2, r2 = robot.fk(q_measured + 0.02)
+    second = solver.track(p2, r2)
+    assert second.reachable and np.max(np.abs(second.q - first.q)) < 0.05
+    assert solver.q is second.q
+
+
+def test_reset_refuses_a_posture_it_cannot_start_from():
+    """A NaN or wrongly sized joint vector is refused with a message naming the problem."""
+    solver = Solver(_load("default"))
+    with pytest.raises(ValueError, match="6 finite joint positions"):
+        solver.reset(np.array([0.0, 0.1, np.nan, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="6 finite joint positions"):
+        solver.reset(np.zeros(5))
+
+
+def test_dt_bounds_each_joint_step_and_a_far_goal_is_reached_over_frames():
+    """solve(..., dt): no joint moves more than velocity x dt; a goal 0.5 rad away on every joint is reached
+    by tracking over several frames, not in one jump."""
+    robot = _load("default")
+    solver = Solver(robot)
+    q = robot.neutral.copy()
+    p, r = robot.fk(q + 0.5)
+    for frame in range(60):
+        res = solver.solve(p, q, r, dt=1 / 30)
+        assert np.all(np.abs(res.q - q) <= robot.velocity / 30 + 1e-12)
+        q = res.q
+        if res.reachable:
+            break
+    assert res.reachable and frame > 1
+
+
 @pytest.mark.parametrize("name", ["default", "ur5", "so100"])
 def test_unreachable_target_gives_the_closest_pose(name):
     robot, solver = _arm(name)
@@ -205,11 +289,12 @@ positions = st.tuples(*(st.floats(-2.0, 2.0),) * 3)
     positions,
     st.one_of(st.none(), st.lists(st.one_of(st.floats(-10.0, 10.0), st.just(math.nan)), min_size=7, max_size=7)),
     st.booleans(),
+    st.one_of(st.none(), st.floats(0.0, 0.2)),
 )
-def test_solutions_never_leave_the_joint_limits(name, target, warm, six_d):
+def test_solutions_never_leave_the_joint_limits(name, target, warm, six_d, dt):
     robot, solver = _arm(name)
     q_warm = None if warm is None else np.array(warm[: robot.nq])
-    res = solver.solve(np.array(target), q_warm, np.diag([1.0, -1.0, -1.0]) if six_d else None)
+    res = solver.solve(np.array(target), q_warm, np.diag([1.0, -1.0, -1.0]) if six_d else None, dt=dt)
     assert np.all(np.isfinite(res.q))
     assert np.all(res.q >= robot.lower) and np.all(res.q <= robot.upper)
     err_m, _ = _errors(robot, res.q, np.array(target))

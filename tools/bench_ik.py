@@ -1,15 +1,25 @@
-"""IK benchmark: teleopd's solver and pink side by side, same targets, same run.
+"""IK benchmark: teleopd's solver, a plain tuned damped least squares and pink, same targets, same run.
 
-    .venv/bin/python tools/bench_ik.py [--frames 3000] [--cold 500] [--out table.md] [--update-benchmarks]
+    .venv/bin/python tools/bench_ik.py [--frames 3000] [--cold 300] [--robots default,ur5,panda,z1]
+                                       [--out table.md] [--update-benchmarks]
 
-Warm: a 30 Hz joint-space path (every joint a sinusoid at up to --speed rad/s, about the neutral
-posture); targets are its forward kinematics, each solve warm-started from the previous solution.
-Cold: forward kinematics of uniform random configurations, each solved from the neutral posture.
-A frame succeeds within 1 mm (and 1 degree for 6D goals). "max jump" is the largest per-frame joint
-change divided by that joint's velocity limit times the frame period (> 1: a jump the arm cannot make).
-pink runs its differential-IK step (daqp QP, full steps) until the same tolerance or the same iteration
-budget, with the same neutral posture as a low-weight posture task; it has one seed, no restarts.
-"pink, no posture task" runs the frame task alone on the warm paths, as a plain differential-IK loop would.
+Warm paths (30 Hz, each solve warm-started from the solver's own previous solution; targets are the forward
+kinematics of a joint-space path, so every target is reachable):
+- neutral: every joint a sinusoid of amplitude <= 0.6 rad about the neutral posture, peak speed 0.8 rad/s;
+- wide: every joint a sinusoid about the middle of its range spanning 87.5 % of the range, peak speed
+  0.42-0.6 rad/s, so the path crosses singularities and comes close to the limits.
+Cold: forward kinematics of uniform random configurations, solved without a warm start.
+A frame succeeds within 1 mm (and 1 degree for 6D goals). jump = per-frame joint change / (velocity limit
+x 1/30 s): above 1 the arm cannot make the move in one frame.
+
+Solvers, called in turn on every frame in an order that alternates frame by frame, so that load from other
+processes falls on all of them alike:
+- teleopd: `Solver.solve(p, q_prev, R, dt=1/30)`, cold `Solver.solve(p, None, R)`;
+- DLS: damped least squares, damping tuned per robot and goal in this run (best success, then speed, over
+  1e-5..1e-2 on a separate wide path), the same tolerance, iteration budget, orientation weight and LAPACK
+  call as teleopd, joints clipped to their limits; cold from the neutral posture, one seed;
+- pink: pin-pink's differential IK (daqp) iterated to the same tolerance and budget, the neutral posture as
+  a low-weight task; cold from the neutral posture, one seed, 100 iterations.
 """
 
 from __future__ import annotations
@@ -26,17 +36,19 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dposv
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.config import IKConfig  # noqa: E402
-from teleopd.ik import Robot, Solver  # noqa: E402
-from teleopd.robots import example_robot  # noqa: E402
+from teleopd.config import IKConfig
+from teleopd.ik import Robot, Solver
+from teleopd.robots import example_robot
 
 ROBOTS = ["default", "ur5", "panda", "z1"]
 DT = 1 / 30
 POS_TOL_M = 1e-3
 ROT_TOL_RAD = math.radians(1.0)
+WIDE_SPAN = 0.875  # fraction of each joint's range the wide path covers
+WIDE_SPEED = 0.6  # rad/s, the fastest joint's peak speed on the wide path
+DLS_DAMPING = (1e-5, 1e-4, 1e-3, 1e-2)
 
 
 def load(name: str) -> Robot:
@@ -46,7 +58,7 @@ def load(name: str) -> Robot:
     return Robot.load(*example_robot(name))
 
 
-def joint_path(robot: Robot, frames: int, speed: float, seed: int = 1) -> np.ndarray:
+def neutral_path(robot: Robot, frames: int, speed: float = 0.8, seed: int = 1) -> np.ndarray:
     """Sinusoids about the neutral posture, amplitude <= 0.6 rad, peak speed `speed` rad/s per joint."""
     a = np.minimum(0.6, 0.45 * (robot.upper - robot.lower))
     c = np.clip(robot.neutral, robot.lower + a + 0.02, robot.upper - a - 0.02)
@@ -55,39 +67,78 @@ def joint_path(robot: Robot, frames: int, speed: float, seed: int = 1) -> np.nda
     return c + a * np.sin(speed / a * t + phase)
 
 
+def wide_path(robot: Robot, frames: int, span: float = WIDE_SPAN, speed: float = WIDE_SPEED, seed: int = 1):
+    """Sinusoids about mid-range spanning `span` of each joint's range, peak speeds 0.7-1.0 x `speed` rad/s."""
+    rng = np.random.default_rng(seed)
+    mid, a = 0.5 * (robot.lower + robot.upper), 0.5 * span * (robot.upper - robot.lower)
+    omega = rng.uniform(0.7, 1.0, robot.nq) * speed / a
+    phase = rng.uniform(0, 2 * np.pi, robot.nq)
+    t = np.arange(frames)[:, None] * DT
+    return mid + a * np.sin(omega * t + phase)
+
+
+class PlainDLS:
+    """Textbook damped least squares: dq = J^T (J J^T + damping I)^-1 e, iterated, joints clipped."""
+
+    def __init__(self, robot: Robot, cfg: IKConfig, damping: float):
+        self.model, self.data, self.fid = robot.model, robot.model.createData(), robot.frame_id
+        self.lower, self.upper, self.neutral = robot.lower, robot.upper, robot.neutral
+        self.cfg, self.damping = cfg, damping
+        self.w = np.array([1.0, 1.0, 1.0, *(3 * [cfg.orientation_weight])])[:, None]
+        self.eye3, self.eye6 = np.eye(3), np.eye(6)
+
+    def solve(self, p: np.ndarray, q: np.ndarray | None, r: np.ndarray | None) -> np.ndarray:
+        model, data, fid, cfg = self.model, self.data, self.fid, self.cfg
+        q = self.neutral if q is None else q
+        tol_m2, tol_r2 = cfg.tolerance_m**2, cfg.tolerance_rad**2
+        for it in range(cfg.max_iterations + 1):
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+            placement = data.oMf[fid]
+            e = p - placement.translation
+            if r is None:
+                if e @ e <= tol_m2 or it == cfg.max_iterations:
+                    break
+                A, eye = J[:3], self.eye3
+            else:
+                e_rot = pin.log3(r @ placement.rotation.T)
+                if (e @ e <= tol_m2 and e_rot @ e_rot <= tol_r2) or it == cfg.max_iterations:
+                    break
+                A, eye = J * self.w, self.eye6
+                e = np.concatenate((e, cfg.orientation_weight * e_rot))
+            _, x, _ = dposv(A @ A.T + self.damping * eye, e)
+            q = np.minimum(np.maximum(q + A.T @ x, self.lower), self.upper)
+        return q
+
+
 class PinkSolver:
     """pink's differential IK iterated to convergence, with the same budget and tolerance as teleopd."""
 
-    def __init__(self, robot: Robot, cfg: IKConfig, max_iterations: int, posture: bool = True):
+    def __init__(self, robot: Robot, cfg: IKConfig, max_iterations: int):
         import pink
         from pink.tasks import FrameTask, PostureTask
 
         self.pink, self.robot, self.cfg, self.max_iterations = pink, robot, cfg, max_iterations
-        self.model = robot.model
-        self.data = robot.model.createData()
+        self.model, self.data = robot.model, robot.model.createData()
         self.frame = robot.model.frames[robot.frame_id].name
         self.pos_task = FrameTask(self.frame, position_cost=1.0, orientation_cost=0.0)
         self.pose_task = FrameTask(self.frame, position_cost=1.0, orientation_cost=cfg.orientation_weight)
         self.posture = PostureTask(cost=1e-3)
         self.posture.set_target(robot.neutral)
-        self.tasks_extra = [self.posture] if posture else []
 
-    def solve(self, p: np.ndarray, q0: np.ndarray | None, r: np.ndarray | None):
+    def solve(self, p: np.ndarray, q0: np.ndarray | None, r: np.ndarray | None) -> np.ndarray:
         pink = self.pink
-        q = (self.robot.neutral if q0 is None else q0).copy()
-        config = pink.Configuration(self.model, self.data, q)
+        config = pink.Configuration(self.model, self.data, (self.robot.neutral if q0 is None else q0).copy())
         task = self.pose_task if r is not None else self.pos_task
         task.set_target(pin.SE3(r if r is not None else np.eye(3), p))
-        it = 0
         for it in range(self.max_iterations + 1):
             placement = config.get_transform_frame_to_world(self.frame)
             err_m = np.linalg.norm(placement.translation - p)
             err_rad = np.linalg.norm(pin.log3(r @ placement.rotation.T)) if r is not None else 0.0
             if (err_m <= self.cfg.tolerance_m and err_rad <= self.cfg.tolerance_rad) or it == self.max_iterations:
                 break
-            v = pink.solve_ik(config, [task, *self.tasks_extra], 1.0, solver="daqp", safety_break=False)
+            v = pink.solve_ik(config, [task, self.posture], 1.0, solver="daqp", safety_break=False)
             config.integrate_inplace(v, 1.0)
-        return config.q.copy(), it
+        return config.q.copy()
 
 
 def errors(robot: Robot, q: np.ndarray, p: np.ndarray, r: np.ndarray | None) -> tuple[float, float]:
@@ -95,60 +146,75 @@ def errors(robot: Robot, q: np.ndarray, p: np.ndarray, r: np.ndarray | None) -> 
     return float(np.linalg.norm(pos - p)), (float(np.linalg.norm(pin.log3(r @ rot.T))) if r is not None else 0.0)
 
 
-def run_warm(robot, solve, path, six_d, repeats):
-    q = path[0].copy()
-    times, cpu, best, ok, jump = [], [], [], 0, 0.0
+def run_warm(robot: Robot, solvers: dict, path: np.ndarray, six_d: bool) -> dict:
+    """Every solver tracks `path`, interleaved frame by frame; per solver: times (us), ok %, jumps."""
+    names = list(solvers)
+    q = {n: path[0].copy() for n in names}
+    wall = {n: [] for n in names}
+    cpu = {n: [] for n in names}
+    ok = dict.fromkeys(names, 0)
+    jumps = {n: [] for n in names}
     limit = robot.velocity * DT
-    for q_ref in path:
+    for k, q_ref in enumerate(path):
         p, r = robot.fk(q_ref)
         r = r if six_d else None
-        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
-        q_new = solve(p, q, r)
-        times.append(time.perf_counter_ns() - t0)
-        cpu.append(time.thread_time_ns() - c0)
-        fastest = times[-1]
-        for _ in range(repeats - 1):  # the same solve again (both solvers are deterministic)
-            t0 = time.perf_counter_ns()
-            solve(p, q, r)
-            fastest = min(fastest, time.perf_counter_ns() - t0)
-        best.append(fastest)
-        err_m, err_rad = errors(robot, q_new, p, r)
-        ok += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
-        jump = max(jump, float(np.max(np.abs(q_new - q) / limit)))
-        q = q_new
-    at_limit = float(np.mean(np.minimum(q - robot.lower, robot.upper - q) < 1e-3))
-    return np.array(times) / 1e3, np.array(cpu) / 1e3, np.array(best) / 1e3, 100.0 * ok / len(path), jump, at_limit
+        for n in names if k % 2 == 0 else names[::-1]:
+            c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+            q_new = solvers[n](p, q[n], r)
+            wall[n].append(time.perf_counter_ns() - t0)
+            cpu[n].append(time.thread_time_ns() - c0)
+            err_m, err_rad = errors(robot, q_new, p, r)
+            ok[n] += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
+            jumps[n].append(float(np.max(np.abs(q_new - q[n]) / limit)))
+            q[n] = q_new
+    return {
+        n: {
+            "wall": np.array(wall[n]) / 1e3,
+            "cpu": np.array(cpu[n]) / 1e3,
+            "ok": 100.0 * ok[n] / len(path),
+            "jump": max(jumps[n]),
+            "jumps": int(np.sum(np.array(jumps[n]) > 1.0 + 1e-9)),
+        }
+        for n in names
+    }
 
 
-def run_cold(robot, solve, targets, six_d, repeats):
-    times, cpu, best, ok = [], [], [], 0
-    for p, r in targets:
+def run_cold(robot: Robot, solvers: dict, targets: list, six_d: bool) -> dict:
+    """Every solver on every random target without a warm start, interleaved; per solver: times, ok %."""
+    names = list(solvers)
+    wall = {n: [] for n in names}
+    ok = dict.fromkeys(names, 0)
+    for k, (p, r) in enumerate(targets):
         r = r if six_d else None
-        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
-        q = solve(p, None, r)
-        times.append(time.perf_counter_ns() - t0)
-        cpu.append(time.thread_time_ns() - c0)
-        fastest = times[-1]
-        for _ in range(repeats - 1):  # timing only; success is the first solve's
+        for n in names if k % 2 == 0 else names[::-1]:
             t0 = time.perf_counter_ns()
-            solve(p, None, r)
-            fastest = min(fastest, time.perf_counter_ns() - t0)
-        best.append(fastest)
-        err_m, err_rad = errors(robot, q, p, r)
-        ok += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
-    return np.array(times) / 1e3, np.array(cpu) / 1e3, np.array(best) / 1e3, 100.0 * ok / len(targets)
+            q = solvers[n](p, None, r)
+            wall[n].append(time.perf_counter_ns() - t0)
+            err_m, err_rad = errors(robot, q, p, r)
+            ok[n] += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
+    return {n: {"wall": np.array(wall[n]) / 1e3, "ok": 100.0 * ok[n] / len(targets)} for n in names}
+
+
+def tune_dls(robot: Robot, cfg: IKConfig, six_d: bool, frames: int = 300) -> float:
+    """The damping of the plain DLS with the best success on a separate wide path, then the fastest."""
+    path = wide_path(robot, frames, seed=2)
+    scores = []
+    for damping in DLS_DAMPING:
+        dls = PlainDLS(robot, cfg, damping)
+        res = run_warm(robot, {"dls": dls.solve}, path, six_d)["dls"]
+        scores.append((-res["ok"], float(np.median(res["cpu"])), damping))
+    return min(scores)[2]
 
 
 def machine() -> list[str]:
     lines = subprocess.run("lscpu | head -20", shell=True, capture_output=True, text=True).stdout.splitlines()
     wanted = ("Architecture", "CPU(s)", "Model name", "Thread(s) per core")
     keep = [ln for ln in lines if ln.split(":")[0].strip() in wanted]
-    import numpy
     import pink
     import scipy
 
     keep.append(
-        f"Python {platform.python_version()}, pinocchio {pin.__version__}, numpy {numpy.__version__}, "
+        f"Python {platform.python_version()}, pinocchio {pin.__version__}, numpy {np.__version__}, "
         f"scipy {scipy.__version__}, pin-pink {getattr(pink, '__version__', '?')}, load average "
         f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at start"
     )
@@ -159,10 +225,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robots", default=",".join(ROBOTS))
     ap.add_argument("--frames", type=int, default=3000, help="warm path length (30 Hz frames)")
-    ap.add_argument("--cold", type=int, default=500, help="random cold-start goals per robot and goal type")
-    ap.add_argument("--speed", type=float, default=0.8, help="peak joint speed of the warm path, rad/s")
-    ap.add_argument("--pink-cold-iterations", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=5, help="N of the min-of-N warm timing")
+    ap.add_argument("--cold", type=int, default=300, help="random cold-start goals per robot and goal type")
+    ap.add_argument("--no-pink", action="store_true", help="leave pink out (faster)")
     ap.add_argument("--out", help="also write the markdown table here")
     ap.add_argument("--update-benchmarks", action="store_true", help="rewrite the block in docs/BENCHMARKS.md '## IK'")
     args = ap.parse_args(argv)
@@ -172,39 +236,39 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name in args.robots.split(","):
         robot = load(name)
-        ours = Solver(robot, cfg)
-        theirs_warm = PinkSolver(robot, cfg, cfg.max_iterations)
-        theirs_cold = PinkSolver(robot, cfg, args.pink_cold_iterations)
-        bare_warm = PinkSolver(robot, cfg, cfg.max_iterations, posture=False)
-        path = joint_path(robot, args.frames, args.speed)
         rng = np.random.default_rng(7)
         targets = [robot.fk(q) for q in rng.uniform(robot.lower, robot.upper, size=(args.cold, robot.nq))]
+        paths = {"neutral": neutral_path(robot, args.frames), "wide": wide_path(robot, args.frames)}
+        span = (paths["wide"].max(0) - paths["wide"].min(0)) / (robot.upper - robot.lower)
         for six_d in (False, True):
             goal = "6D" if six_d else "position"
-            solvers = {
-                "teleopd": (lambda p, q, r: ours.solve(p, q, r).q, lambda p, q, r: ours.solve(p, q, r).q),
-                "pink": (lambda p, q, r: theirs_warm.solve(p, q, r)[0], lambda p, q, r: theirs_cold.solve(p, q, r)[0]),
-                "pink, no posture task": (lambda p, q, r: bare_warm.solve(p, q, r)[0], None),
+            damping = tune_dls(robot, cfg, six_d)
+            ours = Solver(robot, cfg)
+            dls = PlainDLS(robot, cfg, damping)
+            warm = {
+                "teleopd": lambda p, q, r: ours.solve(p, q, r, dt=DT).q,
+                f"DLS ({damping:g})": dls.solve,
             }
-            result = {}
-            for label, (warm, cold) in solvers.items():
-                wt, wc, wb, wok, jump, at_limit = run_warm(robot, warm, path, six_d, args.repeats)
-                ct, cc, cb, cok = run_cold(robot, cold, targets, six_d, 3) if cold else (None,) * 4
-                result[label] = (wt, wc, wb, wok, jump, at_limit, ct, cc, cb, cok)
-            for label, (wt, wc, wb, wok, jump, at_limit, ct, cc, cb, cok) in result.items():
-                med, p99 = np.median, lambda x: np.percentile(x, 99)
-                cold_cells = (
-                    "| - | - | - | - | -"
-                    if ct is None
-                    else f"| {cok:.1f} | {med(ct):.0f} | {p99(ct):.0f} | {p99(cc):.0f} | {p99(cb):.0f}"
-                )
-                ratio_cell = "1.0" if label == "teleopd" else f"{np.median(wt) / np.median(result['teleopd'][0]):.1f}"
-                rows.append(
-                    f"| {name} | {goal} | {label} | {wok:.2f} | {med(wt):.0f} | {p99(wt):.0f} | {med(wc):.0f} "
-                    f"| {p99(wc):.0f} | {med(wb):.0f} | {p99(wb):.0f} | {jump:.2f} | {100 * at_limit:.0f} {cold_cells} "
-                    f"| {ratio_cell} |"
-                )
-                print(rows[-1], flush=True)
+            cold = {"teleopd": lambda p, q, r: ours.solve(p, None, r).q, f"DLS ({damping:g})": dls.solve}
+            if not args.no_pink:
+                pink_warm = PinkSolver(robot, cfg, cfg.max_iterations)
+                pink_cold = PinkSolver(robot, cfg, 100)
+                warm["pink"], cold["pink"] = pink_warm.solve, pink_cold.solve
+            cold_res = run_cold(robot, cold, targets, six_d)
+            for path_name, path in paths.items():
+                res = run_warm(robot, warm, path, six_d)
+                base = float(np.median(res[f"DLS ({damping:g})"]["cpu"]))
+                for label, w in res.items():
+                    c = cold_res[label]
+                    rows.append(
+                        f"| {name} | {goal} | {path_name} | {label} | {w['ok']:.2f} | {w['jump']:.2f} | {w['jumps']} "
+                        f"| {np.median(w['cpu']):.0f} | {np.percentile(w['cpu'], 99):.0f} | {np.median(w['wall']):.0f} "
+                        f"| {np.percentile(w['wall'], 99):.0f} | {np.median(w['cpu']) / base:.2f} "
+                        f"| {c['ok']:.1f} | {np.median(c['wall']):.0f} | {np.percentile(c['wall'], 99):.0f} |"
+                    )
+                    print(rows[-1], flush=True)
+        print(f"[{name}] wide path spans {100 * span.min():.1f}-{100 * span.max():.1f} % of the joint ranges",
+              flush=True)
     command = "`.venv/bin/python tools/bench_ik.py " + " ".join(argv if argv is not None else sys.argv[1:]) + "`"
     table = [
         f"Command: {command.replace(' `', '`')}",
@@ -214,21 +278,15 @@ def main(argv: list[str] | None = None) -> int:
         *[f"    {ln}" for ln in head],
         f"    load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end (2 cores shared by the team)",
         "",
-        f"N = {args.repeats}. Warm: {args.frames} frames at 30 Hz, joints up to {args.speed} rad/s; "
-        f"cold: {args.cold} random reachable "
-        "goals from the neutral posture. Success = within 1 mm (and 1 degree for 6D). Times in microseconds per "
-        "solve: wall clock (perf_counter), and CPU time of the solving thread (thread_time, which leaves out "
-        "the time other processes held the core), and min-of-N: each warm solve repeated N times from the same "
-        "start, fastest kept, which removes most interference by other processes but keeps the solver's own "
-        "slow frames (more iterations, joint limits); cold solves likewise, 3 times. max jump = largest per-frame joint change / "
-        "(velocity limit x 1/30 s). at limit = % of joints "
-        "within 1 mrad of a limit at the end of the warm path. ratio = warm median / teleopd's warm median. "
-        "'pink, no posture task' is pink with the frame task alone (warm only), as peers usually run it.",
+        f"Warm: {args.frames} frames at 30 Hz per path; cold: {args.cold} random reachable goals. ok = within 1 mm "
+        "(and 1 degree for 6D). jump = largest per-frame joint change / (velocity limit x 1/30 s); jumps > 1 = "
+        "frames over the velocity limit. Times in microseconds per solve: CPU time of the solving thread "
+        "(thread_time) and wall clock (perf_counter). ratio = warm median CPU / the plain DLS's in the same run "
+        "(DLS damping in brackets). Solvers interleaved frame by frame, alternating order.",
         "",
-        "| robot | goal | solver | warm ok % | warm median | warm p99 | warm median cpu | warm p99 cpu "
-        "| warm median min-of-N | warm p99 min-of-N | max jump "
-        "| at limit % | cold ok % | cold median | cold p99 | cold p99 cpu | cold p99 min-of-3 | ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| robot | goal | path | solver | warm ok % | max jump | jumps > 1 | warm median cpu | warm p99 cpu "
+        "| warm median wall | warm p99 wall | ratio to DLS | cold ok % | cold median | cold p99 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     text = "\n".join(table) + "\n"

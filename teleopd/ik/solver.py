@@ -1,13 +1,17 @@
-"""Warm-started damped least-squares IK with a null-space posture task and box-constrained joints.
+"""Warm-started damped least-squares IK that stays on the user's branch, with box-constrained joints.
 
-Each iteration solves (J J^T + lambda I) x = e - J p and steps dq = J^T x + p: the damped least-squares
-step on the task (position, or position and weighted orientation) plus the posture pull p towards the
-neutral posture projected into the task's null space, so redundant joints stay comfortable instead of
-drifting to their limits. lambda grows with the (clamped) error, the step is bounded, and joints that
-would leave their range are frozen at the bound while the others re-solve. Warm solves start from the
-previous solution and never restart, so a continuous path gives a continuous solution (no branch flips);
-cold solves try the neutral posture, the nearest poses of a precomputed library, then random restarts.
-A Solver keeps Pinocchio data and is not thread-safe: one per robot binding.
+Each iteration solves (J J^T + lambda I) x = e - J p and steps dq = J^T x + p: the damped least-squares step
+on the task (position, or position and weighted orientation); lambda grows with the (clamped) error, the step
+is bounded, and joints that would leave their range (or, with `dt`, move faster than their velocity limit)
+are frozen at the bound while the others re-solve.
+
+Tracking (a warm solve from the solver's own last solution) carries the last motion on as its first guess
+(predictor-corrector), so a path through a singularity leaves it on the branch it was moving along instead of
+bouncing back onto the mirrored one. On redundant tasks (7-DOF 6D, 6-DOF position-only) the null space is
+used only to keep joints away from their limits (weighted least norm plus a push p that vanishes mid-range),
+never to pull toward a fixed posture, so a goal that holds still leaves the arm still.
+Cold solves try the neutral posture, the nearest poses of a precomputed library, then random restarts.
+A Solver keeps Pinocchio data and tracking state and is not thread-safe: one per robot binding.
 """
 
 from __future__ import annotations
@@ -33,6 +37,9 @@ LIBRARY_SIZE = 8000  # random poses kept for seeding cold starts (~50 ms to buil
 NEAREST_SEEDS = 8  # library poses tried first on a cold start
 SEED_POOL = 4  # ...chosen among the NEAREST_SEEDS * SEED_POOL nearest,
 SEED_SPREAD = 1.0  # ...each differing from the others by more than this on some joint (rad)
+# The posture moves a joint by at most this fraction of its velocity limit per 30 Hz frame: away from the
+# limits, never the motion the user sees.
+POSTURE_SPEED = 0.1
 
 
 @dataclass(frozen=True)
@@ -71,11 +78,21 @@ class Solver:
         self._far2 = (1.1**2) * float(self._library[2].max())  # squared distance from the base origin
         self._eye3 = np.eye(3)
         self._eye6 = np.eye(6)
-        self._zeros = np.zeros(robot.nq)
-        # The posture pull moves a joint by at most a quarter of its velocity limit over a 30 Hz frame per
-        # iteration: starting far from the neutral posture drifts back gently instead of jumping.
-        self._posture_cap = 0.25 * robot.velocity / 30.0
+        self._row_weights = np.array([1.0, 1.0, 1.0, *(3 * [self.cfg.orientation_weight])])[:, None]
+        # Posture of redundant arms: the null-space push away from the limits (see _limits).
+        half = 0.5 * (self.upper - self.lower)
+        self._mid = 0.5 * (self.upper + self.lower)
+        self._inv_half = 1.0 / half
+        self._range2_4 = half * half  # (range^2 / 4)
+        self._posture_scale = -self.cfg.posture_gain * half if self.cfg.posture_gain > 0 else None
+        self._posture_cap = POSTURE_SPEED * robot.velocity / 30.0
         self._posture_cap_neg = -self._posture_cap
+        self._velocity = robot.velocity.copy()
+        self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
+        self._cache_J: np.ndarray | None = None
+        self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
+        self._motion = np.zeros(robot.nq)
+        self.q: np.ndarray | None = None  # where `track` starts from: its last solution, or `reset`'s q
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
@@ -86,9 +103,18 @@ class Solver:
         self._patience = 3  # iterations without improvement before a descent gives up
 
     def solve(
-        self, target_pos: np.ndarray, q_warm: np.ndarray | None = None, target_rot: np.ndarray | None = None
+        self,
+        target_pos: np.ndarray,
+        q_warm: np.ndarray | None = None,
+        target_rot: np.ndarray | None = None,
+        dt: float | None = None,
     ) -> IKResult:
-        """Solve for `target_pos` (and `target_rot`, default from config); q_warm=None is a cold start."""
+        """Solve for `target_pos` (and `target_rot`, default from config); q_warm=None is a cold start.
+
+        A warm solve stays on q_warm's branch. With `dt` (seconds the arm has to get there), no joint moves
+        further from q_warm than its velocity limit allows: a goal further away is reached over several
+        solves, each `reachable=False` until it is, instead of by a jump.
+        """
         target_pos = np.asarray(target_pos, dtype=float)
         if target_rot is None:
             target_rot = self.default_rot
@@ -99,12 +125,51 @@ class Solver:
             target_rot is not None and not math.isfinite(target_rot.reshape(9) @ target_rot.reshape(9))
         ):
             raise ValueError("IK target is not finite")
-        if q_warm is not None:
+        if q_warm is None:
+            self._last = None
+            return self._cold(target_pos, target_rot)
+        last = self._last
+        continuing = q_warm is last  # (identity: the caller passes back the array this solver returned)
+        if continuing:
+            q0 = last
+        else:
             q0 = np.minimum(np.maximum(np.asarray(q_warm, dtype=float), self.lower), self.upper)
             if not math.isfinite(q0 @ q0):
                 q0 = np.where(np.isnan(q0), self.neutral, q0)  # NaN survives the clipping above
-            return self._descend(q0, target_pos, target_rot, self.cfg.max_iterations)
-        return self._cold(target_pos, target_rot)
+        if dt is None:
+            lower, upper = self.lower, self.upper
+        else:
+            reach = self._velocity * max(float(dt), 0.0)
+            lower = np.maximum(self.lower, q0 - reach)
+            upper = np.minimum(self.upper, q0 + reach)
+        redundant = self.robot.nq > (3 if target_rot is None else 6)
+        # Continuing from the last solution, its motion carries on (predictor-corrector): through a
+        # singularity, where the task says nothing about one direction, an elbow passing straight keeps
+        # bending the same way instead of stalling and bouncing back onto the mirrored branch. Not on a
+        # redundant arm: there the motion would carry on in the null space, with nothing to stop it.
+        start = q0
+        if continuing and not redundant:
+            start = np.minimum(np.maximum(q0 + self._motion, lower), upper)
+        result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, lower, upper)
+        self._motion = result.q - q0
+        self._last = result.q
+        return result
+
+    def reset(self, q: np.ndarray | None) -> None:
+        """Start `track` from measured joint positions `q` (e.g. the robot's state on resuming); None: cold."""
+        if q is not None:
+            q = np.asarray(q, dtype=float)
+            if q.shape != (self.robot.nq,) or not math.isfinite(q @ q):
+                raise ValueError(f"IK reset: need {self.robot.nq} finite joint positions, got {q.tolist()}")
+            q = np.minimum(np.maximum(q, self.lower), self.upper)
+        self.q = q
+        self._last = None
+
+    def track(self, target_pos: np.ndarray, target_rot: np.ndarray | None = None, dt: float | None = None) -> IKResult:
+        """`solve` warm from the last tracked solution (or the q given to `reset`); cold before either."""
+        result = self.solve(target_pos, self.q, target_rot, dt)
+        self.q = result.q
+        return result
 
     def _cold(self, p_goal: np.ndarray, r_goal: np.ndarray | None) -> IKResult:
         """Descents from the neutral posture, the nearest library poses, then random seeds; best kept."""
@@ -163,83 +228,82 @@ class Solver:
         return [candidates[i] for i in chosen]
 
     def _descend(
-        self, q: np.ndarray, p_goal: np.ndarray, r_goal: np.ndarray | None, max_iter: int, cold: bool = False
+        self,
+        q: np.ndarray,
+        p_goal: np.ndarray,
+        r_goal: np.ndarray | None,
+        max_iter: int,
+        cold: bool = False,
+        lower: np.ndarray | None = None,
+        upper: np.ndarray | None = None,
     ) -> IKResult:
         model, data, fid = self.model, self.data, self.frame_id
-        lower, upper, neutral = self.lower, self.upper, self.neutral
+        if lower is None:
+            lower, upper = self.lower, self.upper
         cfg = self.cfg
-        tol_m, tol_rad = cfg.tolerance_m, cfg.tolerance_rad
+        tol_m2, tol_rad2 = cfg.tolerance_m**2, cfg.tolerance_rad**2
         w_rot = cfg.orientation_weight
         six_d = r_goal is not None
-        # No null space to use when the task has as many rows as the arm has joints.
-        gain = cfg.posture_gain if self.robot.nq > (6 if six_d else 3) else 0.0
-        prev_cost = math.inf
-        one_dof = self.robot.nq == 1
+        redundant = self.robot.nq > (6 if six_d else 3)
+        scale = null_step = None
+        if redundant:
+            # Joints near a limit are made expensive to move (weighted least norm), so the others take the
+            # motion over before the arm is trapped at a limit; the posture pushes them back out.
+            scale, null_step = self._limits(q)
         clamp = self._error_clamp
         abort_at = 5 if cold else -1
         eye = self._eye6 if six_d else self._eye3
-        best_q, best_cost = q, math.inf
-        err_m = err_rad = math.inf
+        best_q, best_cost, best_it, first_cost = q, math.inf, 0, math.inf
         it = 0
+        cached = q is self._cache_q
         while True:
-            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
-            if one_dof:
-                J = J.reshape(6, 1)  # eigenpy hands a 6x1 matrix back as a vector
-            placement = data.oMf[fid]
+            if cached:
+                # Why: the previous solve ended by evaluating this very q; a warm start from its result
+                # (the tracking case) skips one Pinocchio call, often all but the final check.
+                J, placement, cached = self._cache_J, data.oMf[fid], False
+            else:
+                J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+                placement = data.oMf[fid]
             e = p_goal - placement.translation
-            err_m = math.sqrt(e @ e)
+            err2 = e @ e
             if six_d:
                 e_rot = pin.log3(r_goal @ placement.rotation.T)  # world-frame rotation vector
-                err_rad = math.sqrt(e_rot @ e_rot)
-                cost = err_m + w_rot * err_rad
+                rot2 = e_rot @ e_rot
+                cost = err2 + w_rot * w_rot * rot2
             else:
-                err_rad = 0.0
-                cost = err_m
+                rot2 = 0.0
+                cost = err2
+            if err2 <= tol_m2 and rot2 <= tol_rad2:
+                self._cache_q, self._cache_J = q, J
+                return IKResult(q, True, math.sqrt(err2), math.sqrt(rot2), it)
             if it == 0:
                 first_cost = cost
-            if cost < best_cost - 1e-9:
+            if cost < best_cost:
                 best_q, best_cost, best_it = q, cost, it
             elif it - best_it >= self._patience:
                 break  # no progress for a while: the goal is out of reach, keep the closest pose
-            if err_m <= tol_m and err_rad <= tol_rad:
-                return IKResult(q, True, err_m, err_rad, it)
-            if it >= max_iter or (it == abort_at and cost > 0.1 * first_cost):
+            if it >= max_iter or (it == abort_at and cost > 0.01 * first_cost):
                 break  # (a cold seed that has not cut its error tenfold in 5 iterations rarely converges)
-            if cost > 0.5 * prev_cost:
-                # Why: damping leaks the posture step into the task (by ~damping/sigma^2); near a singularity
-                # that leak stalls convergence short of the tolerance, so the posture yields to the task.
-                gain = 0.0
-            prev_cost = cost
             it += 1
-            size2 = err_m * err_m
-            if err_m > clamp:
+            size2 = err2
+            if err2 > clamp * clamp:
                 # Error clamping (Buss): far goals pull with a bounded error, so the damping below stays
                 # moderate and an out-of-reach goal is approached at full speed, not crawled towards.
-                e = e * (clamp / err_m)
+                e = e * (clamp / math.sqrt(err2))
                 size2 = clamp * clamp
             if six_d:
-                J[3:] *= w_rot
+                A = J * self._row_weights
                 e = np.concatenate((e, w_rot * e_rot))
-                size2 += (w_rot * err_rad) ** 2
+                size2 += w_rot * w_rot * rot2
             else:
-                J = J[:3]
+                A = J[:3]
             # Damping grows with the error (Levenberg-Marquardt style): large steps stay stable far from
             # the goal and near singularities, and vanishes at convergence so the goal is met exactly.
             damping = cfg.damping + self._lm * size2
-            if gain:
-                posture = gain * (neutral - q)
-                np.clip(posture, self._posture_cap_neg, self._posture_cap, out=posture)
-                dq = self._step(J, e, posture, damping, eye)
-            else:
-                # The common warm case inlined (a 6D goal on a 6-joint arm, or no posture left to use).
-                posture = self._zeros
-                JT = J.T
-                JJt = J @ JT
-                JJt += damping * eye
-                dq = JT @ self._solve_spd(JJt, e)
-                step2 = dq @ dq
-                if step2 > self._max_step2:
-                    dq *= math.sqrt(self._max_step2 / step2)
+            # The null-space step acts once per solve, on its first step: a goal that holds still leaves the
+            # arm still, and the later iterations converge on the task alone.
+            posture = null_step if it == 1 else None
+            dq = self._step(A, e, posture, damping, eye, scale)
             q_new = q + dq
             q_clip = np.minimum(np.maximum(q_new, lower), upper)
             outside = q_new - q_clip
@@ -247,19 +311,38 @@ class Solver:
                 keep = outside == 0.0
                 # Box constraint: joints that would leave their range are frozen at the bound and the
                 # step is recomputed with the others, so the task keeps progressing (no stall at limits).
-                if posture is not self._zeros:
-                    posture = posture * keep
-                dq = self._step(J * keep, e, posture, damping, eye)
+                dq = self._step(A * keep, e, None if posture is None else posture * keep, damping, eye, scale)
                 dq = np.where(keep, dq, q_clip - q)
                 q_clip = np.minimum(np.maximum(q + dq, lower), upper)
             q = q_clip
         q = best_q
-        pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        self._cache_q, self._cache_J = q, J
         placement = data.oMf[fid]
         e = p_goal - placement.translation
         err_m = math.sqrt(e @ e)
         err_rad = float(np.linalg.norm(pin.log3(r_goal @ placement.rotation.T))) if six_d else 0.0
-        return IKResult(q, err_m <= tol_m and err_rad <= tol_rad, err_m, err_rad, it)
+        return IKResult(q, err_m <= cfg.tolerance_m and err_rad <= cfg.tolerance_rad, err_m, err_rad, it)
+
+    def _limits(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per-joint step scale and null-space posture step of a redundant arm, from where q is in its range.
+
+        scale = 1/sqrt(1 + |dH/dq|), H the joint-limit barrier of Chan and Dubey (1995): 1 mid-range, -> 0 at a
+        limit, so the other joints take the motion over (weighted least norm). posture = -(q - mid)^3 in units
+        of the half range, times posture_gain: negligible mid-range, firm near a limit, and never faster than
+        POSTURE_SPEED of the velocity limit.
+        """
+        to_lower = q - self.lower
+        to_upper = self.upper - q
+        product = to_lower * to_upper
+        product *= product
+        product += 1e-24
+        scale = 1.0 / np.sqrt(1.0 + np.abs(self._range2_4 * (to_lower - to_upper) / product))
+        if self._posture_scale is None:
+            return scale, None
+        u = (q - self._mid) * self._inv_half
+        posture = self._posture_scale * (u * u * u)
+        return scale, np.minimum(np.maximum(posture, self._posture_cap_neg), self._posture_cap)
 
     @staticmethod
     def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -270,15 +353,27 @@ class Solver:
                 return x
         return np.linalg.solve(A, b)  # pragma: no cover - no scipy, or A not numerically SPD
 
-    def _step(self, J: np.ndarray, e: np.ndarray, posture: np.ndarray, damping: float, eye: np.ndarray) -> np.ndarray:
-        """Damped least-squares step on the task plus the posture step projected in the task null space."""
-        JT = J.T
-        JJt = J @ JT
-        JJt += damping * eye
+    def _step(
+        self,
+        A: np.ndarray,
+        e: np.ndarray,
+        posture: np.ndarray | None,
+        damping: float,
+        eye: np.ndarray,
+        scale: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Damped (weighted) least-squares step on the task plus the posture step in the task null space."""
         # J+ e + (I - J+ J) p  ==  J+ (e - J p) + p: one small solve for task and null-space posture.
-        rhs = e - J @ posture if posture is not self._zeros else e
-        dq = JT @ self._solve_spd(JJt, rhs)
-        if posture is not self._zeros:
+        rhs = e if posture is None else e - A @ posture
+        if scale is not None:
+            A = A * scale  # weighted least norm: J W^-1/2, W = diag(1 / scale^2)
+        AT = A.T
+        AAt = A @ AT
+        AAt += damping * eye
+        dq = AT @ self._solve_spd(AAt, rhs)
+        if scale is not None:
+            dq *= scale
+        if posture is not None:
             dq += posture
         size2 = dq @ dq
         if size2 > self._max_step2:
