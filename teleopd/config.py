@@ -133,6 +133,19 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class Ros2Config:
+    """ROS 2 topics beside the teleop keys: rmw_zenoh's wire format, or zenoh-bridge-ros2dds' plain keys."""
+
+    enabled: bool = False
+    domain_id: int = 0  # ROS_DOMAIN_ID of the ROS 2 side (0..232)
+    namespace: str = "teleop"  # topics are /<namespace>/<robot_id|sensor_id>/...
+    # rmw_zenoh: keys <domain>/<topic>/<type>/<hash>, attachment, liveliness tokens (ROS 2 nodes with
+    # RMW_IMPLEMENTATION=rmw_zenoh_cpp see the topics); bridge: keys <topic>, CDR only (zenoh-bridge-ros2dds).
+    mode: Literal["rmw_zenoh", "bridge"] = "rmw_zenoh"
+    node_name: str = "teleopd"  # the ROS 2 node the topics belong to (rmw_zenoh mode)
+
+
+@dataclass(frozen=True)
 class BindingConfig:
     """One sensor driving one robot, with its own pipeline."""
 
@@ -155,6 +168,7 @@ class Config:
     status_period_s: float = 1.0
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     pairing: PairingConfig = field(default_factory=PairingConfig)
+    ros2: Ros2Config = field(default_factory=Ros2Config)
     bindings: list[BindingConfig] = field(default_factory=lambda: [BindingConfig()])
 
 
@@ -265,7 +279,36 @@ def _check(config: Config) -> Config:
         raise ConfigError(f"status_period_s: must be > 0, got {config.status_period_s}")
     if not config.zenoh.prefix or "*" in config.zenoh.prefix:
         raise ConfigError(f"zenoh.prefix: {config.zenoh.prefix!r} must be a non-empty key expression without wildcards")
+    _check_ros2(config)
     return config
+
+
+def _ros_token(name: str) -> bool:
+    # ROS 2 name rules (design.ros2.org "Topic and Service names"): [A-Za-z0-9_], not starting with a digit.
+    return bool(name) and name.isascii() and name.replace("_", "a").isalnum() and not name[0].isdigit()
+
+
+def _check_ros2(config: Config) -> None:
+    ros2 = config.ros2
+    if not 0 <= ros2.domain_id <= 232:
+        raise ConfigError(f"ros2.domain_id: must be in 0..232 (ROS_DOMAIN_ID), got {ros2.domain_id}")
+    ns = ros2.namespace.strip("/")
+    if ns and not all(_ros_token(t) for t in ns.split("/")):
+        raise ConfigError(f"ros2.namespace: {ros2.namespace!r} must be ROS name tokens ([A-Za-z0-9_], "
+                          "not starting with a digit) separated by '/'")
+    if not _ros_token(ros2.node_name):
+        raise ConfigError(f"ros2.node_name: {ros2.node_name!r} must be [A-Za-z0-9_], not starting with a digit")
+    if ros2.enabled:
+        for i, b in enumerate(config.bindings):
+            for name, value in (("sensor_id", b.sensor_id), ("robot_id", b.robot_id)):
+                if not _ros_token(value):
+                    raise ConfigError(f"bindings[{i}].{name}: {value!r} is not a ROS name token ([A-Za-z0-9_], "
+                                      "not starting with a digit), needed in ROS 2 topic names while ros2.enabled")
+                # Bridge keys are the bare topic names: under the teleop prefix they would mix CDR into teleop/**.
+                key = "/".join(p for p in (ns, value) if p)
+                if ros2.mode == "bridge" and (key + "/").startswith(config.zenoh.prefix + "/"):
+                    raise ConfigError(f"ros2.namespace: {ros2.namespace!r} puts bridge-mode topic keys ({key}/...) "
+                                      f"under zenoh.prefix {config.zenoh.prefix!r}; choose another namespace")
 
 
 def from_dict(data: dict[str, Any]) -> Config:

@@ -53,6 +53,7 @@ class BindingRuntime:
         self.e2e = LatencyWindow()
         self.pipeline = Pipeline(stages if stages is not None else build_stages(binding))
         self.publishers: dict[str, Publisher] = {}
+        self.ros2 = None  # the binding's ROS 2 topics (ros2.BindingTopics) while [ros2] is enabled
         for name, (key_of, schema, command) in OUTPUTS.items():
             ident = binding.robot_id if key_of in (keys.joints, keys.gripper) else binding.sensor_id
             self.publishers[name] = Publisher(session, key_of(prefix, ident), schema, command=command)
@@ -142,6 +143,8 @@ class BindingRuntime:
             if name == "hand_crop" and self.cfg.hand.publish_crop == "auto" and not pub.has_subscribers():
                 continue  # debug images cost bandwidth: only while someone looks
             pub.put(msg)
+        if self.ros2 is not None:
+            self.ros2.publish(outputs)  # after every teleop message is out; counts its failures, never raises
 
     def status(self) -> dict:
         state = {}
@@ -154,6 +157,7 @@ class BindingRuntime:
             "frames_processed": self.processed, "frames_overwritten": self.skeletons.overwritten,
             "depth_unpaired": self.pairer.unpaired_depth, "frames_rejected": dict(self.rejected),
             "last_seq": self.last_seq, "input_age_ms": age_ms,
+            **({"ros2": self.ros2.status()} if self.ros2 is not None else {}),
             "latency_ms": {"e2e": self.e2e.summary(),
                            **{f"stage.{k}": v.summary() for k, v in self.pipeline.latency.items()}},
             **state,
@@ -204,6 +208,13 @@ class Daemon:
             self._stages = None  # used once: stages hold per-run state
             self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop, st)
                              for b, st in zip(cfg.bindings, stages, strict=True)]
+            if cfg.ros2.enabled:
+                from .ros2 import Ros2Node  # rosbags is only needed when it is on
+
+                ros2 = Ros2Node(session, cfg)
+                entities.append(ros2)
+                for b in self.bindings:
+                    b.ros2 = ros2.topics_for(b.cfg)
             status_key = keys.status(prefix, cfg.daemon_id)
             status_pub = Publisher(session, status_key, "teleop.Status")
             entities.append(status_pub)
