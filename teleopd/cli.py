@@ -22,6 +22,7 @@ COMMANDS = {
     "replay": "teleopd.recording",
     "info": "teleopd.recording",
     "dashboard": "teleopd.dashboard",
+    "foxglove": "teleopd.foxglove",
     "router": "teleopd.router",
     "demo": "teleopd.demo",
 }
