@@ -11,25 +11,28 @@ import sys
 def cmd_dashboard(args: argparse.Namespace) -> int:
     from ..bus import apply_zenoh_args, open_session
     from ..config import ZenohConfig
+    from ..webauth import WebAuth, WebAuthError
     from .server import Target, parse_http, serve
 
     logging.basicConfig(level=(args.log_level or "warning").upper(), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
-        parse_http(args.http)
-    except ValueError as e:
+        host, _ = parse_http(args.http)
+        auth = WebAuth.from_args(args, host)
+    except (ValueError, WebAuthError) as e:
         print(f"teleopd dashboard: {e}", file=sys.stderr)
         return 2
     zcfg = apply_zenoh_args(ZenohConfig(), args)
     target = Target(prefix=zcfg.prefix, sensor_id=args.sensor_id, robot_id=args.robot_id, daemon_id=args.daemon_id,
                     depth_width=args.depth_width, depth_fps=args.depth_fps)
-    asyncio.run(serve(lambda: open_session(zcfg), target, args.http))
+    asyncio.run(serve(lambda: open_session(zcfg), target, args.http, auth))
     return 0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The `dashboard` subcommand."""
     from ..bus import add_zenoh_args
+    from ..webauth import add_web_auth_args
 
     p = sub.add_parser("dashboard", help="live web dashboard (WebSocket, works offline)")
     p.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT", help="where to serve the page")
@@ -40,4 +43,5 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--depth-fps", type=float, default=15.0, help="depth preview rate cap")
     p.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     add_zenoh_args(p)
+    add_web_auth_args(p)
     p.set_defaults(func=cmd_dashboard)

@@ -13,6 +13,7 @@ import base64
 import dataclasses
 import json
 import logging
+import re
 import signal
 import threading
 import time
@@ -20,12 +21,14 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 import zenoh
 from aiohttp import WSMsgType, web
 
 from .. import keys, messages
+from ..webauth import RedactingAccessLogger, WebAuth
 from .urdf import parse_urdf
 
 log = logging.getLogger("teleopd.dashboard")
@@ -309,8 +312,8 @@ class Dashboard:
 
     # --- web side ---
 
-    def app(self) -> web.Application:
-        app = web.Application()
+    def app(self, auth: WebAuth = WebAuth()) -> web.Application:
+        app = web.Application(middlewares=[auth.middleware()])
         app.router.add_get("/", self._index)
         app.router.add_get("/ws", self._websocket)
         app.router.add_get("/api/stats", self._stats)
@@ -318,8 +321,13 @@ class Dashboard:
         app.router.add_static("/static", STATIC, show_index=False)
         return app
 
-    async def _index(self, request: web.Request) -> web.FileResponse:
-        return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+    async def _index(self, request: web.Request) -> web.StreamResponse:
+        token = request.query.get("token")
+        if not token:
+            return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+        # Opened with ?token=: the page's own assets need it too (a browser sends no header for them).
+        html = re.sub(r'"(/static/[^"?]+)"', lambda m: f'"{m[1]}?token={quote(token)}"', (STATIC / "index.html").read_text())
+        return web.Response(text=html, content_type="text/html", headers={"Cache-Control": "no-store"})
 
     async def _config(self, request: web.Request) -> web.Response:
         return web.json_response(dataclasses.asdict(self.target))
@@ -363,7 +371,7 @@ def parse_http(text: str) -> tuple[str, int]:
     return host.strip("[]"), int(port)
 
 
-async def serve(session_factory, target: Target, http: str) -> None:
+async def serve(session_factory, target: Target, http: str, auth: WebAuth = WebAuth()) -> None:
     """Run until SIGINT/SIGTERM; the Zenoh session is always closed."""
     loop = asyncio.get_running_loop()
     host, port = parse_http(http)
@@ -375,13 +383,15 @@ async def serve(session_factory, target: Target, http: str) -> None:
     runner = None
     try:
         dashboard.start_zenoh()
-        runner = web.AppRunner(dashboard.app(), handle_signals=False, shutdown_timeout=1.0)
+        runner = web.AppRunner(dashboard.app(auth), handle_signals=False, shutdown_timeout=1.0,
+                               access_log_class=RedactingAccessLogger)
         await runner.setup()
-        site = web.TCPSite(runner, host, port)
+        site = web.TCPSite(runner, host, port, ssl_context=auth.ssl)
         await site.start()
         bound = site._server.sockets[0].getsockname() if site._server and site._server.sockets else (host, port)
-        print(f"dashboard on http://{host if ':' not in host else f'[{host}]'}:{bound[1]}/ "
-              f"(sensor {target.sensor_id}, robot {target.robot_id}, daemon {target.daemon_id})", flush=True)
+        print(f"dashboard on {auth.scheme}://{host if ':' not in host else f'[{host}]'}:{bound[1]}/ "
+              f"(sensor {target.sensor_id}, robot {target.robot_id}, daemon {target.daemon_id})"
+              f"{'; open it with ?token=<the token file>' if auth.token else ''}", flush=True)
         await stop.wait()
     finally:
         dashboard.close_zenoh()

@@ -385,8 +385,11 @@ const handlers = {
 // ---------- connection ----------
 
 let lastRates = now();
+// A page opened with ?token=... (a dashboard started with --token-file) carries it to its own WebSocket.
+const TOKEN = new URLSearchParams(location.search).get("token");
+const withToken = (path) => TOKEN ? `${path}?token=${encodeURIComponent(TOKEN)}` : path;
 function connect(delay = 500) {
-  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}${withToken("/ws")}`);
   ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill ok"; delay = 500; };
   ws.onmessage = (ev) => {
     const m = JSON.parse(ev.data);
