@@ -1,7 +1,8 @@
-"""The shipped deploy/zenoh security configs, on loopback with certificates made by the shipped script.
+"""The generated cell security (tools/make_cell.py for deploy/zenoh/cell.toml) on loopback, with a real router.
 
-An unauthenticated peer cannot connect, a dashboard cannot publish a JointCommand, a stranger cannot inject
-sensor frames; the roles that may do something really can (every negative has its positive control).
+An unauthenticated node cannot connect; each identity may publish only its own keys (kinect1 cannot speak for
+kinect0, a dashboard cannot command an arm, a robot host cannot publish frames); the roles that may do
+something really can (every negative has its positive control), the real daemon included.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import pytest
 from teleopd import messages
 
 from .conftest import query_one
-from .deploy_helpers import ConfiguredDaemon, RouterProcess, cannot_connect, local_config, make_certs, open_node, tls_endpoint, wait_for
+from .deploy_helpers import ConfiguredDaemon, RouterProcess, cannot_connect, local_config, make_cell, open_node, tls_endpoint, wait_for
 from .frames import skeleton
 
 JOINTS = "teleop/robot/arm0/joints"
@@ -30,88 +31,94 @@ def joint_command(seq: int, source: str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def certs(tmp_path_factory):
-    return make_certs(tmp_path_factory.mktemp("certs"))
+def endpoint():
+    return tls_endpoint()
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory, endpoint):
+    return make_cell(tmp_path_factory.mktemp("cell"), endpoint)
 
 
 @pytest.fixture
-def mtls_router(tmp_path, certs):
-    endpoint = tls_endpoint()
-    router = RouterProcess(tmp_path, local_config("router-mtls-acl.json5", tmp_path, endpoint=endpoint, certs=certs))
+def mtls_router(tmp_path, cell, endpoint):
+    router = RouterProcess(tmp_path, cell / "router" / "router-mtls-acl.json5")
     router.wait_ready()
     yield endpoint
     router.stop()
 
 
-def node(tmp_path, certs, endpoint: str, role: str):
-    return open_node(local_config("client-mtls.json5", tmp_path, endpoint=endpoint, certs=certs, role=role))
+def node(cell, identity: str, auth: str = "mtls"):
+    return open_node(cell / identity / f"client-{auth}.json5")
 
 
-def test_unauthenticated_peers_cannot_connect(tmp_path, certs, mtls_router, tmp_path_factory):
+def test_unauthenticated_nodes_cannot_connect(tmp_path, cell, mtls_router, tmp_path_factory):
     endpoint = mtls_router
     # No client certificate (TLS only): refused by mutual TLS.
-    assert cannot_connect(local_config("client-tls.json5", tmp_path, endpoint=endpoint, certs=certs))
-    # A certificate from another CA, even with a trusted role name: refused.
-    other = make_certs(tmp_path_factory.mktemp("other-ca"))
-    forged = local_config("client-mtls.json5", tmp_path, endpoint=endpoint, certs=other, role="daemon")
-    forged.write_text(forged.read_text().replace(f"{other}/ca.pem", f"{certs}/ca.pem"))
+    assert cannot_connect(local_config("client-tls.json5", tmp_path, endpoint=endpoint, certs=cell / "router" / "certs"))
+    # A certificate of another CA, even with an identity of this cell: refused.
+    other = make_cell(tmp_path_factory.mktemp("other-cell"), endpoint)
+    forged = other / "daemon-teleopd0" / "client-mtls.json5"
+    forged.write_text(forged.read_text().replace(f"{other}/daemon-teleopd0/certs/ca.pem", f"{cell}/router/certs/ca.pem"))
     assert cannot_connect(forged)
     # Plain TCP, or any peer at all, on the TLS port: refused.
     assert cannot_connect(connect=endpoint.replace("tls/", "tcp/"))
     assert cannot_connect(connect=endpoint, mode="peer")
     # Positive control: the cell's own certificate connects.
-    assert not cannot_connect(local_config("client-mtls.json5", tmp_path, endpoint=endpoint, certs=certs, role="sensor"))
+    assert not cannot_connect(cell / "sensor-kinect0" / "client-mtls.json5")
 
 
-def test_roles_with_the_real_daemon(tmp_path, certs, mtls_router):
-    endpoint = mtls_router
-    daemon_zenoh = local_config("client-mtls.json5", tmp_path, endpoint=endpoint, certs=certs, role="daemon")
-    d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{endpoint}"]\nconfig_file = "{daemon_zenoh}"\n'
+def test_identities_with_the_real_daemon(tmp_path, cell, mtls_router):
+    """The real daemon (identity daemon-teleopd0) counts exactly kinect0's own frames; only it commands arm0."""
+    daemon_zenoh = cell / "daemon-teleopd0" / "client-mtls.json5"
+    d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{mtls_router}"]\nconfig_file = "{daemon_zenoh}"\n'
                          "[[bindings]]\n[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n")
-    sessions = {role: node(tmp_path, certs, endpoint, role) for role in ("sensor", "dashboard", "robot")}
-    sensor, dashboard, robot = sessions["sensor"], sessions["dashboard"], sessions["robot"]
-    stranger = node(tmp_path, certs, endpoint, "robot")  # a valid cert of a role that must not publish frames
+    names = ("sensor-kinect0", "sensor-kinect1", "observer-dashboard0", "robot-arm0")
+    sessions = {i: node(cell, i) for i in names}
+    sensor, kinect1, dashboard, robot = (sessions[i] for i in names)
+    # The robot host's attempts come from a second session (a session delivers its own puts to itself locally).
+    robot_host = sessions["robot-arm0 (2)"] = node(cell, "robot-arm0")
     try:
-        d.wait_ready(dashboard)  # dashboards may query liveliness
+        d.wait_ready(dashboard)  # observers may query liveliness
         commands: list[dict] = []
         robot_sub = robot.declare_subscriber(JOINTS, lambda s: commands.append(messages.decode(s.payload.to_bytes())))
         seen_by_dashboard: list[str] = []
         dash_sub = dashboard.declare_subscriber("teleop/daemon/**", lambda s: seen_by_dashboard.append(str(s.key_expr)))
         time.sleep(0.5)  # subscriptions propagate through the router
 
-        # Strangers first: a dashboard and a robot driver try to inject sensor frames.
+        # Others try to inject kinect0's frames: a dashboard, the robot host, and the other sensor.
         for seq in range(1000, 1010):
             dashboard.put(SKELETON, messages.encode(skeleton(seq)))
-            stranger.put(SKELETON, messages.encode(skeleton(seq + 100)))
-        # A dashboard and the sensor try to publish a JointCommand.
+            robot_host.put(SKELETON, messages.encode(skeleton(seq + 100)))
+            kinect1.put(SKELETON, messages.encode(skeleton(seq + 200)))
+        # A dashboard, the sensor and the robot host try to publish a JointCommand.
         dashboard.put(JOINTS, messages.encode(joint_command(1, "dashboard")))
         sensor.put(JOINTS, messages.encode(joint_command(2, "sensor")))
-        # The sensor's own frames.
+        robot_host.put(JOINTS, messages.encode(joint_command(3, "robot")))
+        # kinect0's own frames.
         for seq in range(1, 11):
             sensor.put(SKELETON, messages.encode(skeleton(seq)))
             time.sleep(0.02)
 
-        # The daemon got exactly the sensor's 10 frames and nothing of the strangers'.
-        status = wait_for(lambda: (st := query_one(dashboard, "teleop/daemon/teleopd0/status"))
-                          and st["bindings"][0]["skeletons_in"] >= 10 and st, what="the sensor's frames in Status")
+        # The daemon got exactly the sensor's 10 frames and nothing of the others'.
+        wait_for(lambda: (st := query_one(dashboard, "teleop/daemon/teleopd0/status"))
+                 and st["bindings"][0]["skeletons_in"] >= 10, what="the sensor's frames in Status")
         time.sleep(0.5)
         status = query_one(dashboard, "teleop/daemon/teleopd0/status")
         b = status["bindings"][0]
         assert b["skeletons_in"] == 10, b
         assert b["last_seq"] == 10 and status["counters"]["decode_errors_total"] == 0
 
-        # Positive control for commands: the daemon's identity may publish them and the driver receives them.
-        # (A test session with the daemon's certificate: the real daemon publishes JointCommands once the arm
-        # stage lands; any that it does publish arrive here too and are checked below.)
-        daemon_id = node(tmp_path, certs, endpoint, "daemon")
+        # Positive control for commands: the daemon's identity may publish them and the robot host receives them.
+        daemon_id = node(cell, "daemon-teleopd0")
         try:
-            daemon_id.put(JOINTS, messages.encode(joint_command(3, "daemon")))
+            daemon_id.put(JOINTS, messages.encode(joint_command(4, "daemon")))
             wait_for(lambda: any(c["source"]["sensor_id"] == "daemon" for c in commands), what="the daemon's command")
             time.sleep(0.3)
         finally:
             daemon_id.close()
         sources = {c["source"]["sensor_id"] for c in commands}
-        assert "dashboard" not in sources and "sensor" not in sources, sources
+        assert not sources & {"dashboard", "sensor", "robot"}, sources
         # Dashboards do receive the daemon's Status stream (they may subscribe).
         assert "teleop/daemon/teleopd0/status" in seen_by_dashboard
         robot_sub.undeclare()
@@ -120,31 +127,32 @@ def test_roles_with_the_real_daemon(tmp_path, certs, mtls_router):
         assert d.proc.returncode == 0, d.log.read_text()
         print(f"daemon behind mTLS+ACL router: SIGTERM exit in {elapsed:.3f} s")
     finally:
-        for s in (*sessions.values(), stranger):
+        for s in sessions.values():
             s.close()
         d.kill()
 
 
-def test_user_password_auth_and_acl(tmp_path, certs):
-    endpoint = tls_endpoint()
-    credentials = tmp_path / "credentials.txt"
-    credentials.write_text("sensor:s3nsor\ndaemon:d43mon\ndashboard:d4sh\nrobot:r0bot\n")
-    router = RouterProcess(tmp_path, local_config("router-usrpwd-acl.json5", tmp_path, endpoint=endpoint,
-                                                  certs=certs, credentials=credentials))
+def test_user_password_auth_and_acl(tmp_path, cell, endpoint):
+    router = RouterProcess(tmp_path, cell / "router" / "router-usrpwd-acl.json5")
     router.wait_ready()
 
-    def user(name: str, password: str):
-        return local_config("client-usrpwd.json5", tmp_path, endpoint=endpoint, certs=certs, user=name,
-                            password=password)
+    def with_password(identity: str, user: str, password: str):
+        f = tmp_path / f"{identity}-{user}.json5"
+        text = (cell / identity / "client-usrpwd.json5").read_text()
+        real = text.split('password: "', 1)[1].split('"', 1)[0]
+        f.write_text(text.replace(f'user: "{identity}"', f'user: "{user}"').replace(real, password))
+        return f
 
     opened = []
     try:
-        assert cannot_connect(user("dashboard", "wrong"))
-        assert cannot_connect(user("nobody", "d4sh"))
-        assert cannot_connect(local_config("client-tls.json5", tmp_path, endpoint=endpoint, certs=certs))  # no credentials
-        sensor, daemon_, dashboard, robot = (open_node(user(*c)) for c in (
-            ("sensor", "s3nsor"), ("daemon", "d43mon"), ("dashboard", "d4sh"), ("robot", "r0bot")))
-        opened += [sensor, daemon_, dashboard, robot]
+        real_password = (cell / "router" / "credentials.txt").read_text().splitlines()[0].split(":", 1)[1]
+        assert cannot_connect(with_password("sensor-kinect0", "sensor-kinect0", "wrong"))
+        assert cannot_connect(with_password("sensor-kinect0", "nobody", real_password))
+        assert cannot_connect(local_config("client-tls.json5", tmp_path, endpoint=endpoint,
+                                           certs=cell / "router" / "certs"))  # no credentials
+        sensor, kinect1, daemon_, dashboard, robot = (node(cell, i, "usrpwd") for i in (
+            "sensor-kinect0", "sensor-kinect1", "daemon-teleopd0", "observer-dashboard0", "robot-arm0"))
+        opened += [sensor, kinect1, daemon_, dashboard, robot]
         frames: list[int] = []
         daemon_.declare_subscriber(SKELETON, lambda s: frames.append(messages.decode(s.payload.to_bytes())["seq"]))
         commands: list[str] = []
@@ -152,13 +160,14 @@ def test_user_password_auth_and_acl(tmp_path, certs):
             messages.decode(s.payload.to_bytes())["source"]["sensor_id"]))
         time.sleep(0.5)
         dashboard.put(SKELETON, messages.encode(skeleton(666)))
+        kinect1.put(SKELETON, messages.encode(skeleton(667)))
         dashboard.put(JOINTS, messages.encode(joint_command(1, "dashboard")))
         sensor.put(SKELETON, messages.encode(skeleton(1)))
         daemon_.put(JOINTS, messages.encode(joint_command(2, "daemon")))
         wait_for(lambda: 1 in frames and "daemon" in commands, what="allowed messages")
         time.sleep(0.3)
-        assert frames == [1]  # the dashboard's injected frame 666 never reached the daemon
-        assert commands == ["daemon"]  # nor its JointCommand the robot driver
+        assert frames == [1]  # neither the dashboard's frame 666 nor kinect1's 667 reached the daemon
+        assert commands == ["daemon"]  # nor the dashboard's JointCommand the robot host
     finally:
         for s in opened:
             s.close()
