@@ -1,5 +1,5 @@
 """Benchmark: capacity of one daemon: the most 30-fps sensor streams it sustains (p99 <= 33 ms, one frame, and
-at least 99% of frames answered by a JointCommand; issue 9 goal: >= 4 streams), the highest single-stream
+at least 99% of frames answered by a JointCommand; goal: >= 8 streams, 16 with gestures off), the highest single-stream
 frame rate it sustains, CPU per stream, resident memory, and a latency-vs-load plot.
 
 For N streams the daemon runs with N bindings kinect0..N-1 -> arm0..N-1 (a fresh daemon per N); this process

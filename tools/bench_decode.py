@@ -1,4 +1,4 @@
-"""Benchmark: decode + validate + pair of a 640x480 DepthFrame and a SkeletonFrame (issue 2 target: p50 <= 0.3 ms).
+"""Benchmark: decode + validate + pair of a 640x480 DepthFrame and a SkeletonFrame (target: p50 <= 0.3 ms).
 
 Baseline in the same run: bare msgpack.unpackb of the same two payloads (no validation), so the ratio
 shows what validation and pairing cost on top of parsing.
