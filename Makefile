@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	# The CPU build from local disk first, so no dependency can pull a multi-GB CUDA build.
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test,tools]'
+	$(PY) -m pip install -q -e '.[test,tools,mujoco,piper,ur,xarm]'
 	touch $(STAMP)
 
 # Headless Chromium for the dashboard's browser tests (Debian package; nothing is downloaded by a test tool).

@@ -145,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_parser(sub)  # router
     from . import demo
     demo.add_parser(sub)  # demo
+    from . import robothost
+    robothost.add_parser(sub)  # robot
     return parser
 
 

@@ -102,6 +102,12 @@ class RobotConfig:
     # Joint names to command; [] = every actuated joint on the chain to ee_frame.
     joints: list[str] = field(default_factory=list)
     neutral: list[float] = field(default_factory=list)  # comfortable posture; [] = mid-range
+    # Closed loop on the robot host's RobotState (<prefix>/robot/<robot_id>/state): hold while it is missing
+    # for longer than feedback_timeout_ms, reports a driver fault, or lags the command by more than
+    # tracking_error_limit (rad, or m for prismatic joints) on any joint; resume from the measured joints.
+    feedback: bool = False
+    feedback_timeout_ms: float = 250.0
+    tracking_error_limit: float = 0.35
 
 
 @dataclass(frozen=True)
@@ -247,6 +253,8 @@ def _check(config: Config) -> Config:
             "safety.hold_after_ms": b.safety.hold_after_ms,
             "safety.publish_rate_hz": b.safety.publish_rate_hz,
             "ik.max_iterations": b.ik.max_iterations,
+            "robot.feedback_timeout_ms": b.robot.feedback_timeout_ms,
+            "robot.tracking_error_limit": b.robot.tracking_error_limit,
         }
         for key, value in positive.items():
             if value <= 0:

@@ -66,6 +66,8 @@ class BindingRuntime:
         for stage in self.pipeline.stages:
             for key_suffix, handler in getattr(stage, "queryables", lambda: [])():
                 self._queryables.append(session.declare_queryable(f"{prefix}/{key_suffix}", handler))
+            for key_suffix, schema, deliver in getattr(stage, "subscriptions", lambda: [])():
+                self._subs.append(subscribe_decoded(session, f"{prefix}/{key_suffix}", schema, counters, deliver))
 
     def _on_depth(self, msg: dict) -> None:
         if msg["sensor_id"] != self.cfg.sensor_id:

@@ -35,6 +35,10 @@ def gripper(prefix: str, robot_id: str) -> str:
     return f"{prefix}/robot/{robot_id}/gripper"
 
 
+def robot_state(prefix: str, robot_id: str) -> str:
+    return f"{prefix}/robot/{robot_id}/state"
+
+
 def urdf(prefix: str, robot_id: str) -> str:
     return f"{prefix}/robot/{robot_id}/urdf"
 

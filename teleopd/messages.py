@@ -24,6 +24,7 @@ JOINT_NAMES = (
 GESTURES = ("circle", "point_left", "point_right", "stop", "turn_around", "stand")
 HAND_STATES = ("open", "closed", "unknown")
 ROBOT_STATES = ("no_user", "tracking", "paused", "hold")
+DRIVER_STATES = ("ok", "fault", "estop", "disconnected")  # RobotState `state`: the robot host's driver
 MODES = ("direct", "mirror")
 
 
@@ -75,6 +76,15 @@ def _str(x: Any, path: str) -> str:
         _fail("type", path, f"expected a string, got {type(x).__name__}")
     if not 0 < len(x) <= MAX_STR:
         _fail("range", path, f"string length {len(x)} outside [1, {MAX_STR}]")
+    return x
+
+
+def _text(x: Any, path: str) -> str:
+    """A string that may be empty (free text such as a driver's message)."""
+    if type(x) is not str:
+        _fail("type", path, f"expected a string, got {type(x).__name__}")
+    if len(x) > MAX_STR:
+        _fail("range", path, f"string length {len(x)} exceeds {MAX_STR}")
     return x
 
 
@@ -177,6 +187,8 @@ INTRINSICS = _record({"fx": _number(1e-3), "fy": _number(1e-3), "cx": FINITE, "c
 SOURCE = _record({"sensor_id": _str, "seq": UINT, "stamp_ns": INT64})
 BODY = _record({"body_id": _int(0, 2**31 - 1), "joints": _joints})
 STAMPED = {"seq": UINT, "stamp_ns": INT64}
+EXECUTED = _record({"seq": UINT, "stamp_ns": INT64}, {"state": _enum(*ROBOT_STATES)})
+GRIPPER_STATE = _record({"position": PROB}, {"command": _enum("open", "closed"), "width_m": NONNEG})
 
 RECORDS: dict[str, Checker] = {
     "teleop.DepthFrame": _record(
@@ -202,11 +214,17 @@ RECORDS: dict[str, Checker] = {
         {"robot_id": _str, **STAMPED, "source": SOURCE, "names": _list(_str, 1, 64),
          "positions": _list(FINITE, 1, 64), "velocities": _list(FINITE, 1, 64), "target": VEC3,
          "reachable": _bool, "ik_error_m": NONNEG, "mode": _enum(*MODES), "state": _enum(*ROBOT_STATES)},
-        {"body_id": _int(-1, 2**31 - 1)},
+        {"body_id": _int(-1, 2**31 - 1), "reason": _str},
     ),
     "teleop.GripperCommand": _record(
         {"robot_id": _str, **STAMPED, "source": SOURCE, "command": _enum("open", "closed"), "p_closed": PROB},
         {"state": _enum(*ROBOT_STATES)},
+    ),
+    "teleop.RobotState": _record(
+        {"robot_id": _str, **STAMPED, "driver": _str, "names": _list(_str, 1, 64),
+         "positions": _list(FINITE, 1, 64), "velocities": _list(FINITE, 1, 64),
+         "state": _enum(*DRIVER_STATES), "message": _text},
+        {"efforts": _list(FINITE, 1, 64), "gripper": GRIPPER_STATE, "source": EXECUTED},
     ),
     "teleop.Status": _record(
         {"daemon_id": _str, "stamp_ns": INT64, "uptime_s": NONNEG, "counters": _map(lambda x, p: x),
@@ -243,11 +261,20 @@ def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -
         raise MessageError("version", f"v: unsupported version {raw.get('v')!r} of {schema} (supported: {VERSION})")
     msg = RECORDS[schema](raw, "")
     msg["schema"], msg["v"] = schema, VERSION
+    if schema == "teleop.RobotState":
+        _same_length(msg, ("positions", "velocities", "efforts"))
     if schema == "teleop.DepthFrame":
         msg["depth"] = _image(msg, 2, "<u2")
     elif schema == "teleop.HandCrop":
         msg["image"] = _image(msg, 1, "u1")
     return msg
+
+
+def _same_length(msg: dict[str, Any], fields: tuple[str, ...]) -> None:
+    n = len(msg["names"])
+    for name in fields:
+        if name in msg and len(msg[name]) != n:
+            raise MessageError("range", f"{name}: {len(msg[name])} values for {n} names")
 
 
 def _image(msg: dict[str, Any], bytes_per_pixel: int, dtype: str) -> np.ndarray:

@@ -4,7 +4,8 @@ States (the JointCommand `state`):
 - tracking: a tracked user's goal is followed at once (no engagement step);
 - no_user: no tracked body; the arm brakes within its acceleration limits and keeps its position;
 - paused: by command (gestures); same as no_user;
-- hold: no usable goal for longer than `hold_after_ms`; brake, keep the last positions, zero velocity.
+- hold: no usable goal for longer than `hold_after_ms`, or by the robot's feedback (hint "hold",
+  teleopd/feedback.py); brake, keep the last positions, zero velocity.
 Whatever the state, the output moves from where it is at bounded velocity and acceleration, so leaving
 hold, pause or no_user ramps smoothly from the held posture: it never jumps.
 
@@ -108,12 +109,12 @@ class MotionLimiter:
         """Advance to `now_s` (seconds, monotonic).
 
         On a frame pass its state hint ("tracking" with the IK goal and the controlling hand's position,
-        "no_user" or "paused"); between frames pass nothing. Goals with NaN, and hands that jumped further
+        "no_user", "paused" or "hold"); between frames pass nothing. Goals with NaN, and hands that jumped further
         than max_hand_jump_m since the last frame, are ignored.
         """
         if state_hint is not None:
-            if state_hint not in ("tracking", "no_user", "paused"):
-                raise ValueError(f"state_hint must be tracking, no_user or paused, got {state_hint!r}")
+            if state_hint not in ("tracking", "no_user", "paused", "hold"):
+                raise ValueError(f"state_hint must be tracking, no_user, paused or hold, got {state_hint!r}")
             if state_hint != "tracking":
                 self._hand = None  # the next user, or the same one later, starts afresh
             self._mode = state_hint
@@ -125,8 +126,8 @@ class MotionLimiter:
         else:
             self._goal_velocity[:] = 0.0
         stale = (now_s - self._last_goal_s) * 1000.0 > self.cfg.hold_after_ms
-        if self._mode == "paused":
-            self.state = "paused"
+        if self._mode in ("paused", "hold"):
+            self.state = self._mode
         elif self._mode == "tracking" and not stale:
             self.state = "tracking"
         elif self._mode == "tracking":

@@ -10,6 +10,7 @@ import zenoh
 
 from .. import messages
 from ..config import BindingConfig
+from ..feedback import FeedbackMonitor
 from ..ik.model import Robot
 from ..ik.solver import IKResult, Solver
 from ..mapping import DegenerateSkeleton, hand_goal
@@ -45,6 +46,8 @@ class ArmStage:
         self._last_publish_s = -np.inf
         self._stamp_s: float | None = None  # last frame's stamp, and the local time it was processed
         self._stamp_local_s = 0.0
+        self.feedback = FeedbackMonitor(self.robot.joint_names, binding.robot)
+        self._held = ""  # the feedback hold in force ("" = none)
 
     def _clock(self, frame: Frame | None, now_s: float) -> float:
         """Motion time in seconds: the sensor's stamps on frames, extrapolated by the local clock between them.
@@ -58,11 +61,26 @@ class ArmStage:
             return now_s
         return self._stamp_s + (now_s - self._stamp_local_s)
 
+    def _feedback_hold(self, now_s: float) -> str:
+        """The feedback hold reason now; on recovery, restart the limiter and IK from the measured joints."""
+        reason = self.feedback.check(now_s)
+        if not reason and self._held:
+            measured = self.feedback.measured()
+            if measured is not None:
+                self.limiter.reset(measured)
+                self.feedback.restart()
+                self.engaged = False  # the next solve warm-starts from limiter.q: the measured joints
+        self._held = reason
+        return reason
+
     def run(self, frame: Frame) -> None:
         t = self._clock(frame, frame.now_s)
         self.source = {"sensor_id": frame.sensor_id, "seq": frame.seq, "stamp_ns": frame.stamp_ns}
         self.body_id = -1 if frame.body_id is None else frame.body_id
-        if frame.body_id is None:
+        if self._feedback_hold(frame.now_s):
+            self.engaged = False
+            cmd = self.limiter.step(t, state_hint="hold")
+        elif frame.body_id is None:
             self.engaged = False
             cmd = self.limiter.step(t, state_hint="no_user")
         else:
@@ -88,12 +106,14 @@ class ArmStage:
         if now_s - self._last_publish_s < self._min_period_s:
             return []
         if self._stamp_s is None:  # no frame yet: the arm rests where it is, the limiter's clock not started
-            rest = MotionCommand(self.limiter.q.copy(), np.zeros_like(self.limiter.q), self.limiter.state)
+            state = "hold" if self._feedback_hold(now_s) else self.limiter.state
+            rest = MotionCommand(self.limiter.q.copy(), np.zeros_like(self.limiter.q), state)
             return [self._joint_command(rest, now_s), self.gripper_command()]
         if (now_s - self._stamp_local_s) * 1e3 <= self.binding.safety.hold_after_ms:
             # A late frame is not yet stale input: leave the limiter alone, so the commands depend on
             # the frames alone (a replay reproduces them whatever the scheduling jitter).
             return []
+        self._feedback_hold(now_s)
         cmd = self.limiter.step(self._clock(None, now_s))
         self.engaged = False
         return [self._joint_command(cmd, now_s), self.gripper_command()]
@@ -131,6 +151,9 @@ class ArmStage:
             target=[float(x) for x in self.target], reachable=bool(self.ik.reachable) if self.ik else False,
             ik_error_m=float(self.ik.error_m) if self.ik else 0.0, mode=self.mode, state=cmd.state,
             body_id=self.body_id)
+        if cmd.state == "hold":
+            joints["reason"] = self._held or "stale_input"
+        self.feedback.sent(self.seq, self._stamp_ns, cmd.q)
         return ("joints", joints)
 
     def gripper_command(self) -> tuple[str, dict]:
@@ -148,10 +171,15 @@ class ArmStage:
 
         return [(f"robot/{self.binding.robot_id}/urdf", reply)]
 
+    def subscriptions(self) -> list[tuple[str, str, object]]:
+        """The robot host's measured state feeds the feedback monitor: (key, schema, deliver)."""
+        return [(f"robot/{self.binding.robot_id}/state", "teleop.RobotState", self.feedback.offer)]
+
     def status(self) -> dict:
         return {"state": self.limiter.state, "mode": self.mode, "paused": self.paused,
                 "hand_glitches": self.limiter.glitches, "skeletons_rejected": dict(self.rejected),
-                "ik_reachable": bool(self.ik.reachable) if self.ik else None}
+                "ik_reachable": bool(self.ik.reachable) if self.ik else None,
+                "feedback": self.feedback.status(time.monotonic())}
 
 
 class GripperStage:
