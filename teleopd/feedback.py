@@ -18,7 +18,7 @@ import numpy as np
 
 from .config import RobotConfig
 
-__all__ = ["BLIND", "FeedbackMonitor", "HISTORY"]
+__all__ = ["BLIND", "FeedbackMonitor", "HISTORY", "from_joint_state", "subscribe_joint_states"]
 
 HISTORY = 256  # commands remembered for matching RobotState.source (8.5 s at 30 Hz)
 # Holds during which the daemon does not know where the arm is: the commands sent meanwhile are no
@@ -123,3 +123,35 @@ class FeedbackMonitor:
             out["tracking_error"] = {n: round(float(e), 5) for n, e in zip(self.names, error)}
             out["tracking_error_max"] = round(float(np.max(np.abs(error))), 5)
         return out
+
+
+def from_joint_state(robot_id: str, js: dict) -> dict:
+    """A RobotState from a decoded ROS 2 sensor_msgs/JointState (teleopd.ros2.messages.decode_joint_state).
+
+    A JointState carries no driver state and no executed command: it counts as `ok`, and its tracking
+    error is taken against the newest command sent (network delay included).
+    """
+    msg = {"schema": "teleop.RobotState", "v": 1, "robot_id": robot_id, "seq": 0, "stamp_ns": js["stamp_ns"],
+           "driver": "ros2", "names": js["names"], "positions": js["positions"],
+           "velocities": js["velocities"] or [0.0] * len(js["names"]), "state": "ok", "message": ""}
+    if js["efforts"]:
+        msg["efforts"] = js["efforts"]
+    return msg
+
+
+def subscribe_joint_states(session, ros2, robot_id: str, monitor: FeedbackMonitor, counters):
+    """Measured state as ROS 2 JointState on /<namespace>/<robot_id>/joint_states ([ros2] enabled)."""
+    from .messages import MessageError
+    from .ros2.messages import RosMessageError, decode_joint_state
+    from .ros2.names import joint_states_keyexpr
+
+    def on_sample(sample) -> None:
+        try:
+            js = decode_joint_state(sample.payload.to_bytes())
+        except RosMessageError as e:
+            counters.count(str(sample.key_expr), MessageError("ros2", str(e)))
+            return
+        monitor.offer(from_joint_state(robot_id, js), time.monotonic_ns())
+
+    key = joint_states_keyexpr(ros2.domain_id, ros2.namespace, robot_id, ros2.mode)
+    return session.declare_subscriber(key, on_sample)

@@ -1,5 +1,5 @@
 """Benchmark: capacity of one daemon: the most 30-fps sensor streams it sustains (p99 <= 33 ms, one frame, and
-at least 99% of frames answered by a JointCommand; issue 9 goal: >= 4 streams), the highest single-stream
+at least 99% of frames answered by a JointCommand; goal: >= 8 streams, 16 with gestures off), the highest single-stream
 frame rate it sustains, CPU per stream, resident memory, and a latency-vs-load plot.
 
 For N streams the daemon runs with N bindings kinect0..N-1 -> arm0..N-1 (a fresh daemon per N); this process
@@ -26,6 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import harness  # noqa: E402
+from teleopd import loopback  # noqa: E402
 
 FRAME_MS = 1000.0 / 30
 
@@ -40,8 +41,8 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
     """One daemon with `n_streams` bindings, each stream at `fps`: latency, delivery, CPU, RSS."""
     config = "".join(harness.binding_toml(f"kinect{i}", f"arm{i}", extra_toml) for i in range(n_streams))
     daemon = harness.Daemon(config)
-    sensor_sess = harness.session(connect=[daemon.endpoint])
-    consumer_sess = harness.session(connect=[daemon.endpoint])
+    sensor_sess = loopback.open_session(connect=[daemon.endpoint])
+    consumer_sess = loopback.open_session(connect=[daemon.endpoint])
     try:
         daemon.wait_ready(consumer_sess)
         rss_idle = harness.rss_mb(daemon.proc.pid)

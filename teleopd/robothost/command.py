@@ -64,8 +64,6 @@ def make_driver(args: argparse.Namespace, urdf_text: str | None = None) -> Drive
 
 
 def cmd_robot(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=(args.log_level or "info").upper(), stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -117,7 +115,6 @@ def add_parser(sub) -> None:
     p.add_argument("--max-velocity", type=_positive, help="cap on setpoint speed, rad/s (default: the driver's)")
     p.add_argument("--joints", help="comma-separated JointCommand names of the driver's joints, in its order "
                                     "(default: the driver's own names)")
-    p.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     sim = p.add_argument_group("mujoco")
     sim.add_argument("--urdf", help="URDF file (default: the daemon's, from <prefix>/robot/<id>/urdf)")
     sim.add_argument("--urdf-timeout", type=_positive, default=60.0, help="wait this long for the daemon's URDF, s")
