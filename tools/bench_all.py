@@ -27,7 +27,7 @@ DOC = ROOT / "docs" / "BENCHMARKS.md"
 TOOLS = [
     ("decode", "Decode", "bench_decode.py", []),
     ("render", "Render", "bench_render.py", []),
-    ("ik", "IK", "bench_ik.py", []),
+    ("ik", "IK", "bench_ik.py", ["--frames", "600", "--cold", "50"]),
     ("hand", "Hand", "bench_hand.py", []),
     ("gesture", "Gesture", "bench_gesture.py", []),
     ("e2e", "End to end", "bench_e2e.py", ["--seconds", "4", "--rounds", "2"]),

@@ -88,6 +88,8 @@ class Solver:
         self._posture_cap = POSTURE_SPEED * robot.velocity / 30.0
         self._posture_cap_neg = -self._posture_cap
         self._velocity = robot.velocity.copy()
+        self._nq = robot.nq
+        self._position_only = robot.position_only
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
@@ -118,7 +120,7 @@ class Solver:
         target_pos = np.asarray(target_pos, dtype=float)
         if target_rot is None:
             target_rot = self.default_rot
-        if self.robot.position_only:
+        if self._position_only:
             target_rot = None
         # (x @ x is finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
         if not math.isfinite(target_pos @ target_pos) or (
@@ -142,7 +144,7 @@ class Solver:
             reach = self._velocity * max(float(dt), 0.0)
             lower = np.maximum(self.lower, q0 - reach)
             upper = np.minimum(self.upper, q0 + reach)
-        redundant = self.robot.nq > (3 if target_rot is None else 6)
+        redundant = self._nq > (3 if target_rot is None else 6)
         # Continuing from the last solution, its motion carries on (predictor-corrector): through a
         # singularity, where the task says nothing about one direction, an elbow passing straight keeps
         # bending the same way instead of stalling and bouncing back onto the mirrored branch. Not on a
@@ -244,7 +246,7 @@ class Solver:
         tol_m2, tol_rad2 = cfg.tolerance_m**2, cfg.tolerance_rad**2
         w_rot = cfg.orientation_weight
         six_d = r_goal is not None
-        redundant = self.robot.nq > (6 if six_d else 3)
+        redundant = self._nq > (6 if six_d else 3)
         scale = null_step = None
         if redundant:
             # Joints near a limit are made expensive to move (weighted least norm), so the others take the
