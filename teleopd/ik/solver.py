@@ -89,6 +89,9 @@ class Solver:
         self._posture_cap_neg = -self._posture_cap
         self._velocity = robot.velocity.copy()
         self._nq = robot.nq
+        self._reach_dt: float | None = None  # the last dt given, and velocity x dt
+        self._reach = self._velocity
+        self._tol_m2, self._tol_rad2 = self.cfg.tolerance_m**2, self.cfg.tolerance_rad**2
         self._position_only = robot.position_only
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
@@ -122,9 +125,9 @@ class Solver:
             target_rot = self.default_rot
         if self._position_only:
             target_rot = None
-        # (x @ x is finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
+        # (x @ x and a sum are finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
         if not math.isfinite(target_pos @ target_pos) or (
-            target_rot is not None and not math.isfinite(target_rot.reshape(9) @ target_rot.reshape(9))
+            target_rot is not None and not math.isfinite(target_rot.sum())
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
@@ -141,7 +144,9 @@ class Solver:
         if dt is None:
             lower, upper = self.lower, self.upper
         else:
-            reach = self._velocity * max(float(dt), 0.0)
+            if dt != self._reach_dt:
+                self._reach_dt, self._reach = dt, self._velocity * max(float(dt), 0.0)
+            reach = self._reach
             lower = np.maximum(self.lower, q0 - reach)
             upper = np.minimum(self.upper, q0 + reach)
         redundant = self._nq > (3 if target_rot is None else 6)
@@ -243,7 +248,7 @@ class Solver:
         if lower is None:
             lower, upper = self.lower, self.upper
         cfg = self.cfg
-        tol_m2, tol_rad2 = cfg.tolerance_m**2, cfg.tolerance_rad**2
+        tol_m2, tol_rad2 = self._tol_m2, self._tol_rad2
         w_rot = cfg.orientation_weight
         six_d = r_goal is not None
         redundant = self._nq > (6 if six_d else 3)
