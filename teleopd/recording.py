@@ -6,6 +6,8 @@ receive time (wall clock, ns), publish_time the message's own `stamp_ns` when it
 MCAP sequence the message's `seq` (mod 2^32). Chunks are zstd-compressed (lz4 or none as options)
 and flushed at least every `flush_every_s`, so a killed recorder leaves a file readable up to its
 last flushed chunk (`iter_messages` recovers it; `teleopd info` says "truncated").
+`teleopd record` also writes Foxglove channels (teleopd.foxglove.record: depth, skeleton, arm, JSON states)
+with metadata "derived"; `teleopd replay` leaves those alone.
 """
 
 from __future__ import annotations
@@ -79,7 +81,7 @@ class Recorder:
     """Writes samples to an MCAP stream; `offer` is thread-safe and never blocks the caller (Zenoh's thread)."""
 
     def __init__(self, output: BinaryIO, compression: str = "zstd", chunk_size: int = 256 * 1024,
-                 flush_every_s: float = 0.5, metadata: dict[str, str] | None = None):
+                 flush_every_s: float = 0.5, metadata: dict[str, str] | None = None, derive: Any = None):
         self._out = output
         self._writer = Writer(output, chunk_size=chunk_size, compression=COMPRESSIONS[compression])
         self._writer.start(profile="", library=f"teleopd {__version__}")
@@ -93,6 +95,10 @@ class Recorder:
         self._last_flush = time.monotonic()
         self.messages = 0
         self.bytes = 0
+        # derive(key, schema, payload, recv_ns) -> [(topic, (schema name, schema encoding, schema data, message
+        # encoding, data))]: extra channels written beside each sample (teleopd.foxglove.record), marked "derived".
+        self._derive = derive
+        self._derived: dict[tuple[str, str], int] = {}
 
     def offer(self, key: str, payload: bytes, encoding: str = "", recv_ns: int | None = None) -> None:
         """Queue one sample (any thread)."""
@@ -149,6 +155,18 @@ class Recorder:
                                  sequence=seq & 0xFFFFFFFF if type(seq) is int and seq >= 0 else 0)
         self.messages += 1
         self.bytes += len(payload)
+        if self._derive is not None:
+            for topic, (name, schema_encoding, schema_data, message_encoding, data) in self._derive(
+                    key, schema, payload, recv_ns):
+                channel = self._derived.get((topic, name))
+                if channel is None:
+                    schema_id = self._schemas.get(name) or self._writer.register_schema(name, schema_encoding,
+                                                                                        schema_data)
+                    self._schemas[name] = schema_id
+                    channel = self._writer.register_channel(topic, message_encoding, schema_id,
+                                                            metadata={"derived": "foxglove", "from": key})
+                    self._derived[(topic, name)] = channel
+                self._writer.add_message(channel, log_time=recv_ns, publish_time=recv_ns, data=data)
 
     def close(self) -> None:
         """Write everything still queued, then the summary section."""
@@ -167,6 +185,7 @@ class Recorded:
     sequence: int
     data: bytes
     zenoh_encoding: str = ""
+    derived: bool = False  # a channel the recorder derived (Foxglove), not a recorded sample
 
 
 @dataclass
@@ -203,7 +222,8 @@ def iter_messages(path: str | Path, scan: Scan | None = None) -> Iterator[Record
                         channel = scan.channels[r.channel_id]
                         schema = scan.schemas.get(channel.schema_id)
                         yield Recorded(channel.topic, schema.name if schema else "", r.log_time, r.publish_time,
-                                       r.sequence, r.data, channel.metadata.get("zenoh_encoding", ""))
+                                       r.sequence, r.data, channel.metadata.get("zenoh_encoding", ""),
+                                       "derived" in channel.metadata)
                     elif isinstance(r, Footer):
                         scan.complete = True
         except (McapError, EOFError, ValueError, KeyError, OSError) as e:
@@ -220,10 +240,12 @@ def channels_of(path: str | Path) -> dict[str, tuple[str, str]]:
         summary = None
     if summary is not None:
         return {c.topic: (summary.schemas[c.schema_id].name if c.schema_id else "",
-                          c.metadata.get("zenoh_encoding", "")) for c in summary.channels.values()}
+                          c.metadata.get("zenoh_encoding", "")) for c in summary.channels.values()
+                if "derived" not in c.metadata}
     out: dict[str, tuple[str, str]] = {}
     for m in iter_messages(path):  # streamed, never all held in memory
-        out.setdefault(m.topic, (m.schema, m.zenoh_encoding))
+        if not m.derived:
+            out.setdefault(m.topic, (m.schema, m.zenoh_encoding))
     return out
 
 
@@ -296,7 +318,8 @@ def cmd_record(args: argparse.Namespace) -> int:
         with open(args.out, "wb") as f:
             rec = Recorder(f, compression=args.compression, chunk_size=args.chunk_kb * 1024,
                            flush_every_s=args.flush_s,
-                           metadata={"keyexprs": json.dumps(keyexprs), "started_ns": str(time.time_ns())})
+                           metadata={"keyexprs": json.dumps(keyexprs), "started_ns": str(time.time_ns())},
+                           derive=None if args.no_foxglove else _foxglove_derivation(session, args))
             subs = [session.declare_subscriber(k, rec.on_sample) for k in keyexprs]
             print(f"recording {', '.join(keyexprs)} into {args.out} (Ctrl-C to stop)", file=sys.stderr)
             last_progress = t0
@@ -315,6 +338,15 @@ def cmd_record(args: argparse.Namespace) -> int:
     finally:
         session.close()
     return 0
+
+
+def _foxglove_derivation(session: zenoh.Session, args: argparse.Namespace):
+    try:
+        from .foxglove.record import FoxgloveDerivation
+    except ImportError:  # the foxglove extra is not installed: the teleop channels only
+        log.warning("foxglove-sdk is not installed: recording without the Foxglove channels")
+        return None
+    return FoxgloveDerivation(session, args.prefix or "teleop")
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -471,6 +503,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rec.add_argument("--flush-s", type=float, default=0.5, help="flush the open chunk at least this often")
     rec.add_argument("--seconds", type=float, default=0, help="stop after this long (default: until stopped)")
     rec.add_argument("--progress-s", type=float, default=1.0, help="progress line period on stderr")
+    rec.add_argument("--no-foxglove", action="store_true",
+                     help="only the teleop channels (no Foxglove depth/skeleton/arm channels beside them)")
     add_zenoh_args(rec)
     rec.set_defaults(func=cmd_record)
 

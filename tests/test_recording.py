@@ -142,7 +142,8 @@ def publish_frames(session: zenoh.Session, frames: list[tuple[str, dict]], perio
 def test_record_stores_schemas_channels_and_timestamps(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "session.mcap"
-    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1")
+    # The teleop channels alone (the Foxglove ones beside them: tests/test_foxglove_record.py).
+    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1", "--no-foxglove")
     s = client_session(endpoint)
     try:
         frames = sensor_frames(20)
@@ -202,7 +203,7 @@ def test_record_stores_schemas_channels_and_timestamps(tmp_path):
 def test_killed_recorder_leaves_a_readable_file(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "killed.mcap"
-    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1", "--flush-s", "0.2")
+    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1", "--flush-s", "0.2", "--no-foxglove")
     s = client_session(endpoint)
     try:
         frames = sensor_frames(30)
@@ -410,7 +411,8 @@ def live_session(tmp_path_factory):
         s.close()
         if d.proc.poll() is None:
             d.stop()
-    live_inputs = [(m.topic, m.data) for m in recording.iter_messages(path) if m.topic.endswith(("/depth", "/skeleton"))]
+    live_inputs = [(m.topic, m.data) for m in recording.iter_messages(path)
+                   if not m.derived and m.topic.endswith(("/depth", "/skeleton"))]
     assert sorted(live_inputs) == sorted((k, messages.encode(m)) for k, m in frames)
     return path, frames, status
 
