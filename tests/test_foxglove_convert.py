@@ -115,3 +115,47 @@ def test_camera_pose_parse():
     assert CameraPose.parse("1,2,3,90") == CameraPose(1, 2, 3, 90)
     with pytest.raises(ValueError, match="expected x,y,z,yaw_deg"):
         CameraPose.parse("1,2,3")
+
+
+def layout_topics(node) -> set[str]:
+    """Every topic a Foxglove layout names (topic keys, image/calibration topics, message paths)."""
+    found: set[str] = set()
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key == "topics" and isinstance(value, dict):
+                found |= set(value)
+            elif key in ("imageTopic", "calibrationTopic", "topicPath", "value") and isinstance(value, str):
+                found.add(value.split(".", 1)[0])
+            else:
+                found |= layout_topics(value)
+    elif isinstance(node, list):
+        for item in node:
+            found |= layout_topics(item)
+    return found
+
+
+def test_layout_opens_topics_the_converter_produces():
+    """deploy/foxglove-layout.json names only topics `teleopd foxglove` publishes for kinect0/arm0/teleopd0."""
+    from .conftest import ROOT
+
+    layout = json.loads((ROOT / "deploy" / "foxglove-layout.json").read_text())
+    c = Converter()
+    topics = {t for t, _ in c.set_urdf("arm0", Robot.load().urdf_text, 0)}
+    for m in (depth(1), skeleton(1)):
+        d = messages.decode(messages.encode(m))
+        topics |= {t for t, _ in c.convert(d["schema"], d, 0)}
+    hand = messages.make("teleop.HandState", sensor_id="kinect0", seq=1, stamp_ns=1, body_id=1, hand="right",
+                         raw="open", p_closed=0.1, filtered="open", box=[300, 200, 340, 240], depth_m=2.0)
+    event = messages.make("teleop.GestureEvent", sensor_id="kinect0", seq=1, stamp_ns=1, body_id=1, label="stop",
+                          confidence=0.99, scores={"stop": 0.99})
+    status = messages.make("teleop.Status", daemon_id="teleopd0", stamp_ns=1, uptime_s=1.0, counters={},
+                           latency_ms={}, bindings=[])
+    state = {"robot_id": "arm0", "seq": 1, "stamp_ns": 1, "names": ["joint_1"], "positions": [0.0], "velocities": [0.0]}
+    cmd = messages.make("teleop.JointCommand", robot_id="arm0", seq=1, stamp_ns=1,
+                        source={"sensor_id": "kinect0", "seq": 1, "stamp_ns": 1}, names=["joint_1"], positions=[0.3],
+                        velocities=[0.0], target=[0.3, 0, 0.3], reachable=True, ik_error_m=0.0, mode="mirror",
+                        state="tracking")
+    for schema, msg in (("teleop.HandState", hand), ("teleop.GestureEvent", event), ("teleop.Status", status),
+                        ("teleop.RobotState", state), ("teleop.JointCommand", cmd)):
+        topics |= {t for t, _ in c.convert(schema, msg, 0)}
+    assert layout_topics(layout) <= topics, layout_topics(layout) - topics
