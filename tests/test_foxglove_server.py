@@ -1,4 +1,4 @@
-"""`teleopd foxglove` end to end: a raw WebSocket client speaking foxglove.sdk.v1 sees the channels and a depth frame."""
+"""`teleopd foxglove` end to end: a raw foxglove.sdk.v1 WebSocket client sees the channels and a depth frame."""
 
 from __future__ import annotations
 

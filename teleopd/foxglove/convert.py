@@ -15,10 +15,28 @@ from pathlib import Path
 from typing import Union
 
 import numpy as np
-from foxglove.messages import (CameraCalibration, Color, FrameTransform, FrameTransforms, JointState, JointStates,
-                               LinePrimitive, LinePrimitiveLineType, Point3, Pose, Quaternion, RawImage, SceneEntity,
-                               SceneEntityDeletion, SceneEntityDeletionType, SceneUpdate, SpherePrimitive,
-                               TextPrimitive, Timestamp, Vector3)
+from foxglove.messages import (
+    CameraCalibration,
+    Color,
+    FrameTransform,
+    FrameTransforms,
+    JointState,
+    JointStates,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    RawImage,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
+    SceneUpdate,
+    SpherePrimitive,
+    TextPrimitive,
+    Timestamp,
+    Vector3,
+)
 from scipy.spatial.transform import Rotation
 
 from .robot import RobotModel
@@ -275,6 +293,7 @@ def serialized(payload: FoxgloveOut) -> tuple[str, str, bytes, str, bytes]:
     if isinstance(payload, dict):
         name = payload.get("schema", "")
         schema = json_schema(name) if name else DESCRIPTION_SCHEMA
-        return schema.get("title", name), "jsonschema", json.dumps(schema).encode(), "json", json.dumps(payload).encode()
+        data = json.dumps(payload).encode()
+        return schema.get("title", name), "jsonschema", json.dumps(schema).encode(), "json", data
     schema = type(payload).get_schema()
     return schema.name, schema.encoding, bytes(schema.data), "protobuf", bytes(payload.encode())

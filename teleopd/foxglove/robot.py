@@ -6,8 +6,20 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numpy as np
-from foxglove.messages import (Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Pose,
-                               Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3)
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    CylinderPrimitive,
+    FrameTransform,
+    FrameTransforms,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    SpherePrimitive,
+    Timestamp,
+    Vector3,
+)
 from scipy.spatial.transform import Rotation
 
 from ..dashboard.urdf import parse_urdf
@@ -113,8 +125,9 @@ class RobotModel:
                                                        color=color))
                 else:
                     spheres.append(SpherePrimitive(pose=pose, size=size, color=color))
-            entities.append(SceneEntity(timestamp=_stamp(stamp_ns), frame_id=self.frame(link), id=f"{self.robot_id}/{link}",
-                                        frame_locked=True, cubes=cubes, cylinders=cylinders, spheres=spheres))
+            entities.append(SceneEntity(timestamp=_stamp(stamp_ns), frame_id=self.frame(link),
+                                        id=f"{self.robot_id}/{link}", frame_locked=True, cubes=cubes,
+                                        cylinders=cylinders, spheres=spheres))
         return SceneUpdate(entities=entities)
 
     def local_transforms(self, names: list[str], positions: list[float]) -> list[tuple[str, str, np.ndarray, Rotation]]:

@@ -49,7 +49,7 @@ class Topic:
     type: RosType
 
     def rmw_key(self, domain_id: int) -> str:
-        """TopicInfo::TopicInfo (liveliness_utils.cpp): <domain>/<name without its slashes at the ends>/<type>/<hash>."""
+        """TopicInfo::TopicInfo (liveliness_utils.cpp): <domain>/<name, end slashes stripped>/<type>/<hash>."""
         return f"{domain_id}/{self.name.strip('/')}/{self.type.dds_name}/{self.type.hash}"
 
     def bridge_key(self) -> str:
