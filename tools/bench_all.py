@@ -33,6 +33,7 @@ TOOLS = [
     ("e2e", "End to end", "bench_e2e.py", ["--seconds", "4", "--rounds", "2"]),
     ("capacity", "Capacity", "bench_capacity.py", ["--seconds", "4", "--max-streams", "4", "--repeat", "1"]),
     ("stages", "Stages", "bench_stages.py", ["--frames", "100"]),
+    ("ros2", "ROS 2 publish", "bench_ros2.py", ["--repeats", "1000"]),
 ]
 HEADER = """# Benchmarks
 
