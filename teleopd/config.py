@@ -29,6 +29,9 @@ class ZenohConfig:
     prefix: str = "teleop"
     # Path of a native Zenoh JSON5 config applied first (TLS, auth, ACL); the keys above override it.
     config_file: str = ""
+    # Zenoh's shared-memory transport: large payloads (depth frames) between processes on one host go
+    # through /dev/shm instead of the loopback socket. Both ends must have it on; off forces the socket.
+    shared_memory: bool = True
 
 
 @dataclass(frozen=True)
@@ -45,7 +48,8 @@ class HandConfig:
 
     enabled: bool = True
     side: Literal["right", "left"] = "right"
-    crop_k: float = 62.0  # L = K / d pixels, d in metres
+    crop_k: float = 62.0  # L = K / d pixels, d in metres, at Kinect v1's fx = 580 px (K = 580 px × crop_half_m)
+    crop_half_m: float = 0.0  # metric half-window S of L = fx·S/d with each frame's own fx; 0 = crop_k / 580 px
     threshold_mm: float = 150.0  # T of the segmentation D_min + T
     occluder_margin_mm: float = 200.0  # readings this far in front of the hand are occluders; 0 = off
     surface_step_mm: float = 100.0  # D_min only over the surface connected to the hand by steps <= this; 0 = off
@@ -58,6 +62,10 @@ class HandConfig:
     llr_threshold: float = 10.0  # |cumulative log-likelihood ratio| needed to switch (tuned: docs/results/hand.md)
     llr_clip: float = 4.0  # per-frame evidence cap: one confident error (< threshold) can never switch
     publish_crop: Literal["auto", "always", "never"] = "auto"  # auto: only while someone subscribes
+    # Abstain ("unknown", reason "uncertain", the gripper keeps its state) when the calibrated
+    # probability of the more likely state is below this, or the crop is outside the model's
+    # training range; 0.5 = only the training-range check.
+    uncertain_below: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -117,7 +125,7 @@ class IKConfig:
     tolerance_rad: float = 0.005  # ...and the orientation error below this (6D goals)
     max_iterations: int = 15  # per descent (each cold-start seed has its own)
     damping: float = 1e-4  # base damping of the least-squares step, m^2
-    posture_gain: float = 0.1  # fraction of the way back to the neutral posture per iteration (null space)
+    posture_gain: float = 0.1  # redundant arms: null-space push away from the joint limits (0 = none)
     cold_restarts: int = 30  # random restarts when a cold start from the neutral posture fails
 
 
@@ -268,9 +276,11 @@ def _check(config: Config) -> Config:
         for key, value in positive.items():
             if value <= 0:
                 raise ConfigError(f"{where}.{key}: must be > 0, got {value}")
-        for key in ("occluder_margin_mm", "surface_step_mm"):
+        for key in ("occluder_margin_mm", "surface_step_mm", "crop_half_m"):
             if getattr(b.hand, key) < 0:
                 raise ConfigError(f"{where}.hand.{key}: must be >= 0 (0 = off), got {getattr(b.hand, key)}")
+        if not 0.0 <= b.hand.uncertain_below < 1.0:
+            raise ConfigError(f"{where}.hand.uncertain_below: must be in [0, 1), got {b.hand.uncertain_below}")
         if not 0.0 < b.gesture.threshold <= 1.0:
             raise ConfigError(f"{where}.gesture.threshold: must be in (0, 1], got {b.gesture.threshold}")
     if config.status_period_s <= 0:

@@ -21,6 +21,7 @@ from .. import keys, messages
 from ..bus import Publisher, open_session
 from ..config import ZenohConfig
 from .alloc import tune_allocator
+from .profiles import DEFAULT_PROFILE, profile
 from .scenarios import play
 from .sensor import Sensor
 
@@ -50,7 +51,7 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
                 pass
 
     on_signals()
-    sensor = Sensor()
+    sensor = profile(args.sensor_profile)
     fps = float(args.fps)
     period = 1.0 / fps
     sid = args.sensor_id
@@ -65,8 +66,8 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
         pub_skel = Publisher(session, keys.skeleton(zcfg.prefix, sid), "teleop.SkeletonFrame")
         pub_truth = Publisher(session, keys.truth(zcfg.prefix, sid), "teleop.GroundTruth")
         pubs = [pub_depth, pub_skel, pub_truth]
-        log.info("sim: scenario %s seed %s at %.1f fps on %s/sensor/%s/{depth,skeleton,truth}",
-                 args.scenario, args.seed, fps, zcfg.prefix, sid)
+        log.info("sim: scenario %s seed %s at %.1f fps, sensor profile %s (%dx%d), on %s/sensor/%s/{depth,skeleton,truth}",
+                 args.scenario, args.seed, fps, sensor.name, sensor.width, sensor.height, zcfg.prefix, sid)
         t0 = time.monotonic()
         due = t0
         seq = 0
@@ -123,6 +124,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register `teleopd sim`."""
     from ..bus import add_zenoh_args
+    from .profiles import PROFILES
     from .scenarios import SCENARIOS
 
     p = sub.add_parser("sim", help="simulated Kinect sensor host")
@@ -131,5 +133,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fps", type=float, default=30.0)
     p.add_argument("--seconds", type=float, default=0, help="stop after this long (default: until stopped)")
     p.add_argument("--sensor-id", default="kinect0")
+    p.add_argument("--sensor-profile", default=DEFAULT_PROFILE, choices=list(PROFILES),
+                   help="simulated camera: resolution, intrinsics, noise and holes (default: %(default)s)")
     add_zenoh_args(p)
     p.set_defaults(func=cmd_sim)
