@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
 import struct
 import subprocess
 import sys
@@ -53,15 +54,64 @@ async def watch(url: str, want: set[str], seconds: float) -> tuple[dict, bytes]:
     raise AssertionError(f"no depth frame; channels seen: {sorted(channels)}")
 
 
+async def upgrade_status(url: str, origin: str | None = None) -> int:
+    """The HTTP status of a WebSocket upgrade (101 when accepted)."""
+    async with aiohttp.ClientSession() as http:
+        try:
+            async with http.ws_connect(url, protocols=[SUBPROTOCOL], headers={"Origin": origin} if origin else None):
+                return 101
+        except aiohttp.WSServerHandshakeError as e:
+            return e.status
+
+
+def wait_listening(port: int, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, "teleopd foxglove exited"
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.1)
+    raise AssertionError(f"nothing listens on {port}")
+
+
+@pytest.mark.slow
+def test_tokenless_loopback_refuses_foreign_origins(tmp_path):
+    """Without a token, a page of another site cannot open the stream; Foxglove's app and native clients can."""
+    port = free_port()
+    fox = subprocess.Popen([sys.executable, "-m", "teleopd", "foxglove", "--port", str(port), "-e",
+                            f"tcp/127.0.0.1:{free_port()}"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        wait_listening(port, fox)
+        url = f"ws://127.0.0.1:{port}/"
+        assert asyncio.run(upgrade_status(url, "https://evil.example")) == 403
+        assert asyncio.run(upgrade_status(url, "https://app.foxglove.dev")) == 101
+        assert asyncio.run(upgrade_status(url)) == 101
+    finally:
+        stop_process(fox)
+
+
+def test_public_bind_without_token_is_refused():
+    """`teleopd foxglove --host 0.0.0.0` without --token-file (or --insecure-public) exits naming the reason."""
+    run = subprocess.run([sys.executable, "-m", "teleopd", "foxglove", "--host", "0.0.0.0", "--port", "0"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "without a token" in run.stderr
+
+
 @pytest.mark.slow
 def test_websocket_client_sees_channels_and_a_depth_frame(daemon, tmp_path):
     """Depth (RawImage), skeleton (SceneUpdate), the arm (model + /tf from JointCommands) and JSON channels."""
     d = daemon(RUNTIME_ONLY)
     s = client_session(d.endpoint)
     port = free_port()
+    token_file = tmp_path / "token"
+    token_file.write_text("t0ken-for-the-foxglove-test\n")
+    token_file.chmod(0o600)
     log = open(tmp_path / "foxglove.log", "w")
-    fox = subprocess.Popen([sys.executable, "-m", "teleopd", "foxglove", "--port", str(port), "-e", d.endpoint],
-                           cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+    fox = subprocess.Popen([sys.executable, "-m", "teleopd", "foxglove", "--port", str(port), "-e", d.endpoint,
+                            "--token-file", str(token_file)], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     stop = threading.Event()
     frame = messages.decode(messages.encode(depth(1)))
 
@@ -79,7 +129,9 @@ def test_websocket_client_sees_channels_and_a_depth_frame(daemon, tmp_path):
         pub.start()
         want = {"/kinect0/depth", "/kinect0/camera_info", "/kinect0/skeleton", "/arm0/model", "/tf",
                 "/arm0/joint_states", "/arm0/joint_command", "/teleopd0/status"}
-        channels, payload = asyncio.run(watch(f"ws://127.0.0.1:{port}", want, 60.0))
+        wait_listening(port, fox)
+        assert asyncio.run(upgrade_status(f"ws://127.0.0.1:{port}/")) == 401  # no token: refused
+        channels, payload = asyncio.run(watch(f"ws://127.0.0.1:{port}/?token=t0ken-for-the-foxglove-test", want, 60.0))
     finally:
         stop.set()
         stop_process(fox)
