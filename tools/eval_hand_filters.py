@@ -43,17 +43,18 @@ def parse_seeds(text: str) -> list[int]:
     return [int(s) for s in text.split(",") if s]
 
 
-def render_sequence(cfg: HandConfig, seed: int) -> dict[str, np.ndarray]:
+def render_sequence(cfg: HandConfig, seed: int, sensor_profile: str = "kinect_v1") -> dict[str, np.ndarray]:
     """Render pick_and_place(seed) and crop every frame with the daemon's crop (both representations)."""
-    from teleopd.sim import Sensor
+    from teleopd.sim.profiles import profile
     from teleopd.sim.scenarios import play
 
-    intrinsics = Sensor().intrinsics
+    sensor = profile(sensor_profile)
+    intrinsics = sensor.intrinsics
     reps = ("binarized", "segmented")
     cfgs = {rep: dataclasses.replace(cfg, representation=rep) for rep in reps}
     images = {rep: [] for rep in reps}
     ok, truth, transition, kinds = [], [], [], []
-    for frame, gt, _step in play("pick_and_place", seed=seed):
+    for frame, gt, _step in play("pick_and_place", seed=seed, sensor=sensor):
         body = next((b for b in frame.bodies if b["body_id"] == gt["body_id"]), None)
         joint = body["joints"][f"hand_{cfg.side}"] if body else None
         for rep in reps:
@@ -70,16 +71,19 @@ def render_sequence(cfg: HandConfig, seed: int) -> dict[str, np.ndarray]:
             "closed_kind": np.array(closed_kind)}
 
 
-def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig) -> dict[int, dict]:
-    """Per-seed crops (rendered once, cached in `cache`) classified by `model`: p is NaN when unknown."""
+def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig,
+                   sensor_profile: str = "kinect_v1") -> dict[int, dict]:
+    """Per-seed crops (rendered once, cached in `cache`) classified by `model`: p is NaN when unknown
+    (no crop, or the stage would abstain: calibrated confidence below cfg.uncertain_below or a crop
+    outside the model's training range)."""
     store: dict[str, np.ndarray] = dict(np.load(cache, allow_pickle=False)) if cache.exists() else {}
     # crops of another preprocessing (K, T, occluder margin) are stale: render again
-    preprocessing = json.dumps(crop_settings(cfg))
+    preprocessing = json.dumps({**crop_settings(cfg), "profile": sensor_profile})
     if str(store.get("preprocessing", "")) != preprocessing:
         store = {"preprocessing": np.array(preprocessing)}
     missing = [s for s in seeds if f"{s}|ok" not in store]
     for s in tqdm(missing, desc="render+crop", unit="seq"):
-        for k, v in render_sequence(cfg, s).items():
+        for k, v in render_sequence(cfg, s, sensor_profile).items():
             store[f"{s}|{k}"] = v
     if missing:
         cache.parent.mkdir(parents=True, exist_ok=True)
@@ -88,8 +92,12 @@ def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig) -
     out = {}
     for s in seeds:
         d = {k: store[f"{s}|{k}"] for k in ("ok", "truth", "transition", "closed_kind")}
-        p = clf.predict_batch(store[f"{s}|{clf.representation}"].astype(np.float32))
-        d["p"] = np.where(d["ok"], p, np.nan).astype(np.float32)
+        images = store[f"{s}|{clf.representation}"].astype(np.float32)
+        p = clf.predict_batch(images)
+        conf = np.array([max(c, 1 - c) for c in map(clf.calibrated, p.tolist())])
+        keep = d["ok"] & (conf >= cfg.uncertain_below) & np.array([clf.in_distribution(im) for im in images])
+        d["p"] = np.where(keep, p, np.nan).astype(np.float32)
+        d["abstained"] = d["ok"] & ~keep
         out[s] = d
     return out
 
@@ -146,22 +154,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threshold", type=float, default=HandConfig().llr_threshold)
     ap.add_argument("--clip", type=float, default=HandConfig().llr_clip)
     ap.add_argument("--max-delay-ms", type=float, default=150.0)
-    ap.add_argument("--cache", default="data/hand_pnp_eval.npz", help="rendered crops of the sequences")
+    ap.add_argument("--cache", default="", help="rendered crops of the sequences (default data/hand_pnp_eval[_PROFILE].npz)")
+    ap.add_argument("--sensor-profile", default="kinect_v1", help="simulated camera (teleopd.sim.profiles)")
+    ap.add_argument("--uncertain-below", type=float, default=HandConfig().uncertain_below,
+                    help="abstain as the stage does (0 = never)")
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     # crop as the model was trained (K, T, occluder measures from its metadata)
-    cfg = dataclasses.replace(HandConfig(), **HandClassifier.load(args.model or None).preprocessing)
-    cache = Path(args.cache)
+    cfg = dataclasses.replace(HandConfig(), **HandClassifier.load(args.model or None).preprocessing,
+                              uncertain_below=args.uncertain_below)
+    suffix = "" if args.sensor_profile == "kinect_v1" else f"_{args.sensor_profile}"
+    cache = Path(args.cache or f"data/hand_pnp_eval{suffix}.npz")
     if args.tune_seeds:
-        tseqs = load_sequences(parse_seeds(args.tune_seeds), cache, args.model, cfg)
+        tseqs = load_sequences(parse_seeds(args.tune_seeds), cache, args.model, cfg, args.sensor_profile)
         args.threshold, args.clip, grid = tune(tseqs, args.max_delay_ms)
         print(f"tuning on seeds {args.tune_seeds}: (threshold, clip, accuracy, delay ms, spurious/min)")
         for g in sorted(grid, key=lambda g: -g[2])[:8]:
             print(f"  T={g[0]:g} clip={g[1]:g}: {100 * g[2]:.2f}%  {g[3]:.0f} ms  {g[4]:.2f}/min")
         print(f"chosen: threshold={args.threshold:g} clip={args.clip:g}\n")
     seeds = parse_seeds(args.seeds)
-    seqs = load_sequences(seeds, cache, args.model, cfg)
+    seqs = load_sequences(seeds, cache, args.model, cfg, args.sensor_profile)
     scores = score_all(seqs, args.q, args.threshold, args.clip)
     names = list(scores)
     print("| seq | closed as | frames | " + " | ".join(names) + " |")
@@ -199,7 +212,10 @@ def main(argv: list[str] | None = None) -> int:
                                 "label_delay_ms": float(np.mean(flips)),
                                 "missed": sum(r.missed_switches for r in rows), "spurious_per_min": spur}
     per_frame = np.concatenate([seqs[s]["p"] for s in seeds])
-    print(f"\nunknown frames (no crop): {int(np.isnan(per_frame).sum())} of {len(per_frame)}")
+    abstained = int(sum(seqs[s]["abstained"].sum() for s in seeds))
+    print(f"\nunknown frames: {int(np.isnan(per_frame).sum())} of {len(per_frame)} ({abstained} abstained as uncertain)")
+    result.update(profile=args.sensor_profile, uncertain_below=args.uncertain_below, abstained=abstained,
+                  unknown=int(np.isnan(per_frame).sum()), frames=len(per_frame))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))
     return 0
