@@ -92,6 +92,8 @@ def report(p: np.ndarray, y: np.ndarray, temperature: float, fg: tuple[float, fl
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", nargs="+", required=True)
+    ap.add_argument("--extra", action="append", default=[],
+                    help="more training crops (tools/make_hand_scenario_crops.py output), always trained on")
     ap.add_argument("--hold-renderer", default="")
     ap.add_argument("--hold-profile", default="")
     ap.add_argument("--arch", default=ARCH_DEFAULT)
@@ -113,6 +115,13 @@ def main(argv: list[str] | None = None) -> int:
     hr, hp = args.hold_renderer, args.hold_profile
     trained_on = lambda d: d["renderer"] != hr and d["profile"] != hp  # noqa: E731
     x, y = gather(files, trained_on, 0)
+    for path in args.extra:
+        with np.load(path) as z:
+            stored = {k: float(z[k]) for k in crop_settings(cfg)}
+            if stored != crop_settings(cfg):
+                raise SystemExit(f"--extra {path}: cropped with {stored}, this run uses {crop_settings(cfg)}")
+            x = np.concatenate([x, z[f"image_{cfg.representation}"].astype(np.float32)])
+            y = np.concatenate([y, z["label"]])
     sets = {
         "test_subjects": gather(files, trained_on, 1),
         "held_out_renderer": gather(files, lambda d: d["renderer"] == hr and d["profile"] != hp, None),
@@ -131,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {"arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
               "hold_renderer": hr, "hold_profile": hp, "train_crops": int(len(y)), "epochs": args.epochs,
               "temperature": temperature, "fg_range": fg, "uncertain_below": args.uncertain_below,
-              "data": args.data, "trained_on": [d["path"] for d in files if trained_on(d)],
+              "data": args.data, "trained_on": [d["path"] for d in files if trained_on(d)] + args.extra,
               "compare": compare.path, "sets": {}}
     for name, (xs, ys) in sets.items():
         if not len(ys):

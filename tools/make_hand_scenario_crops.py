@@ -34,22 +34,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="1000-1059")
     ap.add_argument("--scenario", default="pick_and_place")
     ap.add_argument("--every", type=int, default=1, help="keep every n-th frame")
+    ap.add_argument("--sensor-profile", default="kinect_v1", help="simulated camera (teleopd.sim.profiles)")
     ap.add_argument("--out", default="data/hand_pnp_train.npz")
     ap.add_argument("--occluder-margin-mm", type=float, default=HandConfig().occluder_margin_mm, help="0 = off")
     ap.add_argument("--surface-step-mm", type=float, default=HandConfig().surface_step_mm, help="0 = off")
     args = ap.parse_args(argv)
-    from teleopd.sim import Sensor
     from teleopd.sim.alloc import tune_allocator
+    from teleopd.sim.profiles import profile
     from teleopd.sim.scenarios import play
 
     tune_allocator()
     a, b = (int(x) for x in args.seeds.split("-"))
-    intr = Sensor().intrinsics
+    sensor = profile(args.sensor_profile)
+    intr = sensor.intrinsics
     base = HandConfig(occluder_margin_mm=args.occluder_margin_mm, surface_step_mm=args.surface_step_mm)
     cfgs = {rep: dataclasses.replace(base, representation=rep) for rep in ("binarized", "segmented")}
     rows: dict[str, list] = {k: [] for k in ("image_binarized", "image_segmented", "label", "kind", "seq", "frame")}
     for seed in tqdm(range(a, b + 1), desc=args.scenario, unit="seq"):
-        for i, (frame, gt, _step) in enumerate(play(args.scenario, seed=seed)):
+        for i, (frame, gt, _step) in enumerate(play(args.scenario, seed=seed, sensor=sensor)):
             if i % args.every or gt["transition"] or gt["hand"] not in ("open", "closed"):
                 continue
             body = next((x for x in frame.bodies if x["body_id"] == gt["body_id"]), None)
