@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
+
+from .messages import GESTURE_ACTIONS
 
 
 class ConfigError(ValueError):
@@ -26,6 +29,9 @@ class ZenohConfig:
     prefix: str = "teleop"
     # Path of a native Zenoh JSON5 config applied first (TLS, auth, ACL); the keys above override it.
     config_file: str = ""
+    # Zenoh's shared-memory transport: large payloads (depth frames) between processes on one host go
+    # through /dev/shm instead of the loopback socket. Both ends must have it on; off forces the socket.
+    shared_memory: bool = True
 
 
 @dataclass(frozen=True)
@@ -78,8 +84,8 @@ class GestureConfig:
     # gesture can look like another one, and the window's label is final only once the motion settles.
     settle_frames: int = 1  # newest frame differences that must all be still (0 = emit at once)
     settle_motion: float = 0.0015  # "still": mean per-pixel change of the [0, 1] body crop below this
-    # gesture label -> action ("pause", "resume", "toggle_mode", "none")
-    bindings: dict[str, str] = field(default_factory=lambda: {"stop": "pause", "circle": "resume"})
+    # gesture label -> action (messages.GESTURE_ACTIONS)
+    actions: dict[str, Literal[GESTURE_ACTIONS]] = field(default_factory=lambda: {"stop": "pause", "circle": "resume"})
 
 
 @dataclass(frozen=True)
@@ -119,7 +125,7 @@ class IKConfig:
     tolerance_rad: float = 0.005  # ...and the orientation error below this (6D goals)
     max_iterations: int = 15  # per descent (each cold-start seed has its own)
     damping: float = 1e-4  # base damping of the least-squares step, m^2
-    posture_gain: float = 0.1  # fraction of the way back to the neutral posture per iteration (null space)
+    posture_gain: float = 0.1  # redundant arms: null-space push away from the joint limits (0 = none)
     cold_restarts: int = 30  # random restarts when a cold start from the neutral posture fails
 
 
@@ -135,6 +141,19 @@ class SafetyConfig:
     smoothing_frames: float = 1.0  # goal smoothing, as its lag in frames at steady speed (0 = none)
     hold_after_ms: float = 200.0  # input stale for longer: hold
     publish_rate_hz: float = 30.0  # rate of held commands while input is stale
+
+
+@dataclass(frozen=True)
+class Ros2Config:
+    """ROS 2 topics beside the teleop keys: rmw_zenoh's wire format, or zenoh-bridge-ros2dds' plain keys."""
+
+    enabled: bool = False
+    domain_id: int = 0  # ROS_DOMAIN_ID of the ROS 2 side (0..232)
+    namespace: str = "teleop"  # topics are /<namespace>/<robot_id|sensor_id>/...
+    # rmw_zenoh: keys <domain>/<topic>/<type>/<hash>, attachment, liveliness tokens (ROS 2 nodes with
+    # RMW_IMPLEMENTATION=rmw_zenoh_cpp see the topics); bridge: keys <topic>, CDR only (zenoh-bridge-ros2dds).
+    mode: Literal["rmw_zenoh", "bridge"] = "rmw_zenoh"
+    node_name: str = "teleopd"  # the ROS 2 node the topics belong to (rmw_zenoh mode)
 
 
 @dataclass(frozen=True)
@@ -160,6 +179,7 @@ class Config:
     status_period_s: float = 1.0
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     pairing: PairingConfig = field(default_factory=PairingConfig)
+    ros2: Ros2Config = field(default_factory=Ros2Config)
     bindings: list[BindingConfig] = field(default_factory=lambda: [BindingConfig()])
 
 
@@ -263,21 +283,56 @@ def _check(config: Config) -> Config:
             raise ConfigError(f"{where}.hand.uncertain_below: must be in [0, 1), got {b.hand.uncertain_below}")
         if not 0.0 < b.gesture.threshold <= 1.0:
             raise ConfigError(f"{where}.gesture.threshold: must be in (0, 1], got {b.gesture.threshold}")
-        for label, action in b.gesture.bindings.items():
-            if action not in ("pause", "resume", "toggle_mode", "none"):
-                raise ConfigError(
-                    f"{where}.gesture.bindings.{label}: {action!r} is not one of pause, resume, toggle_mode, none"
-                )
     if config.status_period_s <= 0:
         raise ConfigError(f"status_period_s: must be > 0, got {config.status_period_s}")
     if not config.zenoh.prefix or "*" in config.zenoh.prefix:
         raise ConfigError(f"zenoh.prefix: {config.zenoh.prefix!r} must be a non-empty key expression without wildcards")
+    _check_ros2(config)
     return config
+
+
+def _ros_token(name: str) -> bool:
+    # ROS 2 name rules (design.ros2.org "Topic and Service names"): [A-Za-z0-9_], not starting with a digit.
+    return bool(name) and name.isascii() and name.replace("_", "a").isalnum() and not name[0].isdigit()
+
+
+def _check_ros2(config: Config) -> None:
+    ros2 = config.ros2
+    if not 0 <= ros2.domain_id <= 232:
+        raise ConfigError(f"ros2.domain_id: must be in 0..232 (ROS_DOMAIN_ID), got {ros2.domain_id}")
+    ns = ros2.namespace.strip("/")
+    if ns and not all(_ros_token(t) for t in ns.split("/")):
+        raise ConfigError(f"ros2.namespace: {ros2.namespace!r} must be ROS name tokens ([A-Za-z0-9_], "
+                          "not starting with a digit) separated by '/'")
+    if not _ros_token(ros2.node_name):
+        raise ConfigError(f"ros2.node_name: {ros2.node_name!r} must be [A-Za-z0-9_], not starting with a digit")
+    if ros2.enabled:
+        for i, b in enumerate(config.bindings):
+            for name, value in (("sensor_id", b.sensor_id), ("robot_id", b.robot_id)):
+                if not _ros_token(value):
+                    raise ConfigError(f"bindings[{i}].{name}: {value!r} is not a ROS name token ([A-Za-z0-9_], "
+                                      "not starting with a digit), needed in ROS 2 topic names while ros2.enabled")
+                # Bridge keys are the bare topic names: under the teleop prefix they would mix CDR into teleop/**.
+                key = "/".join(p for p in (ns, value) if p)
+                if ros2.mode == "bridge" and (key + "/").startswith(config.zenoh.prefix + "/"):
+                    raise ConfigError(f"ros2.namespace: {ros2.namespace!r} puts bridge-mode topic keys ({key}/...) "
+                                      f"under zenoh.prefix {config.zenoh.prefix!r}; choose another namespace")
 
 
 def from_dict(data: dict[str, Any]) -> Config:
     """Build and check a Config from a plain dict (a parsed TOML document)."""
-    return _check(_build(Config, data, ""))
+    return _check(_build(Config, _renamed_keys(data), ""))
+
+
+def _renamed_keys(data: dict[str, Any]) -> dict[str, Any]:
+    """Older key names still read, with a warning: `gesture.bindings` is now `gesture.actions`."""
+    for i, binding in enumerate(data.get("bindings", []) if isinstance(data.get("bindings"), list) else []):
+        gesture = binding.get("gesture") if isinstance(binding, dict) else None
+        if isinstance(gesture, dict) and "bindings" in gesture and "actions" not in gesture:
+            logging.getLogger("teleopd.config").warning(
+                "bindings[%d].gesture.bindings is now called gesture.actions; please rename it", i)
+            gesture["actions"] = gesture.pop("bindings")
+    return data
 
 
 def load(path: str | Path) -> Config:
