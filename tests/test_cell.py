@@ -26,7 +26,7 @@ WRITES = ("put", "reply", "liveliness_token")  # the message kinds that carry a 
 
 
 class Acl:
-    """A router config's access_control as zenoh parsed it, with zenoh's allow-rule semantics."""
+    """A router config's access_control as zenoh parsed it, judged as zenoh does (a matching deny rule wins)."""
 
     def __init__(self, path: Path):
         acl = json.loads(zenoh.Config.from_file(str(path)).get_json("access_control"))
@@ -38,12 +38,11 @@ class Acl:
             for sid in p["subjects"]:
                 for name in subjects[sid]:
                     self.by_identity.setdefault(name, []).extend(rules[r] for r in p["rules"])
-        assert all(r["permission"] == "allow" for r in rules.values())
-
     def allows(self, identity: str, flow: str, message: str, key: str) -> bool:
         k = zenoh.KeyExpr(key)
-        return any(flow in r["flows"] and message in r["messages"] and any(zenoh.KeyExpr(e).includes(k) for e in r["key_exprs"])
-                   for r in self.by_identity.get(identity, []))
+        matching = {r["permission"] for r in self.by_identity.get(identity, []) if flow in r["flows"]
+                    and message in r["messages"] and any(zenoh.KeyExpr(e).includes(k) for e in r["key_exprs"])}
+        return matching == {"allow"}
 
     def senders(self, message: str, key: str) -> set[str]:
         return {i for i in self.by_identity if self.allows(i, "ingress", message, key)}
@@ -124,6 +123,10 @@ def test_every_contract_key_has_a_rule(cell, acl):
     assert not missing, f"keys of schemas/README.md with no rule in the generated ACL (tools/make_cell.py): {missing}"
 
 
+ZID = "8d3c4b2a1f0e9d8c7b6a5f4e3d2c1b0a"
+JOINT_STATE = "sensor_msgs::msg::dds_::JointState_/RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
+
+
 @pytest.mark.parametrize("key,message,sender", [
     ("teleop/sensor/kinect0/depth", "put", "sensor-kinect0"),
     ("teleop/sensor/kinect1/skeleton", "put", "sensor-kinect1"),
@@ -139,12 +142,34 @@ def test_every_contract_key_has_a_rule(cell, acl):
     ("0/teleop/arm0/joint_commands/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e", "put", "daemon-teleopd0"),
     ("0/teleop/kinect0/gesture/std_msgs::msg::dds_::String_/RIHS01_df66", "put", "daemon-teleopd0"),
     ("0/teleop/arm0/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e", "put", "robot-arm0"),
-    ("@ros2_lv/0/zid/1/2/MP/%/%/teleopd0/%teleop%arm0%joint_commands/sensor_msgs::msg::dds_::JointState_/RIHS01_a/q",
+    # rmw_zenoh's tokens: @ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<namespace>/<node>[/<topic>/<type>/<hash>/<qos>]
+    (f"@ros2_lv/0/{ZID}/0/0/NN/%/%teleop/teleopd", "liveliness_token", "daemon-teleopd0"),
+    (f"@ros2_lv/0/{ZID}/0/3/MP/%/%teleop/teleopd/%teleop%arm0%joint_commands/{JOINT_STATE}/::,1:,:,:,,",
      "liveliness_token", "daemon-teleopd0"),
+    (f"@ros2_lv/0/{ZID}/0/5/MP/%/%teleop/teleopd/%teleop%kinect1%gesture/std_msgs::msg::dds_::String_/RIHS01_df66/::,1:,:,:,,",
+     "liveliness_token", "daemon-teleopd0"),
+    (f"@ros2_lv/0/{ZID}/4/9/MP/%/%/arm0_driver/%teleop%arm0%joint_states/{JOINT_STATE}/::,10:,:,:,,",
+     "liveliness_token", "robot-arm0"),
 ])
 def test_each_key_has_exactly_its_owner_as_sender(acl, key, message, sender):
     """Only the device that owns a key may send it: kinect1 cannot speak for kinect0, arm0's host not for arm1."""
     assert acl.senders(message, key) == {sender}
+
+
+@pytest.mark.parametrize("key", [
+    f"@ros2_lv/0/{ZID}/0/3/MP/%/%/x/%teleop%arm0%joint_commands/{JOINT_STATE}/q",  # arm0's commands, from a ROS node
+    f"@ros2_lv/0/{ZID}/0/3/MS/%/%teleop/teleopd/%teleop%arm0%joint_commands/{JOINT_STATE}/q",  # as the daemon's node
+    f"@ros2_lv/1/{ZID}/0/0/NN/%/%teleop/teleopd",  # another ROS domain
+])
+def test_foreign_ros2_tokens_have_no_sender(acl, key):
+    """Nobody may announce a publisher of arm0's commands but the daemon's own node, nor anything in another domain."""
+    assert acl.senders("liveliness_token", key) == set()
+
+
+def test_daemon_announces_only_its_own_node(acl):
+    """The daemon's node tokens carry its configured node name; other programs' node names are theirs."""
+    assert "daemon-teleopd0" not in acl.senders("liveliness_token", f"@ros2_lv/0/{ZID}/0/0/NN/%/%teleop/other")
+    assert "robot-arm0" in acl.senders("liveliness_token", f"@ros2_lv/0/{ZID}/0/0/NN/%/%teleop/other")
 
 
 def test_observers_publish_nothing(acl, cell):

@@ -172,3 +172,43 @@ def test_user_password_auth_and_acl(tmp_path, cell, endpoint):
         for s in opened:
             s.close()
         router.stop()
+
+
+JOINT_STATE = "sensor_msgs::msg::dds_::JointState_/RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
+ROS_COMMANDS = f"0/teleop/arm0/joint_commands/{JOINT_STATE}"
+
+
+def mp_token(zid: str, node: str) -> str:
+    """rmw_zenoh's publisher token for /teleop/arm0/joint_commands of node /teleop/<node>."""
+    return f"@ros2_lv/0/{zid}/0/3/MP/%/%teleop/{node}/%teleop%arm0%joint_commands/{JOINT_STATE}/::,1:,:,:,,"
+
+
+def test_ros2_keys_and_liveliness_tokens_are_pinned(cell, mtls_router):
+    """Only the daemon's identity may publish arm0's ROS 2 commands and announce their publisher or its liveness."""
+    names = ("daemon-teleopd0", "observer-dashboard0", "robot-arm0", "observer-foxglove0")
+    daemon_, dashboard, robot, foxglove = sessions = [node(cell, i) for i in names]
+    try:
+        got: list[bytes] = []
+        robot.declare_subscriber(ROS_COMMANDS, lambda s: got.append(s.payload.to_bytes()))
+        tokens = [daemon_.liveliness().declare_token(mp_token(str(daemon_.info.zid()), "teleopd")),
+                  dashboard.liveliness().declare_token(mp_token(str(dashboard.info.zid()), "teleopd")),
+                  dashboard.liveliness().declare_token(mp_token(str(dashboard.info.zid()), "spoof")),
+                  dashboard.liveliness().declare_token("teleop/daemon/teleopd0")]  # "the daemon is alive"
+        time.sleep(0.5)
+        dashboard.put(ROS_COMMANDS, b"forged")
+        daemon_.put(ROS_COMMANDS, b"daemon")
+        wait_for(lambda: b"daemon" in got, what="the daemon's ROS 2 command at the robot host")
+        time.sleep(0.3)
+        assert got == [b"daemon"]
+        seen = {str(r.ok.key_expr) for r in robot.liveliness().get("@ros2_lv/0/**", timeout=2.0) if r.ok is not None}
+        assert seen == {mp_token(str(daemon_.info.zid()), "teleopd")}, seen
+        alive = [str(r.ok.key_expr) for r in foxglove.liveliness().get("teleop/daemon/*", timeout=2.0) if r.ok is not None]
+        assert alive == []  # the dashboard's forged daemon token never reached the router
+        tokens.append(daemon_.liveliness().declare_token("teleop/daemon/teleopd0"))  # the daemon's own: seen
+        wait_for(lambda: [r for r in foxglove.liveliness().get("teleop/daemon/*", timeout=2.0) if r.ok is not None],
+                 what="the daemon identity's liveliness token")
+        for t in tokens:
+            t.undeclare()
+    finally:
+        for s in sessions:
+            s.close()

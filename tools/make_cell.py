@@ -53,6 +53,7 @@ class Device:
     id: str
     bindings: tuple[tuple[str, str], ...] = ()
     simulated: bool = False
+    ros2_node: str = "teleopd"  # daemons: [ros2] node_name, the node its ROS 2 topics belong to
 
     @property
     def identity(self) -> str:
@@ -108,13 +109,16 @@ def load_cell(path: str | os.PathLike) -> Cell:
                 str(ros.get("mode", "rmw_zenoh")))
     if ros2.mode not in ("rmw_zenoh", "bridge"):
         raise CellError(f"[ros2] mode {ros2.mode!r}: rmw_zenoh or bridge")
-    if ros2.enabled and not all(ROS_ID.match(c) for c in ros2.namespace.split("/")):
+    if ros2.enabled and not all(ROS_ID.match(c) for c in ros2.namespace.strip("/").split("/") if c):
         raise CellError(f"[ros2] namespace {ros2.namespace!r} is not a valid ROS 2 namespace")
+    if ros2.enabled and ros2.mode == "bridge" and (ros2.namespace.strip("/") + "/").startswith(prefix + "/"):
+        raise CellError(f"[ros2] namespace {ros2.namespace!r}: bridge-mode keys would fall under prefix {prefix!r}")
     devices: list[Device] = []
     for role, key in (("sensor", "sensors"), ("robot", "robots"), ("daemon", "daemons"), ("observer", "observers")):
         for e in _ids(raw, role, key):
             bindings = tuple((b["sensor"], b["robot"]) for b in e.get("bindings", []))
-            devices.append(Device(role, str(e["id"]), bindings, bool(e.get("simulated", False))))
+            devices.append(Device(role, str(e["id"]), bindings, bool(e.get("simulated", False)),
+                                  str(e.get("ros2_node", "teleopd"))))
     seen: set[str] = set()
     sensors = {d.id for d in devices if d.role == "sensor"}
     robots = {d.id for d in devices if d.role == "robot"}
@@ -124,6 +128,8 @@ def load_cell(path: str | os.PathLike) -> Cell:
             raise CellError(f"{d.role} id {d.id!r}: letters, digits, '_' and '-' only (it is a key chunk)")
         if ros2.enabled and d.role in ("sensor", "robot") and not ROS_ID.match(d.id):
             raise CellError(f"{d.role} id {d.id!r} is not a valid ROS 2 name part (with [ros2] enabled)")
+        if ros2.enabled and d.role == "daemon" and not ROS_ID.match(d.ros2_node):
+            raise CellError(f"daemon {d.id!r}: ros2_node {d.ros2_node!r} is not a valid ROS 2 node name")
         if d.identity in seen:
             raise CellError(f"{d.role} {d.id!r} is listed twice")
         seen.add(d.identity)
@@ -151,12 +157,13 @@ class Grant:
     messages: tuple[str, ...]
     key_exprs: tuple[str, ...]
     why: str = ""
+    permission: str = "allow"
 
 
 IN, OUT = ("ingress",), ("egress",)
 TOPICS_OUT = ("joint_commands", "joint_trajectory", "gripper")  # per robot, from the daemon
 MEASURED_TOPIC = "joint_states"  # per robot, from the robot host
-SHARED = ("learn-subscriptions", "ros2-graph-read", "ros2-graph-tokens")  # grants without ids: one rule for all
+SHARED = ("learn-subscriptions", "ros2-graph-read", "ros2-graph-tokens", "ros2-daemon-nodes-reserved")  # grants without ids: one rule for all
 
 
 def reads(name: str, keys: tuple[str, ...], why: str) -> list[Grant]:
@@ -164,21 +171,31 @@ def reads(name: str, keys: tuple[str, ...], why: str) -> list[Grant]:
     return [Grant(name, IN, ("declare_subscriber",), keys, why), Grant(f"{name}-data", OUT, ("put",), keys)]
 
 
-def _ros_data(cell: Cell, ident: str, topic: str) -> str:
-    ns = cell.ros2.namespace
+def _topic(cell: Cell, ident: str, leaf: str) -> str:
+    """/<namespace>/<ident>/<leaf> without its leading slash (no namespace: <ident>/<leaf>)."""
+    return "/".join(p for p in (cell.ros2.namespace.strip("/"), ident, leaf) if p)
+
+
+def _ros_data(cell: Cell, ident: str, leaf: str) -> str:
     if cell.ros2.mode == "bridge":
-        return f"{ns}/{ident}/{topic}"
-    return f"{cell.ros2.domain_id}/{ns}/{ident}/{topic}/**"  # /<DDS type name>/<RIHS01 hash>
+        return _topic(cell, ident, leaf)  # zenoh-bridge-ros2dds: the topic name is the key
+    return f"{cell.ros2.domain_id}/{_topic(cell, ident, leaf)}/**"  # /<DDS type name>/<RIHS01 hash>
 
 
-def _ros_token(cell: Cell, kind: str, ident: str, topic: str) -> str:
+def _ros_node(cell: Cell, node: str | None) -> str:
+    """The <namespace>/<node> chunks of a token: pinned for a daemon's own node, any for other ROS 2 programs."""
+    return "*/*" if node is None else f"%{cell.ros2.namespace.strip('/').replace('/', '%')}/{node}"
+
+
+def _ros_token(cell: Cell, kind: str, ident: str, leaf: str, node: str | None) -> str:
     # @ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<namespace>/<node>/<topic, '/' as '%'>/<type>/<hash>/<qos>
-    mangled = "%" + f"{cell.ros2.namespace}/{ident}/{topic}".replace("/", "%")
-    return f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/{kind}/*/*/*/{mangled}/**"
+    mangled = "%" + _topic(cell, ident, leaf).replace("/", "%")
+    return f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/{kind}/*/{_ros_node(cell, node)}/{mangled}/**"
 
 
-def _ros(cell: Cell, publishes: list[tuple[str, str]], subscribes: list[tuple[str, str]]) -> list[Grant]:
-    """ROS 2 rights: data keys and (rmw_zenoh) the publisher/subscriber liveliness tokens naming the same topics."""
+def _ros(cell: Cell, publishes: list[tuple[str, str]], subscribes: list[tuple[str, str]],
+         node: str | None = None) -> list[Grant]:
+    """ROS 2 rights: data keys and (rmw_zenoh) the node and publisher/subscriber liveliness tokens of those topics."""
     if not cell.ros2.enabled:
         return []
     pub = tuple(_ros_data(cell, i, t) for i, t in publishes)
@@ -190,11 +207,23 @@ def _ros(cell: Cell, publishes: list[tuple[str, str]], subscribes: list[tuple[st
         out += reads("ros2-subscribe", sub, "ROS 2 topics it reads")
     if cell.ros2.mode == "rmw_zenoh":
         dom = cell.ros2.domain_id
-        tokens = ((f"@ros2_lv/{dom}/*/*/*/NN/**",) + tuple(_ros_token(cell, "MP", i, t) for i, t in publishes)
-                  + tuple(_ros_token(cell, "MS", i, t) for i, t in subscribes))
+        tokens = ((f"@ros2_lv/{dom}/*/*/*/NN/*/{_ros_node(cell, node)}",)
+                  + tuple(_ros_token(cell, "MP", i, t, node) for i, t in publishes)
+                  + tuple(_ros_token(cell, "MS", i, t, node) for i, t in subscribes))
         out.append(Grant("ros2-graph", IN, ("liveliness_token",), tokens,
                          "its node token and the tokens of its own publishers/subscribers (rmw_zenoh discovery)"))
     return out
+
+
+def daemon_nodes_reserved(cell: Cell) -> list[Grant]:
+    """Other ROS 2 programs may not announce a node under a daemon's node name (deny wins over any allow)."""
+    if not (cell.ros2.enabled and cell.ros2.mode == "rmw_zenoh"):
+        return []
+    nodes = tuple(dict.fromkeys(f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/*/*/{_ros_node(cell, d.ros2_node)}/**"
+                                for d in cell.of("daemon")))
+    nodes += tuple(f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/NN/*/{_ros_node(cell, d.ros2_node)}" for d in cell.of("daemon"))
+    return [Grant("ros2-daemon-nodes-reserved", IN, ("liveliness_token",), tuple(dict.fromkeys(nodes)),
+                  "a daemon's ROS 2 node name is its own", permission="deny")]
 
 
 def _ros_graph_read(cell: Cell) -> list[Grant]:
@@ -230,6 +259,7 @@ def grants(cell: Cell, device: Device) -> list[Grant]:
             learn_subscriptions(cell),
             *_ros(cell, [(i, MEASURED_TOPIC)], [(i, t) for t in TOPICS_OUT]),
             *_ros_graph_read(cell),
+            *daemon_nodes_reserved(cell),
         ]
     if device.role == "daemon":
         sensors = list(dict.fromkeys(s for s, _ in device.bindings))
@@ -247,7 +277,7 @@ def grants(cell: Cell, device: Device) -> list[Grant]:
             Grant("alive", IN, ("liveliness_token",), (f"{p}/daemon/{i}",), "its liveliness token"),
             learn_subscriptions(cell),
             *_ros(cell, [(r, t) for r in robots for t in TOPICS_OUT] + [(s, "gesture") for s in sensors],
-                  [(r, MEASURED_TOPIC) for r in robots]),
+                  [(r, MEASURED_TOPIC) for r in robots], node=device.ros2_node),
         ]
     if device.role == "observer":
         return observer_grants(cell)
@@ -259,8 +289,12 @@ def observer_grants(cell: Cell) -> list[Grant]:
     read = [f"{cell.prefix}/**"]
     tokens: list[str] = []
     if cell.ros2.enabled:
-        ns = cell.ros2.namespace
-        read.append(f"{cell.ros2.domain_id}/{ns}/**" if cell.ros2.mode == "rmw_zenoh" else f"{ns}/**")
+        ns = cell.ros2.namespace.strip("/")
+        if ns:  # everything under the namespace
+            read.append(f"{cell.ros2.domain_id}/{ns}/**" if cell.ros2.mode == "rmw_zenoh" else f"{ns}/**")
+        else:  # no namespace: exactly the cell's topics, not every ROS 2 topic of the domain
+            read += [_ros_data(cell, d.id, t) for d in cell.devices if d.role in ("robot", "sensor")
+                     for t in ((*TOPICS_OUT, MEASURED_TOPIC) if d.role == "robot" else ("gesture",))]
         if cell.ros2.mode == "rmw_zenoh":  # `ros2 topic echo` announces its node and subscription, never a publisher
             tokens = [f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/NN/**", f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/MS/**"]
     read = list(dict.fromkeys(read))
@@ -270,7 +304,7 @@ def observer_grants(cell: Cell) -> list[Grant]:
            Grant("receive", OUT, ("put", "reply", "liveliness_token"), tuple(read)), *_ros_graph_read(cell)]
     if tokens:
         out.append(Grant("ros2-graph", IN, ("liveliness_token",), tuple(tokens), "its ROS 2 node and subscriptions"))
-    return out
+    return out + daemon_nodes_reserved(cell)
 
 
 # --- rendering (JSON5 that zenoh reads; deterministic text) ---
@@ -281,7 +315,7 @@ def _list(items) -> str:
 
 
 def _rule_text(rule_id: str, g: Grant, indent: str) -> str:
-    head = (f'{indent}{{ id: {json.dumps(rule_id)}, permission: "allow", flows: {_list(g.flows)}, '
+    head = (f'{indent}{{ id: {json.dumps(rule_id)}, permission: "{g.permission}", flows: {_list(g.flows)}, '
             f"messages: {_list(g.messages)},")
     keys = _list(g.key_exprs)
     if len(indent) + 13 + len(keys) <= 118:
