@@ -244,3 +244,23 @@ def test_secrets_are_private_and_certificates_name_their_identity(tmp_path):
     router = x509.load_pem_x509_certificate((out / "router" / "certs" / "router.pem").read_bytes())
     sans = router.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert "router.cell3.lan" in sans.get_values_for_type(x509.DNSName)
+
+
+def test_the_ros2_keys_teleopd_writes_pass_for_their_owner_only(acl, cell):
+    """The keys and tokens teleopd.ros2 writes for the shipped cell's bindings: the daemon may send them, no one else."""
+    names = pytest.importorskip("teleopd.ros2.names", reason="teleopd.ros2 is not in this build")
+    from teleopd.ros2.messages import ROS_TYPES
+
+    ros2, daemon = cell.ros2, cell.of("daemon")[0]
+    zid = "8d3c4b2a1f0e9d8c7b6a5f4e3d2c1b0a"
+    node = names.liveliness_node(ros2.domain_id, zid, 0, ros2.namespace, daemon.ros2_node)
+    assert acl.senders("liveliness_token", node) == {daemon.identity}
+    for n, (leaf, ident) in enumerate([(leaf, r) for _, r in daemon.bindings for leaf in ("joint_commands", "joint_trajectory", "gripper")]
+                                      + [("gesture", s) for s, _ in daemon.bindings]):
+        topic = names.Topic(names.topic_name(ros2.namespace, ident, leaf), ROS_TYPES[leaf])
+        assert acl.senders("put", topic.rmw_key(ros2.domain_id)) == {daemon.identity}, topic
+        token = names.liveliness_publisher(ros2.domain_id, zid, 0, n + 1, ros2.namespace, daemon.ros2_node, topic)
+        assert acl.senders("liveliness_token", token) == {daemon.identity}, token
+    for _, robot in daemon.bindings:
+        measured = names.joint_states_keyexpr(ros2.domain_id, ros2.namespace, robot, ros2.mode)
+        assert acl.allows(daemon.identity, "ingress", "declare_subscriber", measured), measured
