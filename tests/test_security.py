@@ -7,6 +7,7 @@ something really can (every negative has its positive control), the real daemon 
 
 from __future__ import annotations
 
+import shutil
 import time
 
 import pytest
@@ -212,3 +213,35 @@ def test_ros2_keys_and_liveliness_tokens_are_pinned(cell, mtls_router):
     finally:
         for s in sessions:
             s.close()
+
+
+def test_new_generation_revokes_the_old_certificate(tmp_path, endpoint):
+    """After `generation = 2` for kinect0 and a re-run, its old (leaked) certificate may still connect but do nothing."""
+    from tools import make_cell as generator
+
+    out = make_cell(tmp_path / "cell", endpoint)
+    leaked = tmp_path / "leaked"
+    shutil.copytree(out / "sensor-kinect0", leaked)
+    config = leaked / "client-mtls.json5"
+    config.write_text(config.read_text().replace(str((out / "sensor-kinect0").resolve()), str(leaked)))
+    toml = out / "cell.toml"
+    toml.write_text(toml.read_text().replace('id = "kinect0"\n', 'id = "kinect0"\ngeneration = 2\n', 1))
+    assert "sensor-kinect0" in generator.write_cell(generator.load_cell(toml), out, install_dir=None)
+    router = RouterProcess(tmp_path, out / "router" / "router-mtls-acl.json5")
+    router.wait_ready()
+    sessions = []
+    try:
+        daemon_, old, new = sessions[:] = [open_node(c) for c in (
+            out / "daemon-teleopd0" / "client-mtls.json5", config, out / "sensor-kinect0" / "client-mtls.json5")]
+        frames: list[int] = []
+        daemon_.declare_subscriber(SKELETON, lambda s: frames.append(messages.decode(s.payload.to_bytes())["seq"]))
+        time.sleep(0.5)
+        old.put(SKELETON, messages.encode(skeleton(1)))
+        new.put(SKELETON, messages.encode(skeleton(2)))
+        wait_for(lambda: 2 in frames, what="the new certificate's frame")
+        time.sleep(0.3)
+        assert frames == [2]
+    finally:
+        for s in sessions:
+            s.close()
+        router.stop()

@@ -54,10 +54,16 @@ class Device:
     bindings: tuple[tuple[str, str], ...] = ()
     simulated: bool = False
     ros2_node: str = "teleopd"  # daemons: [ros2] node_name, the node its ROS 2 topics belong to
+    generation: int = 1  # bumped to revoke its certificates: the CN changes, old certificates match no rule
 
     @property
     def identity(self) -> str:
         return f"{self.role}-{self.id}"
+
+    @property
+    def cn(self) -> str:
+        """Its certificate's common name: the identity, with the generation from the second one on."""
+        return self.identity if self.generation == 1 else f"{self.identity}.g{self.generation}"
 
 
 @dataclass(frozen=True)
@@ -117,8 +123,11 @@ def load_cell(path: str | os.PathLike) -> Cell:
     for role, key in (("sensor", "sensors"), ("robot", "robots"), ("daemon", "daemons"), ("observer", "observers")):
         for e in _ids(raw, role, key):
             bindings = tuple((b["sensor"], b["robot"]) for b in e.get("bindings", []))
+            generation = e.get("generation", 1)
+            if not isinstance(generation, int) or generation < 1:
+                raise CellError(f"{role} {e['id']!r}: generation must be an integer >= 1, got {generation!r}")
             devices.append(Device(role, str(e["id"]), bindings, bool(e.get("simulated", False)),
-                                  str(e.get("ros2_node", "teleopd"))))
+                                  str(e.get("ros2_node", "teleopd")), generation))
     seen: set[str] = set()
     sensors = {d.id for d in devices if d.role == "sensor"}
     robots = {d.id for d in devices if d.role == "robot"}
@@ -344,7 +353,8 @@ def access_control(cell: Cell, by: str) -> str:
                     rid = f"{d.identity}/{g.name}"
                     rules.append(_rule_text(rid, g, ind))
                 ids.append(rid)
-            subjects.append(f"{ind}{{ id: {json.dumps(d.identity)}, {by}: {_list([d.identity])} }},")
+            name = d.cn if by == "cert_common_names" else d.identity
+            subjects.append(f"{ind}{{ id: {json.dumps(d.identity)}, {by}: {_list([name])} }},")
             policies.append(f"{ind}{{ id: {json.dumps(d.identity)}, subjects: {_list([d.identity])},\n"
                             f"{ind}  rules: {_list(ids)} }},")
     return ("  access_control: {\n    enabled: true,\n"
@@ -493,6 +503,13 @@ class Authority:
     def pem(self) -> bytes:
         return self.cert.public_bytes(self.ser.Encoding.PEM)
 
+    def common_name(self, cert_file: Path) -> str | None:
+        """The CN of an existing certificate file, None if there is none."""
+        if not cert_file.exists():
+            return None
+        cert = self.x509.load_pem_x509_certificate(cert_file.read_bytes())
+        return cert.subject.get_attributes_for_oid(self.oid.COMMON_NAME)[0].value
+
     def _key_pem(self, key) -> bytes:
         return key.private_bytes(self.ser.Encoding.PEM, self.ser.PrivateFormat.PKCS8, self.ser.NoEncryption())
 
@@ -534,12 +551,14 @@ def write_cell(cell: Cell, out: Path, rotate: set[str] = frozenset(), days: int 
     old_passwords = _read_credentials(out / "router" / "credentials.txt")
     passwords: dict[str, str] = {}
     issued: list[str] = []
-    for ident, sans, folder, stem in ([("router", list(cell.router_names) or ["DNS:router"], "router", "router")]
-                                      + [(d.identity, [f"DNS:{d.identity}"], d.identity, "node") for d in cell.devices]):
+    for ident, cn, sans, folder, stem in (
+            [("router", "router", list(cell.router_names) or ["DNS:router"], "router", "router")]
+            + [(d.identity, d.cn, [f"DNS:{d.identity}"], d.identity, "node") for d in cell.devices]):
         certs = out / folder / "certs"
-        fresh = "all" in rotate or ident in rotate
+        # A new generation (the CN changed) revokes the old certificate and password: both are replaced.
+        fresh = "all" in rotate or ident in rotate or ca.common_name(certs / f"{stem}.pem") not in (None, cn)
         if fresh or not (certs / f"{stem}.pem").exists():
-            cert, key = ca.issue(ident, sans)
+            cert, key = ca.issue(cn, sans)
             _write(certs / f"{stem}.pem", cert)
             _write(certs / f"{stem}.key", key, secret=True)
             issued.append(ident)
