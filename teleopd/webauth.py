@@ -105,11 +105,24 @@ def _unauthorized() -> web.Response:
                         headers={"WWW-Authenticate": 'Bearer realm="teleopd"'})
 
 
-def middleware(token: str | None, same_origin_websockets: bool = True):
-    """aiohttp middleware: 401 without the token (WebSocket upgrades included); cross-origin WebSockets refused."""
+def _host_name(host_header: str) -> str:
+    """The name part of a Host header ("127.0.0.1:8080" -> "127.0.0.1", "[::1]:80" -> "::1")."""
+    if host_header.startswith("["):
+        return host_header[1:].split("]", 1)[0]
+    return host_header.rsplit(":", 1)[0] if host_header.count(":") == 1 else host_header
+
+
+def middleware(token: str | None, same_origin_websockets: bool = True, loopback_names_only: bool = False):
+    """aiohttp middleware: 401 without the token (WebSocket upgrades included); cross-origin WebSockets refused.
+
+    loopback_names_only: refuse requests whose Host is not a loopback name (DNS rebinding of a tokenless
+    loopback server: a page of another site that resolves its own name to 127.0.0.1).
+    """
 
     @web.middleware
     async def webauth(request: web.Request, handler):
+        if loopback_names_only and not is_loopback(_host_name(request.host)):
+            return web.Response(status=403, text="403: this server answers to loopback names only\n")
         if not is_authorized(request.headers, request.query, token):
             log.info("refused %s %s from %s: no valid token", request.method, request.path, request.remote)
             return _unauthorized()
@@ -152,6 +165,7 @@ class WebAuth:
 
     token: str | None = None
     ssl: ssl.SSLContext | None = None
+    loopback: bool = False  # tokenless on loopback: requests must name a loopback host (behind a proxy: use a token)
 
     @classmethod
     def from_args(cls, args: argparse.Namespace, host: str) -> "WebAuth":
@@ -161,7 +175,8 @@ class WebAuth:
         if token is None and not is_loopback(host):
             log.warning("serving on %s WITHOUT a token (--insecure-public): anyone who reaches the port sees the data",
                         host or "all interfaces")
-        return cls(token, ssl_context(getattr(args, "tls_cert", None), getattr(args, "tls_key", None)))
+        return cls(token, ssl_context(getattr(args, "tls_cert", None), getattr(args, "tls_key", None)),
+                   loopback=token is None and is_loopback(host))
 
     @property
     def scheme(self) -> str:
@@ -172,5 +187,5 @@ class WebAuth:
         return is_authorized(headers, query, self.token)
 
     def middleware(self, same_origin_websockets: bool = True):
-        """The aiohttp middleware for this token."""
-        return middleware(self.token, same_origin_websockets)
+        """The aiohttp middleware for this token (and, on loopback, for loopback names only)."""
+        return middleware(self.token, same_origin_websockets, loopback_names_only=self.loopback)
