@@ -355,8 +355,10 @@ def access_control(cell: Cell, by: str) -> str:
                 ids.append(rid)
             name = d.cn if by == "cert_common_names" else d.identity
             subjects.append(f"{ind}{{ id: {json.dumps(d.identity)}, {by}: {_list([name])} }},")
+            listed = _list(ids) if len(ind) + 9 + len(_list(ids)) <= 118 else (
+                "[\n" + "".join(f"{ind}    {json.dumps(r)},\n" for r in ids) + f"{ind}  ]")
             policies.append(f"{ind}{{ id: {json.dumps(d.identity)}, subjects: {_list([d.identity])},\n"
-                            f"{ind}  rules: {_list(ids)} }},")
+                            f"{ind}  rules: {listed} }},")
     return ("  access_control: {\n    enabled: true,\n"
             "    // Anything no rule allows is dropped: a new key or message kind stays closed until a rule opens it.\n"
             '    default_permission: "deny",\n'
