@@ -264,3 +264,30 @@ def test_the_ros2_keys_teleopd_writes_pass_for_their_owner_only(acl, cell):
     for _, robot in daemon.bindings:
         measured = names.joint_states_keyexpr(ros2.domain_id, ros2.namespace, robot, ros2.mode)
         assert acl.allows(daemon.identity, "ingress", "declare_subscriber", measured), measured
+
+
+def test_bridge_mode_keys_pass_for_their_owner_only(tmp_path):
+    """[ros2] mode = "bridge": the plain topic keys teleopd.ros2 writes are the daemon's, joint_states the robot host's."""
+    names = pytest.importorskip("teleopd.ros2.names", reason="teleopd.ros2 is not in this build")
+    from teleopd.ros2.messages import ROS_TYPES
+
+    toml = SHIPPED_CELL.read_text().replace('mode = "rmw_zenoh"', 'mode = "bridge"').replace(
+        'namespace = "teleop"', 'namespace = "ros/cell3"')
+    cell = make_cell.load_cell(write_cell_toml(tmp_path, toml))
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "router.json5").write_text(make_cell.render_router(cell, "mtls"))
+    acl = Acl(tmp_path / "out" / "router.json5")
+    topic = names.Topic(names.topic_name("ros/cell3", "arm0", "joint_commands"), ROS_TYPES["joint_commands"])
+    assert topic.bridge_key() == "ros/cell3/arm0/joint_commands"
+    assert acl.senders("put", topic.bridge_key()) == {"daemon-teleopd0"}
+    measured = names.joint_states_keyexpr(0, "ros/cell3", "arm0", "bridge")
+    assert acl.senders("put", measured) == {"robot-arm0"}
+    assert acl.allows("daemon-teleopd0", "ingress", "declare_subscriber", measured)
+    assert not acl.allows("daemon-teleopd0", "ingress", "liveliness_token", "@ros2_lv/0/z/0/0/NN/%/%ros%cell3/teleopd")
+
+
+def test_bridge_namespace_under_the_prefix_is_refused(tmp_path):
+    """Bridge-mode topic keys under the teleop prefix would mix CDR into teleop/**: refused, as the daemon refuses it."""
+    toml = SHIPPED_CELL.read_text().replace('mode = "rmw_zenoh"', 'mode = "bridge"')
+    with pytest.raises(make_cell.CellError, match="under prefix"):
+        make_cell.load_cell(write_cell_toml(tmp_path, toml))
