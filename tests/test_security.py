@@ -70,9 +70,10 @@ def test_unauthenticated_nodes_cannot_connect(tmp_path, cell, mtls_router, tmp_p
 
 
 def test_identities_with_the_real_daemon(tmp_path, cell, mtls_router):
-    """The real daemon (identity daemon-teleopd0) counts exactly kinect0's own frames; only it commands arm0."""
+    """The real daemon (identity daemon-teleopd0, ROS 2 on) counts exactly kinect0's own frames; only it commands arm0."""
     daemon_zenoh = cell / "daemon-teleopd0" / "client-mtls.json5"
     d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{mtls_router}"]\nconfig_file = "{daemon_zenoh}"\n'
+                         '[ros2]\nenabled = true\n'
                          "[[bindings]]\n[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n")
     names = ("sensor-kinect0", "sensor-kinect1", "observer-dashboard0", "robot-arm0")
     sessions = {i: node(cell, i) for i in names}
@@ -83,6 +84,8 @@ def test_identities_with_the_real_daemon(tmp_path, cell, mtls_router):
         d.wait_ready(dashboard)  # observers may query liveliness
         commands: list[dict] = []
         robot_sub = robot.declare_subscriber(JOINTS, lambda s: commands.append(messages.decode(s.payload.to_bytes())))
+        ros_commands: list[str] = []
+        ros_sub = robot.declare_subscriber("0/teleop/arm0/joint_commands/**", lambda s: ros_commands.append(str(s.key_expr)))
         seen_by_dashboard: list[str] = []
         dash_sub = dashboard.declare_subscriber("teleop/daemon/**", lambda s: seen_by_dashboard.append(str(s.key_expr)))
         time.sleep(0.5)  # subscriptions propagate through the router
@@ -122,6 +125,14 @@ def test_identities_with_the_real_daemon(tmp_path, cell, mtls_router):
         assert not sources & {"dashboard", "sensor", "robot"}, sources
         # Dashboards do receive the daemon's Status stream (they may subscribe).
         assert "teleop/daemon/teleopd0/status" in seen_by_dashboard
+        # The daemon's real ROS 2 side passes too: its JointState samples and its node/publisher tokens reach arm0's host.
+        wait_for(lambda: ros_commands, what="the daemon's ROS 2 joint_commands at the robot host")
+        assert {k.rsplit("/", 1)[0] for k in ros_commands} == {"0/teleop/arm0/joint_commands/sensor_msgs::msg::dds_::JointState_"}
+        graph = [str(r.ok.key_expr) for r in robot.liveliness().get("@ros2_lv/0/**", timeout=2.0) if r.ok is not None]
+        assert any("/NN/" in k and k.endswith("/%teleop/teleopd") for k in graph), graph
+        for leaf in ("joint_commands", "joint_trajectory", "gripper"):
+            assert any("/MP/" in k and f"/%teleop%arm0%{leaf}/" in k for k in graph), (leaf, graph)
+        ros_sub.undeclare()
         robot_sub.undeclare()
         dash_sub.undeclare()
         elapsed = d.stop()
