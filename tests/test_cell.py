@@ -205,6 +205,10 @@ def write_cell_toml(tmp_path: Path, body: str) -> Path:
     ('[[sensors]]\nid = "k0"\n[[sensors]]\nid = "k0"\n', "listed twice"),
     ('[[daemons]]\nid = "d0"\n', "no bindings"),
     ('[ros2]\nenabled = true\n[[sensors]]\nid = "k-0"\n', "ROS 2 name"),
+    ('[[sensors]]\nid = "k0"\ngeneraton = 2\n', "unknown key(s) generaton"),
+    ('[[sensor]]\nid = "k0"\n', "unknown key(s) sensor"),
+    ('[[sensors]]\nid = "k0"\n[[robots]]\nid = "a0"\n[[daemons]]\nid = "d0"\nbindings = [{sensor = "k0"}]\n',
+     "a binding is"),
 ])
 def test_bad_cell_descriptions_are_refused(tmp_path, body, error):
     """A description that would leave a device unpinned or two daemons on one arm is a clear error."""

@@ -92,10 +92,23 @@ class Cell:
         return [d for d in self.devices if d.role == role]
 
 
-def _ids(raw: dict, role: str, key: str) -> list[dict]:
+ENTRY_KEYS = {"sensors": {"id", "generation", "simulated"}, "robots": {"id", "generation"},
+              "daemons": {"id", "generation", "bindings", "ros2_node"}, "observers": {"id", "generation"}}
+TOP_KEYS = {"prefix", "router", "ros2", *ENTRY_KEYS}
+
+
+def _entries(raw: dict, key: str) -> list[dict]:
+    """The [[key]] entries, each with an id and only keys the generator knows (a typo must not pass silently)."""
     entries = raw.get(key, [])
     if not isinstance(entries, list) or not all(isinstance(e, dict) and "id" in e for e in entries):
         raise CellError(f"[[{key}]]: every entry needs an id")
+    for e in entries:
+        if unknown := set(e) - ENTRY_KEYS[key]:
+            raise CellError(f"[[{key}]] {e['id']!r}: unknown key(s) {', '.join(sorted(unknown))} "
+                            f"(known: {', '.join(sorted(ENTRY_KEYS[key]))})")
+        for b in e.get("bindings", []):
+            if not isinstance(b, dict) or set(b) != {"sensor", "robot"}:
+                raise CellError(f"[[{key}]] {e['id']!r}: a binding is {{ sensor = \"ID\", robot = \"ID\" }}, got {b!r}")
     return entries
 
 
@@ -106,11 +119,16 @@ def load_cell(path: str | os.PathLike) -> Cell:
         raw = tomllib.loads(p.read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise CellError(f"{p}: {e}") from e
+    if unknown := set(raw) - TOP_KEYS:
+        raise CellError(f"unknown key(s) {', '.join(sorted(unknown))} (known: {', '.join(sorted(TOP_KEYS))})")
     prefix = raw.get("prefix", "teleop")
     if not isinstance(prefix, str) or not all(ID.match(c) for c in prefix.split("/")):
         raise CellError(f"prefix {prefix!r}: chunks of letters, digits, '_' or '-' separated by '/'")
     r = raw.get("router", {})
     ros = raw.get("ros2", {})
+    for table, known in ((r, {"endpoint", "listen", "names"}), (ros, {"enabled", "domain_id", "namespace", "mode"})):
+        if unknown := set(table) - known:
+            raise CellError(f"[{'router' if table is r else 'ros2'}]: unknown key(s) {', '.join(sorted(unknown))}")
     ros2 = Ros2(bool(ros.get("enabled", False)), int(ros.get("domain_id", 0)), str(ros.get("namespace", "teleop")),
                 str(ros.get("mode", "rmw_zenoh")))
     if ros2.mode not in ("rmw_zenoh", "bridge"):
@@ -121,7 +139,7 @@ def load_cell(path: str | os.PathLike) -> Cell:
         raise CellError(f"[ros2] namespace {ros2.namespace!r}: bridge-mode keys would fall under prefix {prefix!r}")
     devices: list[Device] = []
     for role, key in (("sensor", "sensors"), ("robot", "robots"), ("daemon", "daemons"), ("observer", "observers")):
-        for e in _ids(raw, role, key):
+        for e in _entries(raw, key):
             bindings = tuple((b["sensor"], b["robot"]) for b in e.get("bindings", []))
             generation = e.get("generation", 1)
             if not isinstance(generation, int) or generation < 1:
