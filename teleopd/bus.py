@@ -62,7 +62,8 @@ def open_session(cfg: ZenohConfig) -> zenoh.Session:
 class DecodeCounters:
     """Thread-safe count of rejected payloads by kind, with a rate-limited log line."""
 
-    def __init__(self, log_every_s: float = 5.0):
+    def __init__(self, log_every_s: float = 5.0, what: str = "rejected message"):
+        self._what = what
         self._lock = threading.Lock()
         self.by_kind: Counter[str] = Counter()
         self._last_log = 0.0
@@ -78,7 +79,7 @@ class DecodeCounters:
                 return
             suppressed, self._suppressed, self._last_log = self._suppressed, 0, now
         more = f" ({suppressed} more since last report)" if suppressed else ""
-        log.warning("rejected message on %s: %s [kind=%s]%s", key, error, error.kind, more)
+        log.warning("%s on %s: %s [kind=%s]%s", self._what, key, error, error.kind, more)
 
     def snapshot(self) -> dict[str, int]:
         with self._lock:
@@ -117,8 +118,13 @@ class LatestSlot:
 
 
 def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: DecodeCounters,
-                      deliver: Callable[[dict, int], None]) -> zenoh.Subscriber:
-    """Subscribe to `key`; every payload is validated in Zenoh's thread, bad ones counted, good ones delivered."""
+                      deliver: Callable[[dict, int], None], check: Callable[[dict], None] | None = None,
+                      rejected: DecodeCounters | None = None) -> zenoh.Subscriber:
+    """Subscribe to `key`; every payload is validated in Zenoh's thread, bad ones counted, good ones delivered.
+
+    `check` may refuse a decoded message by raising MessageError; it is then counted in `rejected` (by default
+    `counters`) instead of delivered.
+    """
 
     def on_sample(sample: zenoh.Sample) -> None:
         recv_ns = time.monotonic_ns()
@@ -131,6 +137,16 @@ def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: D
             counters.count(str(sample.key_expr),
                            messages.MessageError("invalid", f"undecodable payload ({type(e).__name__}: {e})"))
             return
+        if check is not None:
+            try:
+                check(msg)
+            except messages.MessageError as e:
+                (rejected or counters).count(str(sample.key_expr), e)
+                return
+            except Exception as e:  # a checker bug: counted, never escapes into Zenoh's thread
+                (rejected or counters).count(str(sample.key_expr),
+                                             messages.MessageError("invalid", f"check failed ({type(e).__name__}: {e})"))
+                return
         deliver(msg, recv_ns)
 
     return session.declare_subscriber(key, on_sample)
@@ -166,6 +182,6 @@ class Publisher:
         self._pub.undeclare()
 
 
-def reply_msg(query: zenoh.Query, msg: dict) -> None:
-    """Answer a query with one teleop message."""
-    query.reply(query.key_expr, messages.encode(msg), encoding=zenoh.Encoding(messages.encoding(msg["schema"])))
+def reply_msg(query: zenoh.Query, msg: dict, key: str | None = None) -> None:
+    """Answer a query with one teleop message, on `key` (the queryable's concrete key) when given."""
+    query.reply(key or query.key_expr, messages.encode(msg), encoding=zenoh.Encoding(messages.encoding(msg["schema"])))

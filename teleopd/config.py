@@ -133,6 +133,30 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class PlausibilityConfig:
+    """Physical bounds of sensor messages; a message outside them is rejected before any stage (teleopd.plausibility)."""
+
+    enabled: bool = True
+    min_depth_m: float = 0.1  # every joint's z (camera frame) at least this...
+    max_depth_m: float = 12.0  # ...and at most this
+    max_lateral_m: float = 8.0  # |x| and |y| of every joint at most this
+    bone_margin_m: float = 0.15  # tracker noise allowed on top of each bone's longest human length
+    min_bone_m: float = 1e-4  # a bone shorter than this: coincident joints (tracker noise alone gives > 3 mm)
+    min_torso_m: float = 0.15  # hip_center to shoulder_center at least this (a small child's is ~0.3 m)
+    min_fov_deg: float = 20.0  # the field of view fx and fy give over the image's width and height...
+    max_fov_deg: float = 150.0  # ...within this band on each axis
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """What the runtime does when a stage raises: drop the frame, mark the binding degraded, restart it."""
+
+    degraded_failures: int = 5  # this many failed frames within degraded_window_s: the binding is `degraded`
+    degraded_window_s: float = 10.0
+    restart_after_failures: int = 30  # consecutive failed frames: restart the binding with fresh stage state
+
+
+@dataclass(frozen=True)
 class BindingConfig:
     """One sensor driving one robot, with its own pipeline."""
 
@@ -155,6 +179,8 @@ class Config:
     status_period_s: float = 1.0
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     pairing: PairingConfig = field(default_factory=PairingConfig)
+    plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)
+    guard: GuardConfig = field(default_factory=GuardConfig)
     bindings: list[BindingConfig] = field(default_factory=lambda: [BindingConfig()])
 
 
@@ -261,6 +287,15 @@ def _check(config: Config) -> Config:
                 raise ConfigError(
                     f"{where}.gesture.bindings.{label}: {action!r} is not one of pause, resume, toggle_mode, none"
                 )
+    pl = config.plausibility
+    if not 0 <= pl.min_depth_m < pl.max_depth_m or not 0 < pl.min_fov_deg < pl.max_fov_deg < 180:
+        raise ConfigError("plausibility: needs 0 <= min_depth_m < max_depth_m and 0 < min_fov_deg < max_fov_deg < 180")
+    for key in ("max_lateral_m", "bone_margin_m", "min_bone_m", "min_torso_m"):
+        if getattr(pl, key) < 0:
+            raise ConfigError(f"plausibility.{key}: must be >= 0, got {getattr(pl, key)}")
+    for key in ("degraded_failures", "degraded_window_s", "restart_after_failures"):
+        if getattr(config.guard, key) <= 0:
+            raise ConfigError(f"guard.{key}: must be > 0, got {getattr(config.guard, key)}")
     if config.status_period_s <= 0:
         raise ConfigError(f"status_period_s: must be > 0, got {config.status_period_s}")
     if not config.zenoh.prefix or "*" in config.zenoh.prefix:

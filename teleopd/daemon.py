@@ -12,15 +12,18 @@ from typing import Callable
 
 import zenoh
 
-from . import keys, messages
+from . import keys, messages, plausibility
 from .bus import DecodeCounters, LatestSlot, Publisher, open_session, reply_msg, subscribe_decoded
 from .config import BindingConfig, Config, to_dict
+from .isolation import StageError, StageFailures
 from .metrics import LatencyWindow
 from .pairing import Pairer
 from .pipeline import Frame, Pipeline, Stage, bodies_from_skeleton
 from .stages import build_stages
 
 log = logging.getLogger("teleopd")
+
+RESTART_PAUSE_S = 0.2  # between a binding's failure and its restart: a failing restart cannot spin the loop
 
 # Output name (as stages emit it) -> (key function, schema, is a robot command).
 OUTPUTS = {
@@ -32,13 +35,27 @@ OUTPUTS = {
 }
 
 
+def _replier(key: str, answer: Callable[[], tuple[bytes, str]]) -> Callable[[zenoh.Query], None]:
+    """A queryable handler answering with a stage's (payload, encoding) on the concrete key."""
+
+    def reply(query: zenoh.Query) -> None:
+        payload, encoding = answer()
+        query.reply(key, payload, encoding=zenoh.Encoding(encoding))
+
+    return reply
+
+
 class BindingRuntime:
     """One sensor → robot binding: its inputs, pairing, pipeline and publishers."""
 
     def __init__(self, session: zenoh.Session, config: Config, binding: BindingConfig,
-                 counters: DecodeCounters, loop: asyncio.AbstractEventLoop, stages: list[Stage] | None = None):
+                 counters: DecodeCounters, loop: asyncio.AbstractEventLoop, stages: list[Stage] | None = None,
+                 implausible: DecodeCounters | None = None):
         self.cfg = binding
-        prefix = config.zenoh.prefix
+        self._session = session
+        self._loop = loop
+        prefix = self._prefix = config.zenoh.prefix
+        self.failures = StageFailures(config.guard)
         self.skeletons = LatestSlot(loop)
         self.pairer = Pairer(int(config.pairing.tolerance_ms * 1e6))
         self.wait_depth_s = config.pairing.wait_depth_ms / 1e3
@@ -56,16 +73,26 @@ class BindingRuntime:
         for name, (key_of, schema, command) in OUTPUTS.items():
             ident = binding.robot_id if key_of in (keys.joints, keys.gripper) else binding.sensor_id
             self.publishers[name] = Publisher(session, key_of(prefix, ident), schema, command=command)
+        # Physically absurd messages are refused here, in Zenoh's thread, before the slot or the pairer sees them.
+        plausible = dict(check=lambda msg: plausibility.check(msg, config.plausibility), rejected=implausible)
         self._subs = [
             subscribe_decoded(session, keys.skeleton(prefix, binding.sensor_id), "teleop.SkeletonFrame",
-                              counters, self.skeletons.offer),
+                              counters, self.skeletons.offer, **plausible),
             subscribe_decoded(session, keys.depth(prefix, binding.sensor_id), "teleop.DepthFrame", counters,
-                              lambda msg, recv_ns: loop.call_soon_threadsafe(self._on_depth, msg)),
+                              lambda msg, recv_ns: loop.call_soon_threadsafe(self._on_depth, msg), **plausible),
         ]
+        self._queryables: list = []
+        self._declare_queryables()
+
+    def _declare_queryables(self) -> None:
+        for entity in self._queryables:
+            entity.undeclare()
         self._queryables = []
         for stage in self.pipeline.stages:
-            for key_suffix, handler in getattr(stage, "queryables", lambda: [])():
-                self._queryables.append(session.declare_queryable(f"{prefix}/{key_suffix}", handler))
+            for key_suffix, answer in getattr(stage, "queryables", lambda: [])():
+                key = f"{self._prefix}/{key_suffix}"
+                # Replies go out on the concrete key, so a wildcard query can tell the answering binding apart.
+                self._queryables.append(self._session.declare_queryable(key, _replier(key, answer)))
 
     def _on_depth(self, msg: dict) -> None:
         if msg["sensor_id"] != self.cfg.sensor_id:
@@ -124,17 +151,55 @@ class BindingRuntime:
             now_s=time.monotonic(), bodies=bodies_from_skeleton(skeleton),
             depth=depth["depth"] if depth else None, intrinsics=depth["intrinsics"] if depth else None,
         )
-        self.pipeline.run(frame, self._publish)
+        try:
+            self.pipeline.run(frame, self._publish)
+        except StageError as e:
+            self._failed(e, frame.seq)
+            return
+        except Exception as e:  # publishing its messages failed
+            self._failed(StageError("publish", e), frame.seq)
+            return
+        self.failures.succeeded()
         self.processed += 1
         self.last_seq, self.last_stamp_ns, self.last_recv_ns = frame.seq, frame.stamp_ns, recv_ns
         self.e2e.add((time.monotonic_ns() - recv_ns) / 1e6)
+
+    def _failed(self, e: StageError, seq: int) -> None:
+        """One frame lost to a stage: count it, log each kind once in full, then keep the arm's stale-input rule."""
+        where = f"{self.cfg.sensor_id}->{self.cfg.robot_id}"
+        if self.failures.failed(e.kind):
+            log.error("binding %s: frame seq=%d dropped, %s [kind=%s]", where, seq, e, e.kind, exc_info=e.error)
+        else:  # rate-limited by the log's repeat filter, per kind
+            log.warning(f"binding {where}: frame dropped, stage raised again [kind={e.kind}]")
+        if self.failures.must_restart:
+            raise RuntimeError(f"{self.failures.consecutive} consecutive frames failed (last: {e.kind})") from e
+        self._idle()  # frames that all fail are stale input to the arm: it holds, it is never left silent
 
     def _idle(self) -> None:
         now_s = time.monotonic()
         for stage in self.pipeline.stages:
             idle = getattr(stage, "idle", None)
             if idle is not None:
-                self._publish(idle(now_s))
+                try:
+                    outputs = idle(now_s)
+                except Exception as e:
+                    self.failures.failed(StageError(stage.name, e).kind)
+                    log.warning(f"binding {self.cfg.sensor_id}->{self.cfg.robot_id}: idle tick of stage "
+                                f"{stage.name} raised [kind={stage.name}.{type(e).__name__}]")
+                    continue
+                self._publish(outputs)
+
+    async def restart(self) -> None:
+        """Fresh stage state (models stay cached); the arm keeps its commanded motion so the robot never jumps."""
+        old = {stage.name: stage for stage in self.pipeline.stages}
+        stages = await self._loop.run_in_executor(None, build_stages, self.cfg)
+        for stage in stages:
+            carry_over = getattr(stage, "carry_over", None)
+            if carry_over is not None and stage.name in old:
+                carry_over(old[stage.name])
+        self.pipeline = Pipeline(stages)
+        self._declare_queryables()
+        self.failures.restarted()
 
     def _publish(self, outputs: list[tuple[str, dict]]) -> None:
         for name, msg in outputs:
@@ -146,7 +211,10 @@ class BindingRuntime:
     def status(self) -> dict:
         state = {}
         for stage in self.pipeline.stages:
-            state.update(getattr(stage, "status", lambda: {})())
+            try:
+                state.update(getattr(stage, "status", lambda: {})())
+            except Exception as e:  # Status must always answer
+                state[f"{stage.name}_status_error"] = type(e).__name__
         age_ms = None if self.last_recv_ns is None else round((time.monotonic_ns() - self.last_recv_ns) / 1e6, 1)
         return {
             "sensor_id": self.cfg.sensor_id, "robot_id": self.cfg.robot_id,
@@ -154,6 +222,8 @@ class BindingRuntime:
             "frames_processed": self.processed, "frames_overwritten": self.skeletons.overwritten,
             "depth_unpaired": self.pairer.unpaired_depth, "frames_rejected": dict(self.rejected),
             "last_seq": self.last_seq, "input_age_ms": age_ms,
+            "stage_errors": dict(self.failures.by_kind), "degraded": self.failures.degraded,
+            "restarts": self.failures.restarts,
             "latency_ms": {"e2e": self.e2e.summary(),
                            **{f"stage.{k}": v.summary() for k, v in self.pipeline.latency.items()}},
             **state,
@@ -173,12 +243,14 @@ class Daemon:
         self.config = config
         self._stages = stages  # per binding, built beforehand (a reload checks them); None: built in run()
         self.counters = DecodeCounters()
+        self.implausible = DecodeCounters(what="implausible message")
         self.started = time.monotonic()
         self.stop_event = asyncio.Event()
 
     def status(self) -> dict:
         bindings = [b.status() for b in self.bindings]
         decode_errors = self.counters.snapshot()
+        implausible = self.implausible.snapshot()
         counters = {
             "frames_in": sum(b["skeletons_in"] + b["depth_in"] for b in bindings),
             "frames_processed": sum(b["frames_processed"] for b in bindings),
@@ -186,6 +258,10 @@ class Daemon:
             "depth_unpaired": sum(b["depth_unpaired"] for b in bindings),
             "decode_errors": decode_errors,
             "decode_errors_total": sum(decode_errors.values()),
+            "implausible": implausible,
+            "implausible_total": sum(implausible.values()),
+            "stage_errors_total": sum(sum(b["stage_errors"].values()) for b in bindings),
+            "binding_restarts": sum(b["restarts"] for b in bindings),
         }
         latency = {"e2e": bindings[0]["latency_ms"]["e2e"]} if len(bindings) == 1 else {}
         return messages.make("teleop.Status", daemon_id=self.config.daemon_id, stamp_ns=time.time_ns(),
@@ -202,23 +278,24 @@ class Daemon:
         try:
             stages = self._stages or [None] * len(cfg.bindings)
             self._stages = None  # used once: stages hold per-run state
-            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop, st)
+            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop, st, self.implausible)
                              for b, st in zip(cfg.bindings, stages, strict=True)]
             status_key = keys.status(prefix, cfg.daemon_id)
             status_pub = Publisher(session, status_key, "teleop.Status")
             entities.append(status_pub)
             entities.append(session.declare_queryable(
-                status_key, lambda q: loop.call_soon_threadsafe(reply_msg, q, self.status())))
+                status_key, lambda q: loop.call_soon_threadsafe(reply_msg, q, self.status(), status_key)))
             config_json = json.dumps(to_dict(cfg)).encode()
+            config_key = keys.config(prefix, cfg.daemon_id)
             entities.append(session.declare_queryable(
-                keys.config(prefix, cfg.daemon_id),
-                lambda q: q.reply(q.key_expr, config_json, encoding=zenoh.Encoding.APPLICATION_JSON)))
+                config_key, lambda q: q.reply(config_key, config_json, encoding=zenoh.Encoding.APPLICATION_JSON)))
             token = session.liveliness().declare_token(keys.liveliness(prefix, cfg.daemon_id))
             entities.append(token)
             for sig in (signal.SIGTERM, signal.SIGINT):
                 loop.add_signal_handler(sig, self.stop_event.set)
             idle_period = min(1.0 / b.safety.publish_rate_hz for b in cfg.bindings)
-            tasks = [asyncio.create_task(b.run(idle_period), name=f"binding:{b.cfg.sensor_id}") for b in self.bindings]
+            tasks = [asyncio.create_task(self._guard(b, idle_period), name=f"binding:{b.cfg.sensor_id}")
+                     for b in self.bindings]
             tasks.append(asyncio.create_task(self._status_loop(status_pub), name="status"))
             log.info("ready: daemon_id=%s bindings=%s prefix=%s mode=%s", cfg.daemon_id,
                      ",".join(f"{b.sensor_id}->{b.robot_id}" for b in cfg.bindings), prefix, cfg.zenoh.mode)
@@ -239,7 +316,27 @@ class Daemon:
                 entity.undeclare()
             session.close()
 
+    async def _guard(self, binding: BindingRuntime, idle_period: float) -> None:
+        """Last resort: whatever escapes a binding's loop restarts that binding with fresh stage state."""
+        where = f"{binding.cfg.sensor_id}->{binding.cfg.robot_id}"
+        while True:
+            try:
+                await binding.run(idle_period)
+            except Exception as e:
+                log.error("binding %s: %s: %s; restarting it with fresh stage state", where, type(e).__name__, e,
+                          exc_info=True)
+                await asyncio.sleep(RESTART_PAUSE_S)
+                try:
+                    await binding.restart()
+                except Exception as e2:  # e.g. a model file gone: try again after the pause
+                    log.error("binding %s: restart failed (%s: %s)", where, type(e2).__name__, e2)
+                else:
+                    log.warning("binding %s: restarted (%d restarts)", where, binding.failures.restarts)
+
     async def _status_loop(self, pub: Publisher) -> None:
         while True:
             await asyncio.sleep(self.config.status_period_s)
-            pub.put(self.status())
+            try:
+                pub.put(self.status())
+            except Exception as e:  # a Status that cannot be built or sent must not end the daemon
+                log.error("status not published (%s: %s)", type(e).__name__, e)

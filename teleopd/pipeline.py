@@ -8,6 +8,7 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from .isolation import StageError
 from .metrics import LatencyWindow
 
 
@@ -44,9 +45,14 @@ class Pipeline:
         self.latency = {s.name: LatencyWindow() for s in stages}
 
     def run(self, frame: Frame, publish: Callable[[list[tuple[str, dict]]], None]) -> Frame:
+        """Raises StageError when a stage raises: the rest of the frame is dropped, its messages unpublished."""
         for stage in self.stages:
             t0 = time.perf_counter()
-            stage.run(frame)
+            try:
+                stage.run(frame)
+            except Exception as e:
+                frame.outputs = []
+                raise StageError(stage.name, e) from e
             self.latency[stage.name].add((time.perf_counter() - t0) * 1e3)
             if frame.outputs:
                 publish(frame.outputs)

@@ -6,11 +6,12 @@ import json
 import time
 
 import msgpack
+import numpy as np
 
 from teleopd import messages
 
-from .conftest import client_session, query_one
-from .frames import depth, skeleton
+from .conftest import DaemonProcess, client_session, query_one
+from .frames import STANDING, depth, skeleton
 
 # These tests are about the runtime, not the models: the hand and gesture stages stay off.
 RUNTIME_ONLY = """
@@ -105,3 +106,122 @@ def test_malformed_input_is_counted_and_survived(daemon):
         assert d.proc.poll() is None
     finally:
         s.close()
+
+
+# Finite but absurd skeletons that once ended the daemon (ValueError / ArrayMemoryError in the gesture crop).
+ABSURD_BODIES = {
+    "behind_at_1e12": {k: (x, y, -1e12) for k, (x, y, z) in STANDING.items()},
+    "hip_center_at_1e30": {**STANDING, "hip_center": (1e30, 1e30, 1e30)},
+    "xy_scaled_1e6": {k: (x * 1e6, y * 1e6, z) for k, (x, y, z) in STANDING.items()},
+}
+
+
+def _send_absurd_then_valid(s, first_seq: int) -> tuple[list[int], int]:
+    """Each absurd skeleton (with its depth frame) a few times over, then one valid pair; returns their seqs."""
+    seqs, seq = [], first_seq
+    for joints in ABSURD_BODIES.values():
+        for _ in range(4):  # the gesture stage uses every second frame
+            seq += 1
+            s.put("teleop/sensor/kinect0/depth", messages.encode(depth(seq)))
+            s.put("teleop/sensor/kinect0/skeleton", messages.encode(skeleton(seq, joints)))
+            seqs.append(seq)
+            time.sleep(0.04)
+    seq += 1
+    s.put("teleop/sensor/kinect0/depth", messages.encode(depth(seq)))
+    s.put("teleop/sensor/kinect0/skeleton", messages.encode(skeleton(seq)))
+    return seqs, seq
+
+
+def test_absurd_skeletons_are_rejected_at_the_edge(daemon):
+    """Every stage on: the absurd skeletons are counted by reason, none reaches a stage or yields a command."""
+    d = daemon("")
+    s = client_session(d.endpoint)
+    try:
+        d.wait_ready(s)
+        commands = []
+        sub = s.declare_subscriber("teleop/robot/arm0/*",
+                                   lambda sample: commands.append(messages.decode(sample.payload.to_bytes())))
+        absurd, last = _send_absurd_then_valid(s, 0)
+        status = wait_status(s, lambda st: st["bindings"][0]["last_seq"] == last)
+        assert status["counters"]["implausible"] == {"joint_range": len(absurd)}
+        assert status["counters"]["implausible_total"] == len(absurd)
+        assert status["bindings"][0]["skeletons_in"] == 1  # the slot never saw the absurd ones
+        assert not [c for c in commands if c["source"]["seq"] in absurd]
+        sub.undeclare()
+        assert d.proc.poll() is None
+        assert "implausible message on teleop/sensor/kinect0/skeleton" in d.log.read_text()
+    finally:
+        s.close()
+
+
+def test_absurd_skeletons_without_bounds_never_end_the_daemon(daemon):
+    """Bounds off, every stage on: the stages see the absurd skeletons; the daemon lives and its commands stay safe."""
+    from teleopd.config import RobotConfig
+    from teleopd.ik.model import Robot
+
+    robot = Robot.from_config(RobotConfig())
+    d = daemon("[plausibility]\nenabled = false\n")
+    s = client_session(d.endpoint)
+    try:
+        d.wait_ready(s)
+        commands = []
+        sub = s.declare_subscriber("teleop/robot/arm0/joints",
+                                   lambda sample: commands.append(messages.decode(sample.payload.to_bytes())))
+        _, last = _send_absurd_then_valid(s, 0)
+        wait_status(s, lambda st: st["bindings"][0]["last_seq"] == last)
+        sub.undeclare()
+        assert d.proc.poll() is None, d.log.read_text()
+        assert commands
+        for c in commands:
+            q = np.array(c["positions"])
+            assert np.all(np.isfinite(q)) and np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
+    finally:
+        s.close()
+
+
+def test_absurd_intrinsics_are_rejected(daemon):
+    """A DepthFrame with cx = 1e300 is counted as principal_point and never paired."""
+    d = daemon(RUNTIME_ONLY)
+    s = client_session(d.endpoint)
+    try:
+        d.wait_ready(s)
+        bad = depth(1)
+        bad["intrinsics"] = {**bad["intrinsics"], "cx": 1e300}
+        s.put("teleop/sensor/kinect0/depth", messages.encode(bad))
+        s.put("teleop/sensor/kinect0/skeleton", messages.encode(skeleton(1)))
+        status = wait_status(s, lambda st: st["bindings"][0]["last_seq"] == 1)
+        assert status["counters"]["implausible"] == {"principal_point": 1}
+        assert status["bindings"][0]["depth_in"] == 0
+    finally:
+        s.close()
+
+
+def test_wildcard_queries_tell_two_daemons_apart(tmp_path):
+    """status, config and urdf replies carry each daemon's concrete key, so `teleop/daemon/*/config` names who answered."""
+    import zenoh
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a = DaemonProcess(tmp_path / "a", RUNTIME_ONLY)
+    b = DaemonProcess(tmp_path / "b", 'daemon_id = "teleopd1"\n[[bindings]]\nsensor_id = "kinect1"\nrobot_id = "arm1"\n'
+               "[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n")
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([a.endpoint, b.endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    s = zenoh.open(conf)
+    try:
+        a.wait_ready(s)
+        b.wait_ready(s, "teleopd1")
+        for selector, expected in (("teleop/daemon/*/config", {"teleop/daemon/teleopd0/config", "teleop/daemon/teleopd1/config"}),
+                                   ("teleop/daemon/*/status", {"teleop/daemon/teleopd0/status", "teleop/daemon/teleopd1/status"}),
+                                   ("teleop/robot/*/urdf", {"teleop/robot/arm0/urdf", "teleop/robot/arm1/urdf"})):
+            replies = [r.ok for r in s.get(selector, timeout=5.0) if r.ok is not None]
+            assert {str(r.key_expr) for r in replies} == expected, selector
+        status = {str(r.ok.key_expr): messages.decode(r.ok.payload.to_bytes())
+                  for r in s.get("teleop/daemon/*/status", timeout=5.0) if r.ok is not None}
+        assert status["teleop/daemon/teleopd1/status"]["daemon_id"] == "teleopd1"
+    finally:
+        s.close()
+        a.stop()
+        b.stop()

@@ -128,12 +128,13 @@ values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=
 
 
 def valid_message(key: str, seq: int = 10**9) -> dict:
-    # A small depth image: the decoder path is the same, and thousands of them stay cheap.
+    # A small depth image (intrinsics to match, so it is plausible too): the decoder path is the same, and
+    # thousands of them stay cheap.
     if key == DEPTH_KEY:
         import numpy as np
 
-        from .frames import INTRINSICS
-        return messages.depth_frame("kinect0", seq, time.time_ns(), np.full((8, 8), 1500, np.uint16), INTRINSICS)
+        return messages.depth_frame("kinect0", seq, time.time_ns(), np.full((8, 8), 1500, np.uint16),
+                                    {"fx": 7.0, "fy": 7.0, "cx": 3.5, "cy": 3.5})
     return skeleton(seq)
 
 
@@ -347,3 +348,101 @@ def test_non_string_schema_is_counted(fuzz):
     """The decoder bug above must not let a message go uncounted: the bus counts it."""
     for schema in ([], {}, [1, 2]):
         fuzz.send_bad_then_probe(SKELETON_KEY, messages.encode({**skeleton(1), "schema": schema}))
+
+
+# --- semantic fuzzing: schema-valid messages with adversarial values, against a daemon with every stage on ---
+
+
+class SemanticHarness:
+    """A daemon with every stage on, the fuzzer's sender and oracle, and the command checker on its outputs."""
+
+    def __init__(self, tmp_path, bounds: bool):
+        from teleopd.config import PlausibilityConfig, RobotConfig
+        from teleopd.ik.model import Robot
+        from tools.fuzz_semantic import CommandChecker, Fuzzer
+
+        self.daemon = DaemonProcess(tmp_path, "" if bounds else "[plausibility]\nenabled = false\n")
+        self.session = client_session(self.daemon.endpoint)
+        self.daemon.wait_ready(self.session)
+        self.checker = CommandChecker(self.session, Robot.from_config(RobotConfig()))
+        self.fuzzer = Fuzzer(self.session, PlausibilityConfig(enabled=bounds))
+
+    def status(self) -> dict:
+        return query_one(self.session, "teleop/daemon/teleopd0/status")
+
+    def send_then_probe(self, depth: dict, skeleton: dict) -> dict:
+        """The pair, then a valid pair; Status once the valid one is processed and every rejection counted."""
+        self.fuzzer.send(depth, skeleton)
+        seq = self.fuzzer.send_valid()
+        total = sum(self.fuzzer.expected.values()) if self.fuzzer.bounds.enabled else 0
+        deadline = time.monotonic() + 30.0
+        while True:
+            st_ = self.status()
+            if st_["bindings"][0]["last_seq"] == seq and st_["counters"]["implausible_total"] >= total:
+                return st_
+            if time.monotonic() > deadline or self.daemon.proc.poll() is not None:
+                raise AssertionError(f"probe {seq} never processed; daemon "
+                                     f"{'exited' if self.daemon.proc.poll() is not None else 'alive'}; last {st_}")
+            time.sleep(0.01)
+
+    def close(self) -> None:
+        self.checker.close()
+        self.session.close()
+        self.daemon.stop()
+
+
+@pytest.fixture(scope="module", params=[True, False], ids=["bounds_on", "bounds_off"])
+def semantic(request, tmp_path_factory):
+    h = SemanticHarness(tmp_path_factory.mktemp("semantic"), bounds=request.param)
+    yield h
+    alive = h.daemon.proc.poll() is None
+    h.close()
+    assert alive, "the daemon died during semantic fuzzing"
+    assert h.daemon.proc.returncode == 0
+
+
+def _semantic_pairs():
+    from tools.fuzz_semantic import frame_pairs
+
+    return frame_pairs()
+
+
+@settings(max_examples=50, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(pair=_semantic_pairs())
+def test_adversarial_values_never_crash_and_commands_stay_in_limits(semantic, pair):
+    """Absurd but schema-valid frames: never a decode error, exactly the predicted rejections (bounds on), the
+    valid frame after is processed, and every command published is finite and within the URDF's limits."""
+    st_ = semantic.send_then_probe(*pair)
+    assert st_["counters"]["decode_errors_total"] == 0
+    if semantic.fuzzer.bounds.enabled:
+        assert st_["counters"]["implausible"] == dict(semantic.fuzzer.expected)
+        assert st_["counters"]["stage_errors_total"] == 0  # nothing absurd got through to a stage
+    assert not semantic.checker.violations, semantic.checker.violations
+    assert semantic.checker.checked["JointCommand"] > 0
+
+
+def test_crafted_adversarial_frames(semantic):
+    """The named cases: 16 bodies, all joints in one point, a body behind the sensor, cx = 1e300, a 1×4096 image."""
+    import numpy as np
+
+    from .frames import INTRINSICS, STANDING
+
+    one_point = {n: (0.0, 0.0, 2.0) for n in STANDING}
+    behind = {n: (x, y, -z) for n, (x, y, z) in STANDING.items()}
+    good_depth = messages.depth_frame("kinect0", 0, 0, np.full((480, 640), 3000, np.uint16), INTRINSICS)
+    cases = [
+        (good_depth, messages.skeleton_frame("kinect0", 0, 0, {i: STANDING for i in range(16)})),
+        (good_depth, messages.skeleton_frame("kinect0", 0, 0, {1: one_point})),
+        (good_depth, messages.skeleton_frame("kinect0", 0, 0, {1: behind, 2: STANDING})),
+        ({**good_depth, "intrinsics": {**INTRINSICS, "cx": 1e300}}, skeleton(0)),
+        (messages.depth_frame("kinect0", 0, 0, np.full((4096, 1), 1500, np.uint16),
+                              {"fx": 2000.0, "fy": 2000.0, "cx": 0.5, "cy": 2048.0}), skeleton(0)),
+    ]
+    for d, s in cases:
+        semantic.send_then_probe(d, s)
+    st_ = semantic.status()
+    if semantic.fuzzer.bounds.enabled:
+        assert st_["counters"]["implausible"] == dict(semantic.fuzzer.expected)
+        assert {"degenerate_body", "joint_range", "principal_point"} <= set(semantic.fuzzer.expected)
+    assert not semantic.checker.violations

@@ -117,3 +117,22 @@ def test_motion_levels_are_newest_first_means():
         imager.push_difference(np.full((2, 2), i / 10, dtype=np.float32))
     np.testing.assert_allclose(imager.motion_levels(3), [0.6, 0.5, 0.4])
     np.testing.assert_allclose(imager.motion_levels(9), [0.6, 0.5, 0.4, 0.3])  # at most t
+
+
+@pytest.mark.parametrize("box", [
+    BodyBox(1e30, 1e30, 0.2, 1e30),  # hip_center at 1e30 m
+    BodyBox(0.0, 0.0, 2.0, 3e6),  # x and y scaled by 1e6
+    BodyBox(1e6, -1e6, 2.0, 1.5),  # far off the optical axis
+    BodyBox(0.0, 0.0, 0.1000001, 1e300),
+])
+def test_body_crop_of_an_absurd_box_is_empty_not_an_allocation(box):
+    """A box that misses the image or spans many images gives the empty crop instead of sizing a huge array."""
+    crop = body_crop(np.full((480, 640), 2000, np.uint16), {"fx": 580.0, "fy": 580.0, "cx": 319.5, "cy": 239.5}, box)
+    assert crop.shape == (SIZE, SIZE) and not crop.any()
+
+
+def test_body_crop_with_absurd_intrinsics_is_empty():
+    """cx = 1e300 or fx = 1e300: the empty crop, no exception."""
+    box = BodyBox(0.0, 0.0, 2.0, 1.5)
+    for k in ({"fx": 580.0, "fy": 580.0, "cx": 1e300, "cy": 239.5}, {"fx": 1e300, "fy": 1e300, "cx": 319.5, "cy": 239.5}):
+        assert not body_crop(np.full((480, 640), 2000, np.uint16), k, box).any()

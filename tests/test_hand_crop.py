@@ -168,3 +168,10 @@ def test_crop_follows_the_reported_skeleton(rendered):
         body = next(b for b in frame.bodies if b["body_id"] == gt["body_id"])
         crop = crop_hand(frame.depth, intr, body["joints"]["hand_right"])
         assert crop.pixel == tuple(int(round(c)) for c in project(body["joints"]["hand_right"], intr))
+
+
+def test_a_projection_that_overflows_is_outside_the_image():
+    """Finite but absurd intrinsics and joint (the projection overflows to inf): outside_image, no exception."""
+    depth = np.full((5, 7), 1500, np.uint16)
+    crop = crop_hand(depth, {"fx": 1e308, "fy": 1e308, "cx": 1.0, "cy": 1e-300}, (1e10, 1e10, 0.5))
+    assert not crop.ok and crop.reason == "outside_image"

@@ -28,6 +28,7 @@ BOX_RESET_FRACTION = 0.25
 # Per-pixel changes below this (of the [0, 1] body frame) are sensor noise, not motion: eq. 1 sums
 # t differences, so even faint edge flicker of a still user would add up to a bright silhouette.
 NOISE_FLOOR = 0.06  # box centre jumping further than this × side: re-seat it at once
+MAX_BOX_IMAGES = 4  # a projected body box wider or taller than this many images is not a body in view
 
 
 @dataclass(frozen=True)
@@ -87,11 +88,17 @@ def body_crop(depth: np.ndarray, intrinsics: Any, box: BodyBox, size: int = SIZE
     v = k.fy * box.y / box.z + k.cy
     half_u = 0.5 * k.fx * box.side / box.z
     half_v = 0.5 * k.fy * box.side / box.z
+    h, w = depth.shape
+    # Absurd finite inputs (a body at 1e30 m, intrinsics at 1e300) must not size the box: one that misses the
+    # image reads nothing (the same all-zero frame the cut would give), one wider or taller than MAX_BOX_IMAGES
+    # images is not a body in view. NaN fails every comparison, so it lands here too.
+    if not (0 <= half_u <= MAX_BOX_IMAGES * w and 0 <= half_v <= MAX_BOX_IMAGES * h
+            and u + half_u > 0 and u - half_u < w and v + half_v > 0 and v - half_v < h):
+        return np.zeros((size, size), dtype=np.float32)
     u0, u1 = int(round(u - half_u)), int(round(u + half_u))
     v0, v1 = int(round(v - half_v)), int(round(v + half_v))
     if u1 - u0 < 2 or v1 - v0 < 2:
         return np.zeros((size, size), dtype=np.float32)
-    h, w = depth.shape
     roi = np.zeros((v1 - v0, u1 - u0), dtype=np.uint16)  # outside the image reads "no reading"
     su0, sv0, su1, sv1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
     if su0 < su1 and sv0 < sv1:

@@ -157,6 +157,8 @@ def crop_hand(
     if uv is None:
         return HandCrop(None, "behind_sensor", None, 0.0)
     h, w = depth.shape
+    if not (math.isfinite(uv[0]) and math.isfinite(uv[1])):  # absurd finite inputs overflow to inf
+        return HandCrop(None, "outside_image", None, 0.0)
     u, v = int(round(uv[0])), int(round(uv[1]))
     if not (0 <= u < w and 0 <= v < h):
         return HandCrop(None, "outside_image", None, 0.0, (u, v))

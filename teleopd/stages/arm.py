@@ -5,8 +5,9 @@ from __future__ import annotations
 import time
 from collections import Counter
 
+from typing import Callable
+
 import numpy as np
-import zenoh
 
 from .. import messages
 from ..config import BindingConfig
@@ -45,6 +46,7 @@ class ArmStage:
         self._last_publish_s = -np.inf
         self._stamp_s: float | None = None  # last frame's stamp, and the local time it was processed
         self._stamp_local_s = 0.0
+        self._frame_done_s = 0.0  # local time of the last frame this stage completed (a failed one is stale input)
 
     def _clock(self, frame: Frame | None, now_s: float) -> float:
         """Motion time in seconds: the sensor's stamps on frames, extrapolated by the local clock between them.
@@ -82,6 +84,7 @@ class ArmStage:
                     cmd = self.limiter.step(t, q_goal, "tracking", hand=joints[f"hand_{self.side}"])
                     self.engaged = cmd.state == "tracking"
         frame.outputs.append(self._joint_command(cmd, frame.now_s))
+        self._frame_done_s = frame.now_s
 
     def idle(self, now_s: float) -> list[tuple[str, dict]]:
         """Input stale past hold_after_ms: keep publishing at the frame rate so drivers see `hold`, not silence."""
@@ -90,7 +93,7 @@ class ArmStage:
         if self._stamp_s is None:  # no frame yet: the arm rests where it is, the limiter's clock not started
             rest = MotionCommand(self.limiter.q.copy(), np.zeros_like(self.limiter.q), self.limiter.state)
             return [self._joint_command(rest, now_s), self.gripper_command()]
-        if (now_s - self._stamp_local_s) * 1e3 <= self.binding.safety.hold_after_ms:
+        if (now_s - self._frame_done_s) * 1e3 <= self.binding.safety.hold_after_ms:
             # A late frame is not yet stale input: leave the limiter alone, so the commands depend on
             # the frames alone (a replay reproduces them whatever the scheduling jitter).
             return []
@@ -139,14 +142,16 @@ class ArmStage:
             "teleop.GripperCommand", robot_id=self.binding.robot_id, seq=self.seq, stamp_ns=self._stamp_ns,
             source=self.source, command=self.gripper, p_closed=float(self.p_closed), state=self._state))
 
-    def queryables(self) -> list[tuple[str, object]]:
-        """The URDF for dashboards: <prefix>/robot/<robot_id>/urdf."""
+    def queryables(self) -> list[tuple[str, Callable[[], tuple[bytes, str]]]]:
+        """The URDF for dashboards: <prefix>/robot/<robot_id>/urdf -> (payload, encoding)."""
         text = self.robot.urdf_text.encode()
+        return [(f"robot/{self.binding.robot_id}/urdf", lambda: (text, "text/xml"))]
 
-        def reply(query: zenoh.Query) -> None:
-            query.reply(query.key_expr, text, encoding=zenoh.Encoding.TEXT_XML)
-
-        return [(f"robot/{self.binding.robot_id}/urdf", reply)]
+    def carry_over(self, old: "ArmStage") -> None:
+        """After a restart with fresh stage state: keep the commanded motion, its clock, the command seq and the
+        user's pause and mode, so the robot sees neither a jump nor a seq reset nor an unasked resume."""
+        self.limiter, self.seq, self.paused, self.mode = old.limiter, old.seq, old.paused, old.mode
+        self._stamp_s, self._stamp_local_s, self._frame_done_s = old._stamp_s, old._stamp_local_s, old._frame_done_s
 
     def status(self) -> dict:
         return {"state": self.limiter.state, "mode": self.mode, "paused": self.paused,
