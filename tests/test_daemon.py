@@ -7,10 +7,11 @@ import time
 
 import msgpack
 import numpy as np
+import zenoh
 
 from teleopd import messages
 
-from .conftest import DaemonProcess, client_session, query_one
+from .conftest import DaemonProcess, client_session, open_session, query_one
 from .frames import STANDING, depth, skeleton
 
 # These tests are about the runtime, not the models: the hand and gesture stages stay off.
@@ -116,19 +117,24 @@ ABSURD_BODIES = {
 }
 
 
+def _put(s, key: str, msg: dict) -> None:
+    """BLOCK: on a loaded host Zenoh must not drop a frame these counts rely on."""
+    s.put(key, messages.encode(msg), congestion_control=zenoh.CongestionControl.BLOCK)
+
+
 def _send_absurd_then_valid(s, first_seq: int) -> tuple[list[int], int]:
     """Each absurd skeleton (with its depth frame) a few times over, then one valid pair; returns their seqs."""
     seqs, seq = [], first_seq
     for joints in ABSURD_BODIES.values():
         for _ in range(4):  # the gesture stage uses every second frame
             seq += 1
-            s.put("teleop/sensor/kinect0/depth", messages.encode(depth(seq)))
-            s.put("teleop/sensor/kinect0/skeleton", messages.encode(skeleton(seq, joints)))
+            _put(s, "teleop/sensor/kinect0/depth", depth(seq))
+            _put(s, "teleop/sensor/kinect0/skeleton", skeleton(seq, joints))
             seqs.append(seq)
             time.sleep(0.04)
     seq += 1
-    s.put("teleop/sensor/kinect0/depth", messages.encode(depth(seq)))
-    s.put("teleop/sensor/kinect0/skeleton", messages.encode(skeleton(seq)))
+    _put(s, "teleop/sensor/kinect0/depth", depth(seq))
+    _put(s, "teleop/sensor/kinect0/skeleton", skeleton(seq))
     return seqs, seq
 
 
@@ -187,8 +193,8 @@ def test_absurd_intrinsics_are_rejected(daemon):
         d.wait_ready(s)
         bad = depth(1)
         bad["intrinsics"] = {**bad["intrinsics"], "cx": 1e300}
-        s.put("teleop/sensor/kinect0/depth", messages.encode(bad))
-        s.put("teleop/sensor/kinect0/skeleton", messages.encode(skeleton(1)))
+        _put(s, "teleop/sensor/kinect0/depth", bad)
+        _put(s, "teleop/sensor/kinect0/skeleton", skeleton(1))
         status = wait_status(s, lambda st: st["bindings"][0]["last_seq"] == 1)
         assert status["counters"]["implausible"] == {"principal_point": 1}
         assert status["bindings"][0]["depth_in"] == 0
@@ -198,18 +204,12 @@ def test_absurd_intrinsics_are_rejected(daemon):
 
 def test_wildcard_queries_tell_two_daemons_apart(tmp_path):
     """status, config and urdf replies carry each daemon's concrete key, so `teleop/daemon/*/config` names who answered."""
-    import zenoh
-
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     a = DaemonProcess(tmp_path / "a", RUNTIME_ONLY)
     b = DaemonProcess(tmp_path / "b", 'daemon_id = "teleopd1"\n[[bindings]]\nsensor_id = "kinect1"\nrobot_id = "arm1"\n'
                "[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n")
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", json.dumps([a.endpoint, b.endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    s = zenoh.open(conf)
+    s = open_session(connect=[a.endpoint, b.endpoint])
     try:
         a.wait_ready(s)
         b.wait_ready(s, "teleopd1")

@@ -27,7 +27,7 @@ import zenoh
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from teleopd import messages, plausibility
+from teleopd import loopback, messages, plausibility
 from teleopd.config import PlausibilityConfig, RobotConfig
 from teleopd.ik.model import Robot
 from tests.frames import INTRINSICS, STANDING
@@ -208,7 +208,7 @@ def run(n_messages: int, bounds_on: bool = True, valid_share: float = 0.1, seed:
     """Fuzz a fresh daemon (every stage on) with n_messages sensor messages; returns the totals and the verdict."""
     toml = "" if bounds_on else "[plausibility]\nenabled = false\n"
     daemon = harness.Daemon(toml)
-    sess = harness.session(connect=[daemon.endpoint])
+    sess = loopback.open_session(connect=[daemon.endpoint])
     bounds = PlausibilityConfig(enabled=bounds_on)
     checker = CommandChecker(sess, Robot.from_config(RobotConfig()))
     fuzzer = Fuzzer(sess, bounds)

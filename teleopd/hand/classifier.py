@@ -59,6 +59,10 @@ class HandClassifier:
         self.preprocessing = {k: float(preprocessing[k]) for k in PREPROCESSING}
         self.metadata = dict(metadata or {})
         self.path = path
+        # Temperature scaling (Guo et al. 2017) fitted after training; 1 = the raw softmax.
+        self.temperature = float(self.metadata.get("temperature", "1.0"))
+        # Foreground share of the training crops (0.5 and 99.5 percentiles); [0, 1] = no check.
+        self.fg_range = tuple(float(v) for v in json.loads(self.metadata.get("fg_range", "[0.0, 1.0]")))
 
     @classmethod
     def load(cls, path: str | Path | None = None, threads: int | None = 1) -> "HandClassifier":
@@ -127,6 +131,16 @@ class HandClassifier:
         e = [math.exp(v - m) for v in logits]
         return e[1] / sum(e)
 
+    def calibrated(self, p_closed: float) -> float:
+        """Temperature-scaled p_closed: sigmoid(logit(p) / T)."""
+        p = min(max(p_closed, 1e-7), 1.0 - 1e-7)
+        return 1.0 / (1.0 + math.exp(-math.log(p / (1.0 - p)) / self.temperature))
+
+    def in_distribution(self, image: np.ndarray) -> bool:
+        """Whether the crop's foreground share lies within that of the training crops."""
+        fg = float(np.count_nonzero(image)) / image.size
+        return self.fg_range[0] <= fg <= self.fg_range[1]
+
     @torch.inference_mode()
     def predict_batch(self, images: np.ndarray, batch: int = 512) -> np.ndarray:
         """p_closed of (B, 50, 50) crops."""
@@ -154,7 +168,9 @@ def _fast_single_image(model: HandNet) -> torch.nn.Module:
     try:
         with torch.inference_mode(), warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # TorchScript still works in torch 2.13
-            return torch.jit.freeze(torch.jit.trace(fast, torch.zeros(1, 1, SIDE, SIDE)))
+            # check_trace off: its re-run comparison imports torch.testing, ~3 s of start-up; the tests
+            # compare this network with the eager one instead.
+            return torch.jit.freeze(torch.jit.trace(fast, torch.zeros(1, 1, SIDE, SIDE), check_trace=False))
     except Exception:  # pragma: no cover - TorchScript unavailable: the eager copy is still exact
         return fast
 
