@@ -240,13 +240,15 @@ def test_dt_bounds_each_joint_step_and_a_far_goal_is_reached_over_frames():
     solver = Solver(robot)
     q = robot.neutral.copy()
     p, r = robot.fk(q + 0.5)
-    for frame in range(60):
+    frames = 0
+    while frames < 60:
         res = solver.solve(p, q, r, dt=1 / 30)
+        frames += 1
         assert np.all(np.abs(res.q - q) <= robot.velocity / 30 + 1e-12)
         q = res.q
         if res.reachable:
             break
-    assert res.reachable and frame > 1
+    assert res.reachable and frames > 2
 
 
 @pytest.mark.parametrize("name", ["default", "ur5", "so100"])

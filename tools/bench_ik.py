@@ -245,11 +245,8 @@ def main(argv: list[str] | None = None) -> int:
             damping = tune_dls(robot, cfg, six_d)
             ours = Solver(robot, cfg)
             dls = PlainDLS(robot, cfg, damping)
-            warm = {
-                "teleopd": lambda p, q, r: ours.solve(p, q, r, dt=DT).q,
-                f"DLS ({damping:g})": dls.solve,
-            }
-            cold = {"teleopd": lambda p, q, r: ours.solve(p, None, r).q, f"DLS ({damping:g})": dls.solve}
+            warm = {"teleopd": lambda p, q, r, s=ours: s.solve(p, q, r, dt=DT).q, f"DLS ({damping:g})": dls.solve}
+            cold = {"teleopd": lambda p, q, r, s=ours: s.solve(p, None, r).q, f"DLS ({damping:g})": dls.solve}
             if not args.no_pink:
                 pink_warm = PinkSolver(robot, cfg, cfg.max_iterations)
                 pink_cold = PinkSolver(robot, cfg, 100)
@@ -267,8 +264,9 @@ def main(argv: list[str] | None = None) -> int:
                         f"| {c['ok']:.1f} | {np.median(c['wall']):.0f} | {np.percentile(c['wall'], 99):.0f} |"
                     )
                     print(rows[-1], flush=True)
-        print(f"[{name}] wide path spans {100 * span.min():.1f}-{100 * span.max():.1f} % of the joint ranges",
-              flush=True)
+        print(
+            f"[{name}] wide path spans {100 * span.min():.1f}-{100 * span.max():.1f} % of the joint ranges", flush=True
+        )
     command = "`.venv/bin/python tools/bench_ik.py " + " ".join(argv if argv is not None else sys.argv[1:]) + "`"
     table = [
         f"Command: {command.replace(' `', '`')}",

@@ -5,7 +5,6 @@
     result = solver.solve(target_xyz, q_warm)               # q_warm=None: cold start with restarts
     result.q, result.reachable, result.error_m              # q always within robot.lower/upper
     result = solver.solve(target_xyz, result.q, dt=1 / 30)  # tracking: no joint faster than its limit
-
     solver.reset(q_measured)                                # e.g. the robot's joint state on resuming
     result = solver.track(target_xyz)                       # warm from there, then from its own solutions
 """
