@@ -76,7 +76,12 @@ def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
         commands = [messages.decode(p) for _, p, _ in teleop.snapshot()]
         states = ros.snapshot()
         assert len(commands) >= 30
-        assert len(states) == len(commands)  # one JointState for every JointCommand
+        # One JointState for every JointCommand, over the span both subscribers were live for.
+        state_stamps = [decode_joint_state(p)["stamp_ns"] for _, p, _ in states]
+        command_stamps = [c["stamp_ns"] for c in commands]
+        lo, hi = max(state_stamps[0], command_stamps[0]), min(state_stamps[-1], command_stamps[-1])
+        assert [t for t in state_stamps if lo <= t <= hi] == [t for t in command_stamps if lo <= t <= hi]
+        assert len([t for t in command_stamps if lo <= t <= hi]) >= 30
         by_stamp = {c["stamp_ns"]: c for c in commands}
         gid = entity_gid(pubs["%teleop%arm0%joint_commands"])
         seqs = []
@@ -89,14 +94,16 @@ def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
             assert abs(att.source_timestamp_ns - time.time_ns()) < 30e9
             seqs.append(att.sequence_number)
         assert seqs == list(range(seqs[0], seqs[0] + len(states)))  # +1 per sample, from 1 at the first put
-        # A JointTrajectory for every JointCommand too: its publisher numbered exactly as many samples.
         traj_seqs = [Attachment.from_bytes(a).sequence_number for _, _, a in traj.snapshot()]
-        assert traj_seqs[-1] == seqs[-1] and traj_seqs == list(range(traj_seqs[0], traj_seqs[-1] + 1))
+        assert traj_seqs == list(range(traj_seqs[0], traj_seqs[-1] + 1))
         assert len(grip.snapshot()) > 0
 
         status = messages.decode(next(iter(s.get("teleop/daemon/teleopd0/status", timeout=5))).ok.payload.to_bytes())
         ros2 = status["bindings"][0]["ros2"]
         assert ros2["published"]["joint_commands"] >= seqs[-1] and ros2["failed_total"] == 0
+        # A JointTrajectory (and a gripper value) for every JointCommand: the daemon's own counts agree.
+        assert ros2["published"]["joint_trajectory"] == ros2["published"]["joint_commands"]
+        assert ros2["published"]["gripper"] == ros2["published"]["joint_commands"]
     finally:
         d.stop()
         gone = tokens(s)
