@@ -92,7 +92,7 @@ def _presented(headers: Mapping[str, str], query: Mapping[str, str]) -> str | No
 
 
 def is_authorized(headers: Mapping[str, str], query: Mapping[str, str], token: str | None) -> bool:
-    """True when no token is required, or the request carries it (Bearer header or ?token=), compared in constant time."""
+    """True when no token is required, or the request carries it (Bearer header or ?token=; constant-time compare)."""
     if token is None:
         return True
     presented = _presented(headers, query)
@@ -137,7 +137,7 @@ def middleware(token: str | None, same_origin_websockets: bool = True, loopback_
 
 
 def ssl_context(cert: str | None, key: str | None) -> ssl.SSLContext | None:
-    """A server TLS context for --tls-cert/--tls-key, or None without them; WebAuthError for half a pair or bad files."""
+    """A server TLS context for --tls-cert/--tls-key (None without them); WebAuthError for half a pair, bad files."""
     if not cert and not key:
         return None
     if not (cert and key):

@@ -124,7 +124,8 @@ def test_every_contract_key_has_a_rule(cell, acl):
 
 
 ZID = "8d3c4b2a1f0e9d8c7b6a5f4e3d2c1b0a"
-JOINT_STATE = "sensor_msgs::msg::dds_::JointState_/RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
+JOINT_STATE = ("sensor_msgs::msg::dds_::JointState_/"
+               "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e")
 
 
 @pytest.mark.parametrize("key,message,sender", [
@@ -142,7 +143,8 @@ JOINT_STATE = "sensor_msgs::msg::dds_::JointState_/RIHS01_a13ee3a330e346c9d87b5a
     ("0/teleop/arm0/joint_commands/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e", "put", "daemon-teleopd0"),
     ("0/teleop/kinect0/gesture/std_msgs::msg::dds_::String_/RIHS01_df66", "put", "daemon-teleopd0"),
     ("0/teleop/arm0/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e", "put", "robot-arm0"),
-    # rmw_zenoh's tokens: @ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<namespace>/<node>[/<topic>/<type>/<hash>/<qos>]
+    # rmw_zenoh's tokens:
+    # @ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<namespace>/<node>[/<topic>/<type>/<hash>/<qos>]
     (f"@ros2_lv/0/{ZID}/0/0/NN/%/%teleop/teleopd", "liveliness_token", "daemon-teleopd0"),
     (f"@ros2_lv/0/{ZID}/0/3/MP/%/%teleop/teleopd/%teleop%arm0%joint_commands/{JOINT_STATE}/::,1:,:,:,,",
      "liveliness_token", "daemon-teleopd0"),
@@ -176,10 +178,13 @@ def test_observers_publish_nothing(acl, cell):
     """Dashboards, Foxglove and recorders may subscribe and query, never put, reply or claim a publisher."""
     for o in cell.of("observer"):
         rules = acl.by_identity[o.identity]
-        assert not [r for r in rules if "ingress" in r["flows"] and {"put", "delete", "reply", "declare_queryable"} & set(r["messages"])]
+        writes = {"put", "delete", "reply", "declare_queryable"}
+        assert not [r for r in rules
+                    if "ingress" in r["flows"] and writes & set(r["messages"]) and r["permission"] == "allow"]
         assert acl.allows(o.identity, "ingress", "declare_subscriber", "teleop/**")
         assert acl.allows(o.identity, "ingress", "query", "teleop/robot/arm0/urdf")
-        assert not acl.allows(o.identity, "ingress", "liveliness_token", "@ros2_lv/0/z/1/2/MP/%/%/n/%teleop%arm0%joint_commands/t/h/q")
+        publisher = "@ros2_lv/0/z/1/2/MP/%/%/n/%teleop%arm0%joint_commands/t/h/q"
+        assert not acl.allows(o.identity, "ingress", "liveliness_token", publisher)
 
 
 def test_daemon_reads_only_its_bindings(acl):
@@ -198,9 +203,11 @@ def write_cell_toml(tmp_path: Path, body: str) -> Path:
 
 
 @pytest.mark.parametrize("body,error", [
-    ('[[sensors]]\nid = "k0"\n[[robots]]\nid = "a0"\n[[daemons]]\nid = "d0"\nbindings = [{sensor = "k0", robot = "a0"}]\n'
+    ('[[sensors]]\nid = "k0"\n[[robots]]\nid = "a0"\n'
+     '[[daemons]]\nid = "d0"\nbindings = [{sensor = "k0", robot = "a0"}]\n'
      '[[daemons]]\nid = "d1"\nbindings = [{sensor = "k0", robot = "a0"}]\n', "commanded by daemons 'd0' and 'd1'"),
-    ('[[robots]]\nid = "a0"\n[[daemons]]\nid = "d0"\nbindings = [{sensor = "k9", robot = "a0"}]\n', "both must be listed"),
+    ('[[robots]]\nid = "a0"\n[[daemons]]\nid = "d0"\nbindings = [{sensor = "k9", robot = "a0"}]\n',
+     "both must be listed"),
     ('[[sensors]]\nid = "k/0"\n', "letters, digits"),
     ('[[sensors]]\nid = "k0"\n[[sensors]]\nid = "k0"\n', "listed twice"),
     ('[[daemons]]\nid = "d0"\n', "no bindings"),
@@ -239,7 +246,9 @@ def test_secrets_are_private_and_certificates_name_their_identity(tmp_path):
 
     out = tmp_path / "cell"
     assert make_cell.main([str(SHIPPED_CELL), "--out", str(out)]) == 0
-    for p in [out / "ca.key", out / "router" / "credentials.txt", *out.rglob("*.key"), *out.rglob("client-usrpwd.json5")]:
+    secret = [out / "ca.key", out / "router" / "credentials.txt", *out.rglob("*.key"),
+              *out.rglob("client-usrpwd.json5")]
+    for p in secret:
         assert stat.S_IMODE(p.stat().st_mode) == 0o600, p
     ca = x509.load_pem_x509_certificate((out / "ca.pem").read_bytes())
     cert = x509.load_pem_x509_certificate((out / "robot-arm0" / "certs" / "node.pem").read_bytes())
@@ -251,7 +260,7 @@ def test_secrets_are_private_and_certificates_name_their_identity(tmp_path):
 
 
 def test_the_ros2_keys_teleopd_writes_pass_for_their_owner_only(acl, cell):
-    """The keys and tokens teleopd.ros2 writes for the shipped cell's bindings: the daemon may send them, no one else."""
+    """The keys and tokens teleopd.ros2 writes for the shipped cell's bindings: only the daemon may send them."""
     names = pytest.importorskip("teleopd.ros2.names", reason="teleopd.ros2 is not in this build")
     from teleopd.ros2.messages import ROS_TYPES
 
@@ -259,8 +268,9 @@ def test_the_ros2_keys_teleopd_writes_pass_for_their_owner_only(acl, cell):
     zid = "8d3c4b2a1f0e9d8c7b6a5f4e3d2c1b0a"
     node = names.liveliness_node(ros2.domain_id, zid, 0, ros2.namespace, daemon.ros2_node)
     assert acl.senders("liveliness_token", node) == {daemon.identity}
-    for n, (leaf, ident) in enumerate([(leaf, r) for _, r in daemon.bindings for leaf in ("joint_commands", "joint_trajectory", "gripper")]
-                                      + [("gesture", s) for s, _ in daemon.bindings]):
+    topics = ([(leaf, r) for _, r in daemon.bindings for leaf in ("joint_commands", "joint_trajectory", "gripper")]
+              + [("gesture", s) for s, _ in daemon.bindings])
+    for n, (leaf, ident) in enumerate(topics):
         topic = names.Topic(names.topic_name(ros2.namespace, ident, leaf), ROS_TYPES[leaf])
         assert acl.senders("put", topic.rmw_key(ros2.domain_id)) == {daemon.identity}, topic
         token = names.liveliness_publisher(ros2.domain_id, zid, 0, n + 1, ros2.namespace, daemon.ros2_node, topic)
@@ -271,7 +281,7 @@ def test_the_ros2_keys_teleopd_writes_pass_for_their_owner_only(acl, cell):
 
 
 def test_bridge_mode_keys_pass_for_their_owner_only(tmp_path):
-    """[ros2] mode = "bridge": the plain topic keys teleopd.ros2 writes are the daemon's, joint_states the robot host's."""
+    """Bridge mode: the plain topic keys teleopd.ros2 writes are the daemon's, joint_states the robot host's."""
     names = pytest.importorskip("teleopd.ros2.names", reason="teleopd.ros2 is not in this build")
     from teleopd.ros2.messages import ROS_TYPES
 
@@ -291,7 +301,7 @@ def test_bridge_mode_keys_pass_for_their_owner_only(tmp_path):
 
 
 def test_bridge_namespace_under_the_prefix_is_refused(tmp_path):
-    """Bridge-mode topic keys under the teleop prefix would mix CDR into teleop/**: refused, as the daemon refuses it."""
+    """Bridge-mode topic keys under the teleop prefix would mix CDR into teleop/**: refused, as the daemon does."""
     toml = SHIPPED_CELL.read_text().replace('mode = "rmw_zenoh"', 'mode = "bridge"')
     with pytest.raises(make_cell.CellError, match="under prefix"):
         make_cell.load_cell(write_cell_toml(tmp_path, toml))

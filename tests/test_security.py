@@ -15,7 +15,16 @@ import pytest
 from teleopd import messages
 
 from .conftest import query_one
-from .deploy_helpers import ConfiguredDaemon, RouterProcess, cannot_connect, local_config, make_cell, open_node, tls_endpoint, wait_for
+from .deploy_helpers import (
+    ConfiguredDaemon,
+    RouterProcess,
+    cannot_connect,
+    local_config,
+    make_cell,
+    open_node,
+    tls_endpoint,
+    wait_for,
+)
 from .frames import skeleton
 
 JOINTS = "teleop/robot/arm0/joints"
@@ -56,11 +65,13 @@ def node(cell, identity: str, auth: str = "mtls"):
 def test_unauthenticated_nodes_cannot_connect(tmp_path, cell, mtls_router, tmp_path_factory):
     endpoint = mtls_router
     # No client certificate (TLS only): refused by mutual TLS.
-    assert cannot_connect(local_config("client-tls.json5", tmp_path, endpoint=endpoint, certs=cell / "router" / "certs"))
+    no_cert = local_config("client-tls.json5", tmp_path, endpoint=endpoint, certs=cell / "router" / "certs")
+    assert cannot_connect(no_cert)
     # A certificate of another CA, even with an identity of this cell: refused.
     other = make_cell(tmp_path_factory.mktemp("other-cell"), endpoint)
     forged = other / "daemon-teleopd0" / "client-mtls.json5"
-    forged.write_text(forged.read_text().replace(f"{other}/daemon-teleopd0/certs/ca.pem", f"{cell}/router/certs/ca.pem"))
+    forged.write_text(forged.read_text().replace(f"{other}/daemon-teleopd0/certs/ca.pem",
+                                                 f"{cell}/router/certs/ca.pem"))
     assert cannot_connect(forged)
     # Plain TCP, or any peer at all, on the TLS port: refused.
     assert cannot_connect(connect=endpoint.replace("tls/", "tcp/"))
@@ -70,9 +81,10 @@ def test_unauthenticated_nodes_cannot_connect(tmp_path, cell, mtls_router, tmp_p
 
 
 def test_identities_with_the_real_daemon(tmp_path, cell, mtls_router):
-    """The real daemon (identity daemon-teleopd0, ROS 2 on) counts exactly kinect0's own frames; only it commands arm0."""
+    """The real daemon (daemon-teleopd0, ROS 2 on) counts exactly kinect0's own frames; only it commands arm0."""
     daemon_zenoh = cell / "daemon-teleopd0" / "client-mtls.json5"
-    d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{mtls_router}"]\nconfig_file = "{daemon_zenoh}"\n'
+    d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{mtls_router}"]\n'
+                         f'config_file = "{daemon_zenoh}"\n'
                          '[ros2]\nenabled = true\n'
                          "[[bindings]]\n[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n")
     names = ("sensor-kinect0", "sensor-kinect1", "observer-dashboard0", "robot-arm0")
@@ -85,7 +97,8 @@ def test_identities_with_the_real_daemon(tmp_path, cell, mtls_router):
         commands: list[dict] = []
         robot_sub = robot.declare_subscriber(JOINTS, lambda s: commands.append(messages.decode(s.payload.to_bytes())))
         ros_commands: list[str] = []
-        ros_sub = robot.declare_subscriber("0/teleop/arm0/joint_commands/**", lambda s: ros_commands.append(str(s.key_expr)))
+        ros_sub = robot.declare_subscriber("0/teleop/arm0/joint_commands/**",
+                                           lambda s: ros_commands.append(str(s.key_expr)))
         seen_by_dashboard: list[str] = []
         dash_sub = dashboard.declare_subscriber("teleop/daemon/**", lambda s: seen_by_dashboard.append(str(s.key_expr)))
         time.sleep(0.5)  # subscriptions propagate through the router
@@ -125,9 +138,10 @@ def test_identities_with_the_real_daemon(tmp_path, cell, mtls_router):
         assert not sources & {"dashboard", "sensor", "robot"}, sources
         # Dashboards do receive the daemon's Status stream (they may subscribe).
         assert "teleop/daemon/teleopd0/status" in seen_by_dashboard
-        # The daemon's real ROS 2 side passes too: its JointState samples and its node/publisher tokens reach arm0's host.
+        # The daemon's real ROS 2 side passes too: its JointState samples and node/publisher tokens reach arm0's host.
         wait_for(lambda: ros_commands, what="the daemon's ROS 2 joint_commands at the robot host")
-        assert {k.rsplit("/", 1)[0] for k in ros_commands} == {"0/teleop/arm0/joint_commands/sensor_msgs::msg::dds_::JointState_"}
+        assert {k.rsplit("/", 1)[0] for k in ros_commands} == {
+            "0/teleop/arm0/joint_commands/sensor_msgs::msg::dds_::JointState_"}
         graph = [str(r.ok.key_expr) for r in robot.liveliness().get("@ros2_lv/0/**", timeout=2.0) if r.ok is not None]
         assert any("/NN/" in k and k.endswith("/%teleop/teleopd") for k in graph), graph
         for leaf in ("joint_commands", "joint_trajectory", "gripper"):
@@ -186,7 +200,8 @@ def test_user_password_auth_and_acl(tmp_path, cell, endpoint):
         router.stop()
 
 
-JOINT_STATE = "sensor_msgs::msg::dds_::JointState_/RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
+JOINT_STATE = ("sensor_msgs::msg::dds_::JointState_/"
+               "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e")
 ROS_COMMANDS = f"0/teleop/arm0/joint_commands/{JOINT_STATE}"
 
 
@@ -214,7 +229,7 @@ def test_ros2_keys_and_liveliness_tokens_are_pinned(cell, mtls_router):
         assert got == [b"daemon"]
         seen = {str(r.ok.key_expr) for r in robot.liveliness().get("@ros2_lv/0/**", timeout=2.0) if r.ok is not None}
         assert seen == {mp_token(str(daemon_.info.zid()), "teleopd")}, seen
-        alive = [str(r.ok.key_expr) for r in foxglove.liveliness().get("teleop/daemon/*", timeout=2.0) if r.ok is not None]
+        alive = [r for r in foxglove.liveliness().get("teleop/daemon/*", timeout=2.0) if r.ok is not None]
         assert alive == []  # the dashboard's forged daemon token never reached the router
         tokens.append(daemon_.liveliness().declare_token("teleop/daemon/teleopd0"))  # the daemon's own: seen
         wait_for(lambda: [r for r in foxglove.liveliness().get("teleop/daemon/*", timeout=2.0) if r.ok is not None],
@@ -227,7 +242,7 @@ def test_ros2_keys_and_liveliness_tokens_are_pinned(cell, mtls_router):
 
 
 def test_new_generation_revokes_the_old_certificate(tmp_path, endpoint):
-    """After `generation = 2` for kinect0 and a re-run, its old (leaked) certificate may still connect but do nothing."""
+    """After `generation = 2` for kinect0 and a re-run, its old (leaked) certificate connects but may do nothing."""
     from tools import make_cell as generator
 
     out = make_cell(tmp_path / "cell", endpoint)

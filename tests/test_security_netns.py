@@ -194,7 +194,8 @@ def test_dashboard_page_refuses_requests_without_token(net):
         wait_until(lambda: browser.proc.poll() is not None, 60, "the browser's requests")
         results = {e["probe"]: e for e in browser.events("web")}
         assert {p: r["status"] for p, r in results.items()} == {
-            "no token": 401, "wrong token": 401, "bearer": 200, "query": 200, "ws no token": 401, "ws token": 101}, results
+            "no token": 401, "wrong token": 401, "bearer": 200, "query": 200, "ws no token": 401, "ws token": 101,
+        }, results
         assert "skeleton" in results["ws token"]["views"], results  # live data through the ACL, to the token holder
     finally:
         stop_process(dash)

@@ -81,8 +81,9 @@ def test_token_file_is_read_and_checked(tmp_path):
         webauth.load_token(tmp_path / "absent")
 
 
-@pytest.mark.parametrize("header,name", [("127.0.0.1:8080", "127.0.0.1"), ("[::1]:8080", "::1"), ("localhost", "localhost"),
-                                         ("::1", "::1"), ("evil.example:80", "evil.example")])
+@pytest.mark.parametrize("header,name", [("127.0.0.1:8080", "127.0.0.1"), ("[::1]:8080", "::1"),
+                                         ("localhost", "localhost"), ("::1", "::1"),
+                                         ("evil.example:80", "evil.example")])
 def test_host_header_name(header, name):
     """The name of a Host header, with or without port, IPv6 in brackets."""
     assert webauth._host_name(header) == name
@@ -160,19 +161,21 @@ def test_dashboard_refuses_requests_without_the_token(token_file):
         hello = asyncio.run(_ws_first(base.replace("http", "ws") + f"ws?token={TOKEN}"))
         assert isinstance(hello, dict) and hello["kind"] == "hello", hello
         # A page of another site cannot open the stream through the user's browser, token or not.
-        assert asyncio.run(_ws_first(base.replace("http", "ws") + f"ws?token={TOKEN}", origin="http://evil.example")) == 403
+        other_site = asyncio.run(_ws_first(base.replace("http", "ws") + f"ws?token={TOKEN}", origin="http://evil.example"))
+        assert other_site == 403
     finally:
         dash.stop()
 
 
 def test_tokenless_loopback_dashboard_answers_loopback_names_only():
-    """Without a token on 127.0.0.1, a request naming another host (DNS rebinding) gets 403; 127.0.0.1 and localhost work."""
+    """Tokenless on 127.0.0.1: a request naming another host (DNS rebinding) gets 403; 127.0.0.1, localhost work."""
     dash = DashboardProcess()
     try:
         dash.wait_ready()
         port = dash.url.rsplit(":", 1)[1].strip("/")
         assert asyncio.run(_get(dash.url, headers={"Host": f"evil.example:{port}"}))[0] == 403
-        assert asyncio.run(_ws_first(dash.url.replace("http", "ws") + "ws", headers={"Host": f"evil.example:{port}"})) == 403
+        rebound = {"Host": f"evil.example:{port}"}
+        assert asyncio.run(_ws_first(dash.url.replace("http", "ws") + "ws", headers=rebound)) == 403
         assert asyncio.run(_get(dash.url))[0] == 200
         assert asyncio.run(_get(dash.url, headers={"Host": f"localhost:{port}"}))[0] == 200
     finally:

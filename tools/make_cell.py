@@ -27,9 +27,10 @@ import os
 import re
 import secrets
 import sys
-import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+
+import tomllib
 
 __all__ = ["Cell", "CellError", "Grant", "grants", "load_cell", "render_client", "render_router", "write_cell"]
 
@@ -190,7 +191,8 @@ class Grant:
 IN, OUT = ("ingress",), ("egress",)
 TOPICS_OUT = ("joint_commands", "joint_trajectory", "gripper")  # per robot, from the daemon
 MEASURED_TOPIC = "joint_states"  # per robot, from the robot host
-SHARED = ("learn-subscriptions", "ros2-graph-read", "ros2-graph-tokens", "ros2-daemon-nodes-reserved")  # grants without ids: one rule for all
+# Grants without ids: one rule shared by every identity that has them.
+SHARED = ("learn-subscriptions", "ros2-graph-read", "ros2-graph-tokens", "ros2-daemon-nodes-reserved")
 
 
 def reads(name: str, keys: tuple[str, ...], why: str) -> list[Grant]:
@@ -248,7 +250,8 @@ def daemon_nodes_reserved(cell: Cell) -> list[Grant]:
         return []
     nodes = tuple(dict.fromkeys(f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/*/*/{_ros_node(cell, d.ros2_node)}/**"
                                 for d in cell.of("daemon")))
-    nodes += tuple(f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/NN/*/{_ros_node(cell, d.ros2_node)}" for d in cell.of("daemon"))
+    nodes += tuple(f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/NN/*/{_ros_node(cell, d.ros2_node)}"
+                   for d in cell.of("daemon"))
     return [Grant("ros2-daemon-nodes-reserved", IN, ("liveliness_token",), tuple(dict.fromkeys(nodes)),
                   "a daemon's ROS 2 node name is its own", permission="deny")]
 
@@ -275,12 +278,15 @@ def grants(cell: Cell, device: Device) -> list[Grant]:
     """What one device may do, as Grants (the router's rules for its identity)."""
     p, i = cell.prefix, device.id
     if device.role == "sensor":
-        frames = [f"{p}/sensor/{i}/depth", f"{p}/sensor/{i}/skeleton"] + ([f"{p}/sensor/{i}/truth"] if device.simulated else [])
+        frames = [f"{p}/sensor/{i}/depth", f"{p}/sensor/{i}/skeleton"]
+        if device.simulated:
+            frames.append(f"{p}/sensor/{i}/truth")
         return [Grant("publish", IN, ("put",), tuple(frames), "its own frames only"), learn_subscriptions(cell)]
     if device.role == "robot":
         return [
             Grant("publish", IN, ("put",), (f"{p}/robot/{i}/state",), "its measured state only"),
-            *reads("commands", (f"{p}/robot/{i}/joints", f"{p}/robot/{i}/gripper"), "reads the commands of its own arm"),
+            *reads("commands", (f"{p}/robot/{i}/joints", f"{p}/robot/{i}/gripper"),
+                   "reads the commands of its own arm"),
             Grant("urdf", IN, ("query",), (f"{p}/robot/{i}/urdf",), "asks for its arm's URDF"),
             Grant("urdf-reply", OUT, ("reply",), (f"{p}/robot/{i}/urdf",)),
             learn_subscriptions(cell),
@@ -389,7 +395,8 @@ def access_control(cell: Cell, by: str) -> str:
 def _roles_comment(cell: Cell) -> str:
     lines = []
     for d in cell.devices:
-        what = {"sensor": "publishes only its own frames", "robot": "publishes only its measured state, reads its commands",
+        what = {"sensor": "publishes only its own frames",
+                "robot": "publishes only its measured state, reads its commands",
                 "daemon": "publishes only the outputs of " + ", ".join(f"{s}->{r}" for s, r in d.bindings),
                 "observer": "subscribes and queries, never publishes"}[d.role]
         lines.append(f"//   {d.identity:<24} {what}")
@@ -403,7 +410,8 @@ def render_router(cell: Cell, auth: str, install_dir: str = INSTALL_DIR) -> str:
     intro = ("// Zenoh router with mutual TLS: every node proves its identity with a certificate of the cell's CA\n"
              "// (certificate CN = identity); no certificate, or one of another CA, cannot connect.\n" if mtls else
              "// Zenoh router with user/password authentication over TLS (the router proves itself with its\n"
-             "// certificate before a password is sent); user name = identity. For sites without per-host certificates.\n")
+             "// certificate before a password is sent); user name = identity. For sites without per-host\n"
+             "// certificates.\n")
     tls = [f'        root_ca_certificate: "{certs}/ca.pem",',
            f'        listen_certificate: "{certs}/router.pem",', f'        listen_private_key: "{certs}/router.key",']
     if mtls:
@@ -412,8 +420,8 @@ def render_router(cell: Cell, auth: str, install_dir: str = INSTALL_DIR) -> str:
                 f'        connect_private_key: "{certs}/router.key",']
     tls.append("        close_link_on_expiration: true,")
     auth_block = ("" if mtls else
-                  "    auth: {\n      usrpwd: {\n        // user:password lines, one per identity (make_cell.py writes it; "
-                  "mode 0600). Read at start only.\n"
+                  "    auth: {\n      usrpwd: {\n"
+                  "        // user:password, one line per identity (make_cell.py writes it, mode 0600); read at start\n"
                   f'        dictionary_file: "{install_dir}/credentials.txt",\n      }},\n    }},\n')
     return (HEADER.format(source=cell.source) + intro +
             "// Access control, default deny, one identity per device:\n" + _roles_comment(cell) +
@@ -462,7 +470,8 @@ def shipped_files(cell: Cell) -> dict[str, str]:
     return {"router-mtls-acl.json5": render_router(cell, "mtls"),
             "router-usrpwd-acl.json5": render_router(cell, "usrpwd"),
             "client-mtls.json5": render_client(cell, "mtls"),
-            "client-usrpwd.json5": render_client(cell, "usrpwd", user=first_daemon, password=f"change-me-{first_daemon}"),
+            "client-usrpwd.json5": render_client(cell, "usrpwd", user=first_daemon,
+                                                 password=f"change-me-{first_daemon}"),
             "credentials.txt.example": credentials_example(cell)}
 
 
@@ -491,6 +500,13 @@ def _san(name: str):
     raise CellError(f"router name {name!r}: DNS:<host> or IP:<address>")
 
 
+def _key_usage(x509, sign_certificates: bool):
+    """A CA signs certificates (and CRLs); a leaf only signs its TLS handshakes."""
+    return x509.KeyUsage(digital_signature=not sign_certificates, content_commitment=False, key_encipherment=False,
+                         data_encipherment=False, key_agreement=False, key_cert_sign=sign_certificates,
+                         crl_sign=sign_certificates, encipher_only=False, decipher_only=False)
+
+
 class Authority:
     """The cell's CA (made once, then reused) and the certificates it signs."""
 
@@ -512,9 +528,10 @@ class Authority:
         now = datetime.datetime.now(datetime.timezone.utc)
         self.cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject)
                      .public_key(self.key.public_key()).serial_number(x509.random_serial_number())
-                     .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=3650))
+                     .not_valid_before(now - datetime.timedelta(minutes=5))
+                     .not_valid_after(now + datetime.timedelta(days=3650))
                      .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-                     .add_extension(x509.KeyUsage(False, False, False, False, False, True, True, False, False), critical=True)
+                     .add_extension(_key_usage(x509, sign_certificates=True), critical=True)
                      .add_extension(x509.SubjectKeyIdentifier.from_public_key(self.key.public_key()), critical=False)
                      .sign(self.key, hashes.SHA256()))
         _write(key_file, self._key_pem(self.key), secret=True)
@@ -540,13 +557,15 @@ class Authority:
         now = datetime.datetime.now(datetime.timezone.utc)
         cert = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(self.oid.COMMON_NAME, cn)]))
                 .issuer_name(self.cert.subject).public_key(key.public_key()).serial_number(x509.random_serial_number())
-                .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=self.days))
+                .not_valid_before(now - datetime.timedelta(minutes=5))
+                .not_valid_after(now + datetime.timedelta(days=self.days))
                 .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-                .add_extension(x509.KeyUsage(True, False, False, False, False, False, False, False, False), critical=True)
+                .add_extension(_key_usage(x509, sign_certificates=False), critical=True)
                 .add_extension(x509.ExtendedKeyUsage([oid.ExtendedKeyUsageOID.SERVER_AUTH,
                                                       oid.ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
                 .add_extension(x509.SubjectAlternativeName([_san(s) for s in sans]), critical=False)
-                .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(self.key.public_key()), critical=False)
+                .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(self.key.public_key()),
+                               critical=False)
                 .sign(self.key, self.hashes.SHA256()))
         return cert.public_bytes(self.ser.Encoding.PEM), self._key_pem(key)
 
@@ -566,7 +585,8 @@ def write_cell(cell: Cell, out: Path, rotate: set[str] = frozenset(), days: int 
     known = {d.identity for d in cell.devices} | {"router", "all"}
     unknown = rotate - known
     if unknown:
-        raise CellError(f"--rotate {', '.join(sorted(unknown))}: not an identity of this cell ({', '.join(sorted(known))})")
+        raise CellError(f"--rotate {', '.join(sorted(unknown))}: not an identity of this cell "
+                        f"({', '.join(sorted(known))})")
     ca = Authority(out, cell.source, days)
     old_passwords = _read_credentials(out / "router" / "credentials.txt")
     passwords: dict[str, str] = {}
@@ -584,7 +604,8 @@ def write_cell(cell: Cell, out: Path, rotate: set[str] = frozenset(), days: int 
             issued.append(ident)
         _write(certs / "ca.pem", ca.pem())
         if ident != "router":
-            passwords[ident] = old_passwords.get(ident) if not fresh and ident in old_passwords else secrets.token_urlsafe(24)
+            keep = not fresh and ident in old_passwords
+            passwords[ident] = old_passwords[ident] if keep else secrets.token_urlsafe(24)
             where = install_dir if install_dir is not None else str((out / folder).resolve())
             _write(out / folder / "client-mtls.json5", render_client(cell, "mtls", where))
             _write(out / folder / "client-usrpwd.json5", render_client(cell, "usrpwd", where, ident, passwords[ident]),
@@ -623,8 +644,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"make_cell: {e}", file=sys.stderr)
         return 2
     print(f"cell in {out}: {len(cell.devices)} identities; new certificates for: {', '.join(issued) or 'none'}\n"
-          f"copy {out}/router/ and each {out}/<identity>/ to {a.install_dir}/ of its host; keep {out}/ca.key off the cell;"
-          " restart the router after any change")
+          f"copy {out}/router/ and each {out}/<identity>/ to {a.install_dir}/ of its host; "
+          f"keep {out}/ca.key off the cell; restart the router after any change")
     return 0
 
 

@@ -312,8 +312,8 @@ class Dashboard:
 
     # --- web side ---
 
-    def app(self, auth: WebAuth = WebAuth()) -> web.Application:
-        app = web.Application(middlewares=[auth.middleware()])
+    def app(self, auth: WebAuth | None = None) -> web.Application:
+        app = web.Application(middlewares=[(auth or WebAuth()).middleware()])
         app.router.add_get("/", self._index)
         app.router.add_get("/ws", self._websocket)
         app.router.add_get("/api/stats", self._stats)
@@ -326,7 +326,8 @@ class Dashboard:
         if not token:
             return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
         # Opened with ?token=: the page's own assets need it too (a browser sends no header for them).
-        html = re.sub(r'"(/static/[^"?]+)"', lambda m: f'"{m[1]}?token={quote(token)}"', (STATIC / "index.html").read_text())
+        html = re.sub(r'"(/static/[^"?]+)"', lambda m: f'"{m[1]}?token={quote(token)}"',
+                      (STATIC / "index.html").read_text())
         return web.Response(text=html, content_type="text/html", headers={"Cache-Control": "no-store"})
 
     async def _config(self, request: web.Request) -> web.Response:
@@ -371,8 +372,9 @@ def parse_http(text: str) -> tuple[str, int]:
     return host.strip("[]"), int(port)
 
 
-async def serve(session_factory, target: Target, http: str, auth: WebAuth = WebAuth()) -> None:
+async def serve(session_factory, target: Target, http: str, auth: WebAuth | None = None) -> None:
     """Run until SIGINT/SIGTERM; the Zenoh session is always closed."""
+    auth = auth or WebAuth()
     loop = asyncio.get_running_loop()
     host, port = parse_http(http)
     stop = asyncio.Event()
