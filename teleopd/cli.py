@@ -25,6 +25,7 @@ COMMANDS = {
     "foxglove": "teleopd.foxglove",
     "router": "teleopd.router",
     "demo": "teleopd.demo",
+    "robot": "teleopd.robothost",
 }
 
 LOG_LEVELS = ("debug", "info", "warning", "error")

@@ -15,6 +15,7 @@ import zenoh
 from . import keys, messages
 from .bus import DecodeCounters, LatestSlot, Publisher, open_session, reply_msg, subscribe_decoded
 from .config import BindingConfig, Config, to_dict
+from .feedback import subscribe_joint_states
 from .metrics import LatencyWindow
 from .pairing import Pairer
 from .pipeline import Frame, Pipeline, Stage, bodies_from_skeleton
@@ -67,6 +68,8 @@ class BindingRuntime:
         for stage in self.pipeline.stages:
             for key_suffix, handler in getattr(stage, "queryables", lambda: [])():
                 self._queryables.append(session.declare_queryable(f"{prefix}/{key_suffix}", handler))
+            for key_suffix, schema, deliver in getattr(stage, "subscriptions", lambda: [])():
+                self._subs.append(subscribe_decoded(session, f"{prefix}/{key_suffix}", schema, counters, deliver))
 
     def _on_depth(self, msg: dict) -> None:
         if msg["sensor_id"] != self.cfg.sensor_id:
@@ -215,6 +218,10 @@ class Daemon:
                 entities.append(ros2)
                 for b in self.bindings:
                     b.ros2 = ros2.topics_for(b.cfg)
+                    for monitor in [s.feedback for s in b.pipeline.stages if hasattr(s, "feedback")]:
+                        # measured state also as ROS 2 JointState on /<namespace>/<robot_id>/joint_states
+                        entities.append(subscribe_joint_states(session, cfg.ros2, b.cfg.robot_id, monitor,
+                                                               self.counters))
             status_key = keys.status(prefix, cfg.daemon_id)
             status_pub = Publisher(session, status_key, "teleop.Status")
             entities.append(status_pub)

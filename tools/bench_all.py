@@ -27,12 +27,13 @@ DOC = ROOT / "docs" / "BENCHMARKS.md"
 TOOLS = [
     ("decode", "Decode", "bench_decode.py", []),
     ("render", "Render", "bench_render.py", []),
-    ("ik", "IK", "bench_ik.py", []),
+    ("ik", "IK", "bench_ik.py", ["--frames", "600", "--cold", "50"]),
     ("hand", "Hand", "bench_hand.py", []),
     ("gesture", "Gesture", "bench_gesture.py", []),
     ("e2e", "End to end", "bench_e2e.py", ["--seconds", "4", "--rounds", "2"]),
     ("capacity", "Capacity", "bench_capacity.py", ["--seconds", "4", "--max-streams", "4", "--repeat", "1"]),
     ("stages", "Stages", "bench_stages.py", ["--frames", "100"]),
+    ("ros2", "ROS 2 publish", "bench_ros2.py", ["--repeats", "1000"]),
 ]
 HEADER = """# Benchmarks
 
