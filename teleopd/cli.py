@@ -26,6 +26,7 @@ COMMANDS = {
     "router": "teleopd.router",
     "demo": "teleopd.demo",
     "robot": "teleopd.robothost",
+    "sensor": "teleopd.sensorhost.cli",
 }
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
