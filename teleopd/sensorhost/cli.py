@@ -47,8 +47,6 @@ def list_all() -> tuple[list, list[str]]:
 
 
 def cmd_sensor(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=(args.log_level or "info").upper(), stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if args.list:
         found, notes = list_all()
         for d in found:
@@ -95,6 +93,5 @@ def add_parser(sub) -> None:
                    help="replay a recording of --device through its SDK: realsense .db3, k4a .mkv, freenect fakenect dump")
     p.add_argument("--fps", type=float, help="frame rate: the live stream's, or the playback rate (default: the recording's own)")
     p.add_argument("--sensor-id", help="sensor id in the key expressions (default: <device>0)")
-    p.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     add_zenoh_args(p)
     p.set_defaults(func=cmd_sensor)
