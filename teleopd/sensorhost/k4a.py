@@ -134,6 +134,8 @@ def lib() -> _Lib:
         if not all(found.values()):
             raise DeviceNotFound("Azure Kinect support needs libk4a from the pyk4a-bundle wheel: "
                                  "pip install 'teleopd[sensor-k4a]'")
+        # libk4a logs to stdout, where `teleopd sensor --list` prints its devices; the host reports errors itself.
+        os.environ.setdefault("K4A_ENABLE_LOG_TO_STDOUT", "0")
         k4a = ctypes.CDLL(found["libk4a"][0], mode=os.RTLD_GLOBAL)
         _lib = _Lib(k4a, ctypes.CDLL(found["libk4arecord"][0], mode=os.RTLD_GLOBAL))
     return _lib
