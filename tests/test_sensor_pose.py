@@ -1,4 +1,4 @@
-"""The colour pose model on a real photograph (scikit-image's astronaut): head, shoulders and hands land on the person."""
+"""The colour pose model on a real photograph (scikit-image's astronaut): head, shoulders, hands land on her."""
 
 from __future__ import annotations
 

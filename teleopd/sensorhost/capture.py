@@ -65,7 +65,7 @@ class DeviceClock:
         self._last_device: int | None = None
 
     def unix_ns(self, device_ns: int) -> int:
-        """Unix time of a device timestamp; re-anchors if the device clock jumps back (a reconnect or a looped recording)."""
+        """Unix time of a device timestamp; re-anchors when the device clock jumps back (a reconnect)."""
         if self._offset is None or (self._last_device is not None and device_ns < self._last_device):
             self._offset = time.time_ns() - int(device_ns)
         self._last_device = int(device_ns)

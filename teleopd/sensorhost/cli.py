@@ -90,8 +90,10 @@ def add_parser(sub) -> None:
     p.add_argument("--list", action="store_true", help="list attached devices (an empty list when none) and exit")
     p.add_argument("--serial", help="device serial (default: the first one found)")
     p.add_argument("--playback", metavar="FILE",
-                   help="replay a recording of --device through its SDK: realsense .db3, k4a .mkv, freenect fakenect dump")
-    p.add_argument("--fps", type=float, help="frame rate: the live stream's, or the playback rate (default: the recording's own)")
+                   help="replay a recording of --device through its SDK: realsense .db3, k4a .mkv, "
+                        "freenect fakenect dump")
+    p.add_argument("--fps", type=float,
+                   help="frame rate: the live stream's, or the playback rate (default: the recording's own)")
     p.add_argument("--sensor-id", help="sensor id in the key expressions (default: <device>0)")
     add_zenoh_args(p)
     p.set_defaults(func=cmd_sensor)

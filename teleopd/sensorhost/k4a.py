@@ -14,7 +14,21 @@ import ctypes
 import glob
 import importlib.util
 import os
-from ctypes import POINTER, Structure, byref, c_bool, c_char_p, c_float, c_int, c_int32, c_size_t, c_uint, c_uint32, c_uint64, c_void_p
+from ctypes import (
+    POINTER,
+    Structure,
+    byref,
+    c_bool,
+    c_char_p,
+    c_float,
+    c_int,
+    c_int32,
+    c_size_t,
+    c_uint,
+    c_uint32,
+    c_uint64,
+    c_void_p,
+)
 from pathlib import Path
 
 import numpy as np
@@ -206,7 +220,8 @@ class Registration:
         uv = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), -1).reshape(-1, 1, 2)
         self._rays = cv2.undistortPoints(uv, Kd, dd).reshape(-1, 2)
         hc, wc = self.color_shape
-        self._map_u, self._map_v = cv2.initUndistortRectifyMap(self._Kc, self._dc, None, self._Kc, (wc, hc), cv2.CV_32FC1)
+        self._map_u, self._map_v = cv2.initUndistortRectifyMap(self._Kc, self._dc, None, self._Kc, (wc, hc),
+                                                               cv2.CV_32FC1)
         e = cal.extrinsics[CALIB_DEPTH][CALIB_COLOR]
         self._R = np.asarray(e.rotation, dtype=np.float64).reshape(3, 3)
         self._t = np.asarray(e.translation, dtype=np.float64) * 1e-3
@@ -219,7 +234,8 @@ class Registration:
         P = P[P[:, 2] > 0.05]
         (fx, _, cx), (_, fy, cy), _ = self._Kc
         h, w = self.color_shape
-        ui, vi = np.rint(fx * P[:, 0] / P[:, 2] + cx).astype(np.int64), np.rint(fy * P[:, 1] / P[:, 2] + cy).astype(np.int64)
+        ui = np.rint(fx * P[:, 0] / P[:, 2] + cx).astype(np.int64)
+        vi = np.rint(fy * P[:, 1] / P[:, 2] + cy).astype(np.int64)
         ok = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
         P, ui, vi = P[ok], ui[ok], vi[ok]
         # The lens: where each ideal (undistorted) pixel lands in the real colour image.
@@ -246,10 +262,10 @@ class K4ASource:
             if not Path(playback).is_file():
                 raise RecordingError(f"{playback}: no such recording")
             if k.playback_open(str(playback).encode(), byref(self._handle)) != SUCCEEDED:
-                raise RecordingError(f"{playback}: libk4arecord cannot open it (not a Matroska K4A recording, or corrupt)")
+                raise RecordingError(f"{playback}: libk4arecord cannot open it (not a K4A Matroska file, or corrupt)")
             if k.playback_get_calibration(self._handle, byref(self._cal)) != SUCCEEDED:
                 k.playback_close(self._handle)
-                raise RecordingError(f"{playback}: no usable calibration attachment (calibration.json with IMU entries)")
+                raise RecordingError(f"{playback}: no usable calibration (calibration.json with IMU entries)")
             rc = RecordConfiguration()
             k.playback_get_record_configuration(self._handle, byref(rc))
             if not rc.depth_track_enabled:

@@ -21,7 +21,8 @@ def _rs():
     try:
         import pyrealsense2 as rs
     except ImportError as e:
-        raise DeviceNotFound(f"RealSense support needs pyrealsense2: pip install 'teleopd[sensor-realsense]' ({e})") from None
+        raise DeviceNotFound(f"RealSense support needs pyrealsense2: "
+                             f"pip install 'teleopd[sensor-realsense]' ({e})") from None
     return rs
 
 

@@ -21,7 +21,8 @@ from ..sim.raycast import PERSON_BASE
 from ..sim.scenarios import play
 from ..sim.sensor import Sensor
 
-__all__ = ["SimCapture", "sim_captures", "composite_color", "write_realsense", "write_fakenect", "write_k4a", "k4a_calibration_json"]
+__all__ = ["SimCapture", "sim_captures", "composite_color", "write_realsense", "write_fakenect", "write_k4a",
+           "k4a_calibration_json"]
 
 SHIRT = np.array([40.0, 70.0, 160.0])
 SKIN = np.array([225.0, 180.0, 150.0])
@@ -184,7 +185,8 @@ def _k4a_camera(location: str, purpose: str, params: list[float], sensor_wh: tup
 
 
 def _k4a_imu(kind: str, rt: dict) -> dict:
-    return {"BiasTemperatureModel": [0.0] * 12, "BiasUncertainty": [1e-4] * 3, "Id": "CALIBRATION_InertialSensorId_LSM6DSM",
+    return {"BiasTemperatureModel": [0.0] * 12, "BiasUncertainty": [1e-4] * 3,
+            "Id": "CALIBRATION_InertialSensorId_LSM6DSM",
             "MixingMatrixTemperatureModel": [1.0 if i in (0, 16, 32) else 0.0 for i in range(36)],
             "ModelTypeMask": 16 if kind == "Gyro" else 56, "Noise": [1e-3] * 3 + [0.0] * 3, "Rt": rt,
             "SecondOrderScaling": [0.0] * 9, "SensorType": f"CALIBRATION_InertialSensorType_{kind}",
@@ -206,8 +208,9 @@ def k4a_calibration_json(sensor: Sensor) -> str:
     color = [(ccx + 0.5) / 1280, (ccy + 0.5 + 120) / 960, sensor.fx * s / 1280, sensor.fy * s / 960]
     imu_rt = {"Rotation": [0, 0, -1, -1, 0, 0, 0, 1, 0], "Translation": [0, 0, 0]}
     return json.dumps({"CalibrationInformation": {
-        "Cameras": [_k4a_camera("CALIBRATION_CameraLocationD0", "CALIBRATION_CameraPurposeDepth", depth, (1024, 1024)),
-                    _k4a_camera("CALIBRATION_CameraLocationPV0", "CALIBRATION_CameraPurposePhotoVideo", color, (4096, 3072))],
+        "Cameras": [
+            _k4a_camera("CALIBRATION_CameraLocationD0", "CALIBRATION_CameraPurposeDepth", depth, (1024, 1024)),
+            _k4a_camera("CALIBRATION_CameraLocationPV0", "CALIBRATION_CameraPurposePhotoVideo", color, (4096, 3072))],
         "InertialSensors": [_k4a_imu("Gyro", imu_rt), _k4a_imu("Accelerometer", imu_rt)],
         "Metadata": {"SerialId": "SIM000000001", "FactoryCalDate": "", "Version": {"Major": 1, "Minor": 2},
                      "DeviceName": "teleopd-simulator", "Notes": ""}}})
