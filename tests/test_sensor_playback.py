@@ -24,8 +24,8 @@ FPS = 15  # the scenario sampled at 15 fps: 100 frames, the whole pick and place
 SENSOR = dataclasses.replace(Sensor(), fx=kinect1.INTRINSICS["fx"], fy=kinect1.INTRINSICS["fy"])
 ALLOWANCE_FRAMES = 8  # ~0.5 s after a true change of the hand state (15 fps)
 GRIPPER_FLOOR = 0.85  # agreement with the true hand state on scored frames
-HAND_ERROR_M = 0.10
-TRACK_R2 = 0.8  # median 3-D distance of the published hand joint to the true hand centre
+HAND_ERROR_M = 0.10  # median 3-D distance of the published hand joint to the true hand centre
+TRACK_R2 = 0.8  # affine fit of the command targets to the true hand path (measured 0.87-0.92)
 
 
 @pytest.fixture(scope="module")

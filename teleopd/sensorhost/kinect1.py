@@ -131,7 +131,7 @@ class FreenectSource:
         fn = self._fn = _load(fakenect=bool(playback))
         self._ctx = fn.init()
         if self._ctx is None:
-            raise DeviceNotFound("libfreenect could not initialise (no USB access?)")
+            raise DeviceNotFound("no Kinect v1 found: libfreenect could not initialise USB (no access?)")
         found = fn.num_devices(self._ctx)
         self._dev = fn.open_device(self._ctx, self.index) if found > self.index else None
         if self._dev is None:
