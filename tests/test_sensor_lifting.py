@@ -154,3 +154,15 @@ def test_bad_confidence_is_rejected(bad):
     with pytest.raises(messages.MessageError) as e:
         messages.decode(messages.encode(msg))
     assert "confidence" in str(e.value)
+
+
+def test_device_clock_keeps_device_intervals_in_unix_time():
+    """Unix stamps advance exactly by the device's intervals, anchored near now; a jump back re-anchors."""
+    import time
+
+    from teleopd.sensorhost.capture import DeviceClock
+
+    clock = DeviceClock()
+    a, b = clock.unix_ns(5_000_000_000), clock.unix_ns(5_033_333_333)
+    assert b - a == 33_333_333 and abs(a - time.time_ns()) < 1e9
+    assert abs(clock.unix_ns(1_000) - time.time_ns()) < 1e9  # the device restarted its clock

@@ -7,6 +7,7 @@ import dataclasses
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -25,6 +26,7 @@ SENSOR = dataclasses.replace(Sensor(), fx=kinect1.INTRINSICS["fx"], fy=kinect1.I
 ALLOWANCE_FRAMES = 8  # ~0.5 s after a true change of the hand state (15 fps)
 GRIPPER_FLOOR = 0.85  # agreement with the true hand state on scored frames
 HAND_ERROR_M = 0.10  # median 3-D distance of the published hand joint to the true hand centre
+FIRST_FRAME = {"realsense": 1, "freenect": 1, "k4a": 3}  # k4a: device time 200 ms / 66.7 ms frame period
 TRACK_R2 = 0.8  # affine fit of the command targets to the true hand path (measured 0.87-0.92)
 
 
@@ -54,6 +56,7 @@ class Listener:
         self.lock = threading.Lock()
         self.skeletons: dict[int, dict] = {}
         self.depth_seqs: list[int] = []
+        self.depth_stamps: dict[int, int] = {}
         self.joints: dict[int, dict] = {}
         self.gripper: dict[int, str] = {}
         self.subs = [
@@ -71,6 +74,7 @@ class Listener:
                     self.skeletons[m["seq"]] = m
                 elif what == "depth":
                     self.depth_seqs.append(m["seq"])
+                    self.depth_stamps[m["seq"]] = m["stamp_ns"]
                 elif what == "joints" and m["state"] == "tracking":
                     self.joints[m["source"]["seq"]] = m
                 elif what == "gripper" and m.get("state") == "tracking":
@@ -98,14 +102,20 @@ def test_playback_drives_the_daemon(kind, captures, tmp_path, daemon):
         assert host.returncode == 0, host.stderr[-3000:]
         with listen.lock:
             skeletons, depth_seqs = dict(listen.skeletons), list(listen.depth_seqs)
+            stamps = dict(listen.depth_stamps)
             joints, gripper = dict(listen.joints), dict(listen.gripper)
     finally:
         listen.close()
         s.close()
     n = len(captures)
-    # seq: the device's frame numbers, shared by the depth and skeleton of a capture.
+    # seq: the device's frame numbers, shared by the depth and skeleton of a capture; stamps: the
+    # device clock's intervals, in Unix time.
     assert sorted(skeletons) == sorted(depth_seqs) and len(depth_seqs) == n
     first = min(depth_seqs)
+    assert first == FIRST_FRAME[kind] and sorted(depth_seqs) == list(range(first, first + n))
+    assert all(skeletons[q]["stamp_ns"] == stamps[q] for q in depth_seqs)
+    np.testing.assert_allclose(np.diff([stamps[q] for q in sorted(stamps)]), 1e9 / FPS, atol=1e6)
+    assert abs(stamps[first] - time.time_ns()) < 600e9
     truth = {first + i: c.truth for i, c in enumerate(captures)}
     with_body = [q for q in skeletons if skeletons[q]["bodies"]]
     assert len(with_body) >= 0.9 * n, f"a body in only {len(with_body)} of {n} frames"
