@@ -41,9 +41,9 @@ class Capture:
 
     `depth` is the native depth image (uint16 mm, 0 = no reading) with `depth_intrinsics`: it is
     what goes out as DepthFrame, and the frame SkeletonFrame joints are expressed in. `color` is
-    RGB uint8 with `color_intrinsics`; `depth_in_color` is depth registered to the colour image by
-    the SDK (same size as `color`), used to lift colour landmarks to 3-D; `color_to_depth` is the
-    4x4 rigid transform taking colour-camera points into the depth camera frame.
+    RGB uint8 with `color_intrinsics`; `depth_in_color` is depth registered to the colour image (by
+    the SDK, or from its calibration; same size as `color`), used to lift colour landmarks to 3-D;
+    `color_to_depth` is the 4x4 rigid transform taking colour-camera points into the depth camera frame.
     """
 
     frame_number: int

@@ -11,7 +11,7 @@ import threading
 
 from ..bus import add_zenoh_args, apply_zenoh_args
 from ..config import ZenohConfig
-from .capture import DeviceNotFound, RecordingError
+from .capture import DeviceLost, DeviceNotFound, RecordingError
 
 __all__ = ["add_parser", "DEVICES", "open_source", "list_all"]
 
@@ -70,7 +70,7 @@ def cmd_sensor(args: argparse.Namespace) -> int:
     try:
         return run_host(lambda: open_source(args.device, args.serial, args.playback, args.fps), sensor_id,
                         apply_zenoh_args(ZenohConfig(), args), live=not args.playback, fps=args.fps, stop=stop)
-    except DeviceNotFound as e:
+    except (DeviceNotFound, DeviceLost) as e:  # nothing to run: no device at start, or it would not start
         print(f"teleopd sensor: {e}", file=sys.stderr)
         return 3
     except RecordingError as e:
