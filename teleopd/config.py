@@ -207,6 +207,9 @@ class Config:
     daemon_id: str = "teleopd0"
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     status_period_s: float = 1.0
+    # The recognition stages (hand, gripper, gesture) of every binding run in one worker thread, so the
+    # command path (user, arm) never waits for a CNN and torch, which releases the GIL, uses a second core.
+    recognition_thread: bool = True
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     pairing: PairingConfig = field(default_factory=PairingConfig)
     plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)

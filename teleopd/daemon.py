@@ -6,8 +6,10 @@ import asyncio
 import json
 import logging
 import signal
+import sys
 import time
 from collections import Counter
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from typing import Callable
 
 import zenoh
@@ -51,8 +53,15 @@ class BindingRuntime:
 
     def __init__(self, session: zenoh.Session, config: Config, binding: BindingConfig,
                  counters: DecodeCounters, loop: asyncio.AbstractEventLoop, stages: list[Stage] | None = None,
-                 implausible: DecodeCounters | None = None):
+                 implausible: DecodeCounters | None = None, recognition: Executor | None = None):
         self.cfg = binding
+        # Recognition off the loop: at most one frame in the worker per binding, the newest one waiting.
+        self._recognition = recognition
+        self._in_flight: Future | None = None
+        self._waiting: Frame | None = None
+        self._fatal: BaseException | None = None  # a recognition failure that asks for a restart
+        self.recognition_overwritten = 0  # frames whose recognition a newer frame replaced while the worker was busy
+        self.recognition_latency = LatencyWindow()
         self._session = session
         self._loop = loop
         prefix = self._prefix = config.zenoh.prefix
@@ -116,6 +125,9 @@ class BindingRuntime:
                 await asyncio.wait_for(self.skeletons.wait(), timeout=idle_period_s)
             except TimeoutError:
                 pass
+            if self._fatal is not None:
+                fatal, self._fatal = self._fatal, None
+                raise fatal
             item = self.skeletons.take()
             if item is None:
                 self._idle()
@@ -157,18 +169,64 @@ class BindingRuntime:
             now_s=time.monotonic(), bodies=bodies_from_skeleton(skeleton),
             depth=depth["depth"] if depth else None, intrinsics=depth["intrinsics"] if depth else None,
         )
-        try:
-            self.pipeline.run(frame, self._publish)
-        except StageError as e:
-            self._failed(e, frame.seq)
+        split = self.pipeline.command_path if self._recognition is not None else None
+        offload = split is not None and split < len(self.pipeline.stages)
+        if not self._run_stages(frame, stop=split):
             return
-        except Exception as e:  # publishing its messages failed
-            self._failed(StageError("publish", e), frame.seq)
-            return
-        self.failures.succeeded()
+        if not offload:
+            self.failures.succeeded()  # else once its recognition is through too
         self.processed += 1
         self.last_seq, self.last_stamp_ns, self.last_recv_ns = frame.seq, frame.stamp_ns, recv_ns
         self.e2e.add((time.monotonic_ns() - recv_ns) / 1e6)
+        if offload:
+            self._recognize(frame)
+
+    def _run_stages(self, frame: Frame, start: int = 0, stop: int | None = None) -> bool:
+        """Run part of the pipeline; a failure is counted and handled (False), never raised."""
+        try:
+            self.pipeline.run(frame, self._publish, start, stop)
+        except StageError as e:
+            self._failed(e, frame.seq)
+            return False
+        except Exception as e:  # publishing its messages failed
+            self._failed(StageError("publish", e), frame.seq)
+            return False
+        return True
+
+    def _recognize(self, frame: Frame) -> None:
+        """Hand the frame's recognition stages to the worker; while it is busy with ours, the newest frame waits."""
+        if self._in_flight is not None:
+            if self._waiting is not None:
+                self.recognition_overwritten += 1
+            self._waiting = frame
+            return
+        pipeline = self.pipeline
+        future = self._recognition.submit(self._recognition_stages, pipeline, frame)
+        self._in_flight = future
+        future.add_done_callback(lambda f: self._loop.call_soon_threadsafe(self._recognized, f, pipeline, frame))
+
+    def _recognition_stages(self, pipeline: Pipeline, frame: Frame) -> None:
+        """In the worker thread: the stages after the command path; what they publish goes out from here."""
+        pipeline.run(frame, self._publish, start=pipeline.command_path)
+
+    def _recognized(self, future: Future, pipeline: Pipeline, frame: Frame) -> None:
+        """Back on the loop: count the outcome, then start the waiting frame."""
+        self._in_flight = None
+        error = future.exception()
+        if pipeline is not self.pipeline:
+            pass  # the binding restarted meanwhile: that frame belonged to the old stages
+        elif error is None:
+            self.failures.succeeded()
+            self.recognition_latency.add((time.monotonic_ns() - frame.recv_ns) / 1e6)
+        else:
+            try:
+                self._failed(error if isinstance(error, StageError) else StageError("publish", error), frame.seq)
+            except RuntimeError as e:  # too many failures in a row: the binding's task restarts it
+                self._fatal = e
+                return
+        waiting, self._waiting = self._waiting, None
+        if waiting is not None:
+            self._recognize(waiting)
 
     def _failed(self, e: StageError, seq: int) -> None:
         """One frame lost to a stage: count it, log each kind once in full, then keep the arm's stale-input rule."""
@@ -232,8 +290,12 @@ class BindingRuntime:
             "last_seq": self.last_seq, "input_age_ms": age_ms,
             "stage_errors": dict(self.failures.by_kind), "degraded": self.failures.degraded,
             "restarts": self.failures.restarts,
+            **({"recognition_overwritten": self.recognition_overwritten,
+                "recognition_pending": (self._in_flight is not None) + (self._waiting is not None)}
+               if self._recognition is not None else {}),
             **({"ros2": self.ros2.status()} if self.ros2 is not None else {}),
             "latency_ms": {"e2e": self.e2e.summary(),
+                           **({"recognition": self.recognition_latency.summary()} if self._recognition else {}),
                            **{f"stage.{k}": v.summary() for k, v in self.pipeline.latency.items()}},
             **state,
         }
@@ -284,10 +346,16 @@ class Daemon:
         session = open_session(cfg.zenoh)
         entities: list = []
         self.bindings: list[BindingRuntime] = []
+        recognition: ThreadPoolExecutor | None = None
         try:
             stages = self._stages or [None] * len(cfg.bindings)
             self._stages = None  # used once: stages hold per-run state
-            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop, st, self.implausible)
+            if cfg.recognition_thread:
+                recognition = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recognition")
+                # The loop takes the GIL back within 1 ms of the worker's Python code, not 5 ms: the command
+                # path stays first while the worker mostly runs torch and OpenCV, which release the GIL.
+                sys.setswitchinterval(0.001)
+            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop, st, self.implausible, recognition)
                              for b, st in zip(cfg.bindings, stages, strict=True)]
             if cfg.ros2.enabled:
                 from .ros2 import Ros2Node  # rosbags is only needed when it is on
@@ -330,6 +398,8 @@ class Daemon:
                     raise task.exception()
             log.info("stopping")
         finally:
+            if recognition is not None:  # before the publishers go: its last frames still publish
+                recognition.shutdown(wait=True, cancel_futures=True)
             for b in self.bindings:
                 b.close()
             for entity in reversed(entities):

@@ -43,10 +43,14 @@ class Pipeline:
     def __init__(self, stages: list[Stage]):
         self.stages = stages
         self.latency = {s.name: LatencyWindow() for s in stages}
+        names = [s.name for s in stages]
+        # The command path: every stage up to the arm's. What follows (recognition) may run elsewhere.
+        self.command_path = names.index("arm") + 1 if "arm" in names else len(stages)
 
-    def run(self, frame: Frame, publish: Callable[[list[tuple[str, dict]]], None]) -> Frame:
-        """Raises StageError when a stage raises: the rest of the frame is dropped, its messages unpublished."""
-        for stage in self.stages:
+    def run(self, frame: Frame, publish: Callable[[list[tuple[str, dict]]], None],
+            start: int = 0, stop: int | None = None) -> Frame:
+        """Run stages[start:stop]. Raises StageError when one raises: the rest of the frame is dropped."""
+        for stage in self.stages[start:stop]:
             t0 = time.perf_counter()
             try:
                 stage.run(frame)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 from teleopd import messages
 
@@ -11,7 +12,17 @@ from .conftest import client_session, query_one, run_sim
 SEED = 4  # a 'gestures' scenario whose (seeded) order ends with stop, then circle
 
 
+def wait_recognized(session, timeout: float = 60.0) -> None:
+    """Until the daemon's recognition worker has caught up with the frames it was sent."""
+    deadline = time.monotonic() + timeout
+    while query_one(session, "teleop/daemon/teleopd0/status")["bindings"][0].get("recognition_pending", 0):
+        assert time.monotonic() < deadline, "recognition never caught up"
+        time.sleep(0.1)
+    time.sleep(0.2)  # its last messages are in flight
+
+
 def test_stop_gesture_pauses_the_arm(daemon):
+    """stop pauses and circle resumes: every JointCommand made after a GestureEvent arrived shows its action."""
     d = daemon("[[bindings]]\n[bindings.hand]\nenabled = false\n")
     s = client_session(d.endpoint)
     events: list[dict] = []
@@ -20,8 +31,12 @@ def test_stop_gesture_pauses_the_arm(daemon):
     lock = threading.Lock()
 
     def on_event(sample):
+        # Received after it was published, so after the arm applied its action (the stage applies, then
+        # publishes): a JointCommand stamped later than this was made with the action in force.
+        received_ns = time.time_ns()
         with lock:
-            events.append(messages.decode(sample.payload.to_bytes(), expect="teleop.GestureEvent"))
+            events.append({**messages.decode(sample.payload.to_bytes(), expect="teleop.GestureEvent"),
+                           "received_ns": received_ns})
 
     def on_joints(sample):
         with lock:
@@ -38,6 +53,7 @@ def test_stop_gesture_pauses_the_arm(daemon):
     try:
         d.wait_ready(s)
         run_sim("gestures", SEED, d.endpoint, timeout=300)
+        wait_recognized(s)
         with lock:
             events_, commands_, truth_ = list(events), list(commands), dict(truth)
         binding = query_one(s, "teleop/daemon/teleopd0/status")["bindings"][0]
@@ -50,10 +66,10 @@ def test_stop_gesture_pauses_the_arm(daemon):
         assert stops, "the stop gesture was recognized"
         for event in events_:
             assert event["action"] == {"stop": "pause", "circle": "resume"}.get(event["label"], "none")
-            after = [c for c in commands_ if c["source"]["seq"] > event["seq"]]
+            after = [c for c in commands_ if c["stamp_ns"] > event["received_ns"]]
             if not after:
                 continue
-            # The next command after the event shows its action (pause holds, resume tracks again).
+            # The next command made after the event shows its action (pause holds, resume tracks again).
             if event["label"] == "stop":
                 assert after[0]["state"] == "paused", after[0]["state"]
             elif event["label"] == "circle":
@@ -63,7 +79,8 @@ def test_stop_gesture_pauses_the_arm(daemon):
         paused = [c for c in commands_ if c["state"] == "paused"]
         assert len(paused) >= 5
         assert all(c["positions"] == paused[-1]["positions"] for c in paused[-3:])
-        assert commands_[-1]["state"] == "tracking"
+        # The scenario ends tracking (after it ends the input goes stale and the arm holds, as it should).
+        assert [c for c in commands_ if c.get("reason") != "stale_input"][-1]["state"] == "tracking"
     finally:
         for sub in subs:
             sub.undeclare()

@@ -1,9 +1,11 @@
 """Pipeline stages of one binding: user → arm → hand → gripper → gesture.
 
 The arm runs first so its JointCommand goes out before the CNNs run (each stage's messages are
-published as soon as it is done): the command path costs mapping + IK + limits only. What the arm
-takes from recognition therefore comes from the frames before: a gesture's action shows in the next
-JointCommand, as the contract says, and the gripper follows this frame's hand state.
+published as soon as it is done): the command path (user, arm) costs mapping + IK + limits only. The
+recognition stages after it run in the daemon's recognition worker thread (`recognition_thread`),
+so a frame's CNNs never delay the next frame's command. What the arm takes from recognition comes
+from earlier frames: a gesture's action shows in the JointCommands made after its GestureEvent, and
+the GripperCommand follows its own frame's hand state, with that frame's JointCommand seq and source.
 """
 
 from __future__ import annotations

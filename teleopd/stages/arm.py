@@ -41,6 +41,7 @@ class ArmStage:
         self.p_closed = 0.0
         self._stamp_ns = 0
         self._state = self.limiter.state
+        self._last_command = (self.seq, self._stamp_ns, self.source, self._state)  # of the last JointCommand
         self.body_id = -1
         self.rejected: Counter[str] = Counter()  # skeletons the mapping refused, by reason
         self._min_period_s = 1.0 / binding.safety.publish_rate_hz
@@ -102,6 +103,7 @@ class ArmStage:
                     cmd = self.limiter.step(t, q_goal, "tracking", hand=joints[f"hand_{self.side}"])
                     self.engaged = cmd.state == "tracking"
         frame.outputs.append(self._joint_command(cmd, frame.now_s))
+        frame.results["command"] = self._last_command  # this frame's JointCommand, for its GripperCommand
         self._frame_done_s = frame.now_s
 
     def idle(self, now_s: float) -> list[tuple[str, dict]]:
@@ -134,7 +136,7 @@ class ArmStage:
         return result.q
 
     def apply(self, action: str) -> None:
-        """A gesture's bound action; it shows in the next JointCommand. None of them moves the arm."""
+        """A gesture's bound action; it shows in the JointCommands made from now on. None of them moves the arm."""
         if action == "pause":
             self.paused = True
         elif action == "resume":
@@ -147,6 +149,7 @@ class ArmStage:
         self._last_publish_s = now_s
         self._stamp_ns = time.time_ns()
         self._state = cmd.state
+        self._last_command = (self.seq, self._stamp_ns, self.source, cmd.state)
         joints = messages.make(
             "teleop.JointCommand", robot_id=self.binding.robot_id, seq=self.seq, stamp_ns=self._stamp_ns,
             source=self.source,
@@ -159,11 +162,13 @@ class ArmStage:
         self.feedback.sent(self.seq, self._stamp_ns, cmd.q)
         return ("joints", joints)
 
-    def gripper_command(self) -> tuple[str, dict]:
-        """The GripperCommand beside the last JointCommand (same seq, source and state)."""
+    def gripper_command(self, command: tuple | None = None) -> tuple[str, dict]:
+        """The GripperCommand beside a JointCommand (same seq, source and state): by default the last one."""
+        # One snapshot: the recognition worker calls this while the loop may be making the next JointCommand.
+        seq, stamp_ns, source, state = command or self._last_command
         return ("gripper", messages.make(
-            "teleop.GripperCommand", robot_id=self.binding.robot_id, seq=self.seq, stamp_ns=self._stamp_ns,
-            source=self.source, command=self.gripper, p_closed=float(self.p_closed), state=self._state))
+            "teleop.GripperCommand", robot_id=self.binding.robot_id, seq=seq, stamp_ns=stamp_ns,
+            source=source, command=self.gripper, p_closed=float(self.p_closed), state=state))
 
     def queryables(self) -> list[tuple[str, Callable[[], tuple[bytes, str]]]]:
         """The URDF for dashboards: <prefix>/robot/<robot_id>/urdf -> (payload, encoding)."""
@@ -177,7 +182,7 @@ class ArmStage:
         keep feeding the same monitor."""
         self.limiter, self.seq, self.paused, self.mode = old.limiter, old.seq, old.paused, old.mode
         self._stamp_s, self._stamp_local_s, self._frame_done_s = old._stamp_s, old._stamp_local_s, old._frame_done_s
-        self.feedback, self._held = old.feedback, old._held
+        self.feedback, self._held, self._last_command = old.feedback, old._held, old._last_command
 
     def subscriptions(self) -> list[tuple[str, str, object]]:
         """The robot host's measured state feeds the feedback monitor: (key, schema, deliver)."""
@@ -202,4 +207,4 @@ class GripperStage:
         hand = frame.results.get("hand")
         if hand is not None:
             self.arm.gripper, self.arm.p_closed = hand.filtered, hand.p_closed
-        frame.outputs.append(self.arm.gripper_command())
+        frame.outputs.append(self.arm.gripper_command(frame.results.get("command")))
