@@ -208,6 +208,22 @@ def test_warm_solve_on_a_7dof_arm_stays_on_the_branch_it_starts_on():
     assert far > 10  # the goals do have other branches
 
 
+@pytest.mark.parametrize("name, six_d", [("panda", True), ("z1", False)])
+def test_a_goal_that_holds_still_leaves_a_redundant_arm_still(name, six_d):
+    """Redundant tasks: once converged, solving the same goal again from the last solution moves no joint
+    (the null space is not used to pull toward a posture while the user holds still)."""
+    robot, _ = _arm(name)
+    solver = Solver(robot)
+    q_ref = robot.neutral + 0.3 * (robot.upper - robot.neutral)  # well away from mid-range
+    p, r = robot.fk(q_ref)
+    q = solver.solve(p, q_ref - 0.02, r if six_d else None).q
+    for _ in range(30):
+        res = solver.solve(p, q, r if six_d else None, dt=1 / 30)
+        assert res.reachable
+        np.testing.assert_array_equal(res.q, q)
+        q = res.q
+
+
 def test_reset_starts_tracking_from_a_measured_posture():
     """reset(q) then track(): the solution continues from q (not from the neutral posture), and track goes on
     from its own last solution."""

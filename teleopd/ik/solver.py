@@ -37,8 +37,8 @@ LIBRARY_SIZE = 8000  # random poses kept for seeding cold starts (~50 ms to buil
 NEAREST_SEEDS = 8  # library poses tried first on a cold start
 SEED_POOL = 4  # ...chosen among the NEAREST_SEEDS * SEED_POOL nearest,
 SEED_SPREAD = 1.0  # ...each differing from the others by more than this on some joint (rad)
-# The posture moves a joint by at most this fraction of its velocity limit per 30 Hz frame: away from the
-# limits, never the motion the user sees.
+# The posture moves a joint by at most this fraction of its velocity limit per 30 Hz frame, and only on
+# frames whose goal moved: toward mid-range, never the motion the user sees.
 POSTURE_SPEED = 0.1
 
 
@@ -335,9 +335,9 @@ class Solver:
         """Per-joint step scale and null-space posture step of a redundant arm, from where q is in its range.
 
         scale = 1/sqrt(1 + |dH/dq|), H the joint-limit barrier of Chan and Dubey (1995): 1 mid-range, -> 0 at a
-        limit, so the other joints take the motion over (weighted least norm). posture = -(q - mid)^3 in units
-        of the half range, times posture_gain: negligible mid-range, firm near a limit, and never faster than
-        POSTURE_SPEED of the velocity limit.
+        limit, so the other joints take the motion over (weighted least norm). posture = -posture_gain u^3 half
+        range, u = (q - mid) / half range: a pull toward mid-range that grows with the cube of the distance,
+        never faster than POSTURE_SPEED of the velocity limit.
         """
         to_lower = q - self.lower
         to_upper = self.upper - q
