@@ -25,6 +25,8 @@ COMMANDS = {
     "foxglove": "teleopd.foxglove",
     "router": "teleopd.router",
     "demo": "teleopd.demo",
+    "robot": "teleopd.robothost",
+    "sensor": "teleopd.sensorhost.cli",
 }
 
 LOG_LEVELS = ("debug", "info", "warning", "error")

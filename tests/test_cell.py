@@ -26,7 +26,7 @@ WRITES = ("put", "reply", "liveliness_token")  # the message kinds that carry a 
 
 
 class Acl:
-    """A router config's access_control as zenoh parsed it, with zenoh's allow-rule semantics."""
+    """A router config's access_control as zenoh parsed it, judged as zenoh does (a matching deny rule wins)."""
 
     def __init__(self, path: Path):
         acl = json.loads(zenoh.Config.from_file(str(path)).get_json("access_control"))
@@ -38,12 +38,11 @@ class Acl:
             for sid in p["subjects"]:
                 for name in subjects[sid]:
                     self.by_identity.setdefault(name, []).extend(rules[r] for r in p["rules"])
-        assert all(r["permission"] == "allow" for r in rules.values())
-
     def allows(self, identity: str, flow: str, message: str, key: str) -> bool:
         k = zenoh.KeyExpr(key)
-        return any(flow in r["flows"] and message in r["messages"] and any(zenoh.KeyExpr(e).includes(k) for e in r["key_exprs"])
-                   for r in self.by_identity.get(identity, []))
+        matching = {r["permission"] for r in self.by_identity.get(identity, []) if flow in r["flows"]
+                    and message in r["messages"] and any(zenoh.KeyExpr(e).includes(k) for e in r["key_exprs"])}
+        return matching == {"allow"}
 
     def senders(self, message: str, key: str) -> set[str]:
         return {i for i in self.by_identity if self.allows(i, "ingress", message, key)}
@@ -124,6 +123,11 @@ def test_every_contract_key_has_a_rule(cell, acl):
     assert not missing, f"keys of schemas/README.md with no rule in the generated ACL (tools/make_cell.py): {missing}"
 
 
+ZID = "8d3c4b2a1f0e9d8c7b6a5f4e3d2c1b0a"
+JOINT_STATE = ("sensor_msgs::msg::dds_::JointState_/"
+               "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e")
+
+
 @pytest.mark.parametrize("key,message,sender", [
     ("teleop/sensor/kinect0/depth", "put", "sensor-kinect0"),
     ("teleop/sensor/kinect1/skeleton", "put", "sensor-kinect1"),
@@ -139,22 +143,48 @@ def test_every_contract_key_has_a_rule(cell, acl):
     ("0/teleop/arm0/joint_commands/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e", "put", "daemon-teleopd0"),
     ("0/teleop/kinect0/gesture/std_msgs::msg::dds_::String_/RIHS01_df66", "put", "daemon-teleopd0"),
     ("0/teleop/arm0/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e", "put", "robot-arm0"),
-    ("@ros2_lv/0/zid/1/2/MP/%/%/teleopd0/%teleop%arm0%joint_commands/sensor_msgs::msg::dds_::JointState_/RIHS01_a/q",
+    # rmw_zenoh's tokens:
+    # @ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<namespace>/<node>[/<topic>/<type>/<hash>/<qos>]
+    (f"@ros2_lv/0/{ZID}/0/0/NN/%/%teleop/teleopd", "liveliness_token", "daemon-teleopd0"),
+    (f"@ros2_lv/0/{ZID}/0/3/MP/%/%teleop/teleopd/%teleop%arm0%joint_commands/{JOINT_STATE}/::,1:,:,:,,",
      "liveliness_token", "daemon-teleopd0"),
+    (f"@ros2_lv/0/{ZID}/0/5/MP/%/%teleop/teleopd/%teleop%kinect1%gesture/std_msgs::msg::dds_::String_/RIHS01_df66/::,1:,:,:,,",
+     "liveliness_token", "daemon-teleopd0"),
+    (f"@ros2_lv/0/{ZID}/4/9/MP/%/%/arm0_driver/%teleop%arm0%joint_states/{JOINT_STATE}/::,10:,:,:,,",
+     "liveliness_token", "robot-arm0"),
 ])
 def test_each_key_has_exactly_its_owner_as_sender(acl, key, message, sender):
     """Only the device that owns a key may send it: kinect1 cannot speak for kinect0, arm0's host not for arm1."""
     assert acl.senders(message, key) == {sender}
 
 
+@pytest.mark.parametrize("key", [
+    f"@ros2_lv/0/{ZID}/0/3/MP/%/%/x/%teleop%arm0%joint_commands/{JOINT_STATE}/q",  # arm0's commands, from a ROS node
+    f"@ros2_lv/0/{ZID}/0/3/MS/%/%teleop/teleopd/%teleop%arm0%joint_commands/{JOINT_STATE}/q",  # as the daemon's node
+    f"@ros2_lv/1/{ZID}/0/0/NN/%/%teleop/teleopd",  # another ROS domain
+])
+def test_foreign_ros2_tokens_have_no_sender(acl, key):
+    """Nobody may announce a publisher of arm0's commands but the daemon's own node, nor anything in another domain."""
+    assert acl.senders("liveliness_token", key) == set()
+
+
+def test_daemon_announces_only_its_own_node(acl):
+    """The daemon's node tokens carry its configured node name; other programs' node names are theirs."""
+    assert "daemon-teleopd0" not in acl.senders("liveliness_token", f"@ros2_lv/0/{ZID}/0/0/NN/%/%teleop/other")
+    assert "robot-arm0" in acl.senders("liveliness_token", f"@ros2_lv/0/{ZID}/0/0/NN/%/%teleop/other")
+
+
 def test_observers_publish_nothing(acl, cell):
     """Dashboards, Foxglove and recorders may subscribe and query, never put, reply or claim a publisher."""
     for o in cell.of("observer"):
         rules = acl.by_identity[o.identity]
-        assert not [r for r in rules if "ingress" in r["flows"] and {"put", "delete", "reply", "declare_queryable"} & set(r["messages"])]
+        writes = {"put", "delete", "reply", "declare_queryable"}
+        assert not [r for r in rules
+                    if "ingress" in r["flows"] and writes & set(r["messages"]) and r["permission"] == "allow"]
         assert acl.allows(o.identity, "ingress", "declare_subscriber", "teleop/**")
         assert acl.allows(o.identity, "ingress", "query", "teleop/robot/arm0/urdf")
-        assert not acl.allows(o.identity, "ingress", "liveliness_token", "@ros2_lv/0/z/1/2/MP/%/%/n/%teleop%arm0%joint_commands/t/h/q")
+        publisher = "@ros2_lv/0/z/1/2/MP/%/%/n/%teleop%arm0%joint_commands/t/h/q"
+        assert not acl.allows(o.identity, "ingress", "liveliness_token", publisher)
 
 
 def test_daemon_reads_only_its_bindings(acl):
@@ -173,13 +203,19 @@ def write_cell_toml(tmp_path: Path, body: str) -> Path:
 
 
 @pytest.mark.parametrize("body,error", [
-    ('[[sensors]]\nid = "k0"\n[[robots]]\nid = "a0"\n[[daemons]]\nid = "d0"\nbindings = [{sensor = "k0", robot = "a0"}]\n'
+    ('[[sensors]]\nid = "k0"\n[[robots]]\nid = "a0"\n'
+     '[[daemons]]\nid = "d0"\nbindings = [{sensor = "k0", robot = "a0"}]\n'
      '[[daemons]]\nid = "d1"\nbindings = [{sensor = "k0", robot = "a0"}]\n', "commanded by daemons 'd0' and 'd1'"),
-    ('[[robots]]\nid = "a0"\n[[daemons]]\nid = "d0"\nbindings = [{sensor = "k9", robot = "a0"}]\n', "both must be listed"),
+    ('[[robots]]\nid = "a0"\n[[daemons]]\nid = "d0"\nbindings = [{sensor = "k9", robot = "a0"}]\n',
+     "both must be listed"),
     ('[[sensors]]\nid = "k/0"\n', "letters, digits"),
     ('[[sensors]]\nid = "k0"\n[[sensors]]\nid = "k0"\n', "listed twice"),
     ('[[daemons]]\nid = "d0"\n', "no bindings"),
     ('[ros2]\nenabled = true\n[[sensors]]\nid = "k-0"\n', "ROS 2 name"),
+    ('[[sensors]]\nid = "k0"\ngeneraton = 2\n', "unknown key(s) generaton"),
+    ('[[sensor]]\nid = "k0"\n', "unknown key(s) sensor"),
+    ('[[sensors]]\nid = "k0"\n[[robots]]\nid = "a0"\n[[daemons]]\nid = "d0"\nbindings = [{sensor = "k0"}]\n',
+     "a binding is"),
 ])
 def test_bad_cell_descriptions_are_refused(tmp_path, body, error):
     """A description that would leave a device unpinned or two daemons on one arm is a clear error."""
@@ -210,7 +246,9 @@ def test_secrets_are_private_and_certificates_name_their_identity(tmp_path):
 
     out = tmp_path / "cell"
     assert make_cell.main([str(SHIPPED_CELL), "--out", str(out)]) == 0
-    for p in [out / "ca.key", out / "router" / "credentials.txt", *out.rglob("*.key"), *out.rglob("client-usrpwd.json5")]:
+    secret = [out / "ca.key", out / "router" / "credentials.txt", *out.rglob("*.key"),
+              *out.rglob("client-usrpwd.json5")]
+    for p in secret:
         assert stat.S_IMODE(p.stat().st_mode) == 0o600, p
     ca = x509.load_pem_x509_certificate((out / "ca.pem").read_bytes())
     cert = x509.load_pem_x509_certificate((out / "robot-arm0" / "certs" / "node.pem").read_bytes())
@@ -219,3 +257,51 @@ def test_secrets_are_private_and_certificates_name_their_identity(tmp_path):
     router = x509.load_pem_x509_certificate((out / "router" / "certs" / "router.pem").read_bytes())
     sans = router.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert "router.cell3.lan" in sans.get_values_for_type(x509.DNSName)
+
+
+def test_the_ros2_keys_teleopd_writes_pass_for_their_owner_only(acl, cell):
+    """The keys and tokens teleopd.ros2 writes for the shipped cell's bindings: only the daemon may send them."""
+    names = pytest.importorskip("teleopd.ros2.names", reason="teleopd.ros2 is not in this build")
+    from teleopd.ros2.messages import ROS_TYPES
+
+    ros2, daemon = cell.ros2, cell.of("daemon")[0]
+    zid = "8d3c4b2a1f0e9d8c7b6a5f4e3d2c1b0a"
+    node = names.liveliness_node(ros2.domain_id, zid, 0, ros2.namespace, daemon.ros2_node)
+    assert acl.senders("liveliness_token", node) == {daemon.identity}
+    topics = ([(leaf, r) for _, r in daemon.bindings for leaf in ("joint_commands", "joint_trajectory", "gripper")]
+              + [("gesture", s) for s, _ in daemon.bindings])
+    for n, (leaf, ident) in enumerate(topics):
+        topic = names.Topic(names.topic_name(ros2.namespace, ident, leaf), ROS_TYPES[leaf])
+        assert acl.senders("put", topic.rmw_key(ros2.domain_id)) == {daemon.identity}, topic
+        token = names.liveliness_publisher(ros2.domain_id, zid, 0, n + 1, ros2.namespace, daemon.ros2_node, topic)
+        assert acl.senders("liveliness_token", token) == {daemon.identity}, token
+    for _, robot in daemon.bindings:
+        measured = names.joint_states_keyexpr(ros2.domain_id, ros2.namespace, robot, ros2.mode)
+        assert acl.allows(daemon.identity, "ingress", "declare_subscriber", measured), measured
+
+
+def test_bridge_mode_keys_pass_for_their_owner_only(tmp_path):
+    """Bridge mode: the plain topic keys teleopd.ros2 writes are the daemon's, joint_states the robot host's."""
+    names = pytest.importorskip("teleopd.ros2.names", reason="teleopd.ros2 is not in this build")
+    from teleopd.ros2.messages import ROS_TYPES
+
+    toml = SHIPPED_CELL.read_text().replace('mode = "rmw_zenoh"', 'mode = "bridge"').replace(
+        'namespace = "teleop"', 'namespace = "ros/cell3"')
+    cell = make_cell.load_cell(write_cell_toml(tmp_path, toml))
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "router.json5").write_text(make_cell.render_router(cell, "mtls"))
+    acl = Acl(tmp_path / "out" / "router.json5")
+    topic = names.Topic(names.topic_name("ros/cell3", "arm0", "joint_commands"), ROS_TYPES["joint_commands"])
+    assert topic.bridge_key() == "ros/cell3/arm0/joint_commands"
+    assert acl.senders("put", topic.bridge_key()) == {"daemon-teleopd0"}
+    measured = names.joint_states_keyexpr(0, "ros/cell3", "arm0", "bridge")
+    assert acl.senders("put", measured) == {"robot-arm0"}
+    assert acl.allows("daemon-teleopd0", "ingress", "declare_subscriber", measured)
+    assert not acl.allows("daemon-teleopd0", "ingress", "liveliness_token", "@ros2_lv/0/z/0/0/NN/%/%ros%cell3/teleopd")
+
+
+def test_bridge_namespace_under_the_prefix_is_refused(tmp_path):
+    """Bridge-mode topic keys under the teleop prefix would mix CDR into teleop/**: refused, as the daemon does."""
+    toml = SHIPPED_CELL.read_text().replace('mode = "rmw_zenoh"', 'mode = "bridge"')
+    with pytest.raises(make_cell.CellError, match="under prefix"):
+        make_cell.load_cell(write_cell_toml(tmp_path, toml))
