@@ -7,14 +7,17 @@ something really can (every negative has its positive control), the real daemon 
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
+import sys
 import time
 
 import pytest
 
 from teleopd import messages
 
-from .conftest import query_one
+from .conftest import ROOT, query_one, stop_process
 from .deploy_helpers import (
     ConfiguredDaemon,
     RouterProcess,
@@ -271,3 +274,54 @@ def test_new_generation_revokes_the_old_certificate(tmp_path, endpoint):
         for s in sessions:
             s.close()
         router.stop()
+
+
+@pytest.mark.slow
+def test_robot_host_behind_the_acl_closes_the_loop_and_nobody_fakes_its_state(tmp_path, cell, mtls_router):
+    """`teleopd robot` as robot-arm0 gets the URDF, its commands and feeds the daemon; a dashboard's forged fault is dropped."""
+    daemon_zenoh = cell / "daemon-teleopd0" / "client-mtls.json5"
+    d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{mtls_router}"]\n'
+                         f'config_file = "{daemon_zenoh}"\n'
+                         "[[bindings]]\n[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n"
+                         "[bindings.robot]\nfeedback = true\nfeedback_timeout_ms = 500\n")
+    # The readers are another observer's session (a session hears its own puts locally, not through the router).
+    sensor, dashboard, reader = (node(cell, i) for i in ("sensor-kinect0", "observer-dashboard0", "observer-foxglove0"))
+    states: list[dict] = []
+    commands: list[dict] = []
+    subs = [reader.declare_subscriber("teleop/robot/arm0/state",
+                                      lambda s: states.append(messages.decode(s.payload.to_bytes()))),
+            reader.declare_subscriber(JOINTS, lambda s: commands.append(messages.decode(s.payload.to_bytes())))]
+    log = open(tmp_path / "robot.log", "w")
+    robot = None
+    try:
+        d.wait_ready(dashboard)
+        robot = subprocess.Popen(
+            [sys.executable, "-m", "teleopd", "robot", "--driver", "mujoco", "--robot-id", "arm0", "-m", "client",
+             "-e", mtls_router, "--zenoh-config", str(cell / "robot-arm0" / "client-mtls.json5")],
+            stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        wait_for(lambda: states, 90, "RobotState from the robot host (it needs the daemon's URDF first)")
+        seq = 0
+        forged = dict(states[-1], state="fault", message="forged by a dashboard", seq=10**6)
+        while not any(c["state"] == "tracking" for c in commands[-10:]) or seq < 60:
+            seq += 1
+            sensor.put(SKELETON, messages.encode(skeleton(seq)))
+            if seq % 5 == 0:  # the dashboard claims the arm faulted
+                forged["stamp_ns"], forged["seq"] = time.time_ns(), forged["seq"] + 1
+                dashboard.put("teleop/robot/arm0/state", messages.encode(forged))
+            time.sleep(1 / 30)
+            assert seq < 30 * 60, "the daemon never tracked with the robot host's feedback"
+        status = query_one(dashboard, "teleop/daemon/teleopd0/status")["bindings"][0]["feedback"]
+        assert status["age_ms"] < 500, status  # the robot host's RobotState reaches the daemon
+        assert not [c for c in commands if c.get("reason") == "driver_fault"]  # the forged fault never did
+        assert {s["state"] for s in states} == {"ok"}  # nor reached any other reader
+        print(f"\nrobot host behind the ACL: {len(states)} RobotState, {len(commands)} JointCommands, "
+              f"feedback age {status['age_ms']:.0f} ms")
+    finally:
+        if robot is not None:
+            stop_process(robot)
+        log.close()
+        for s in subs:
+            s.undeclare()
+        for s in (sensor, dashboard, reader):
+            s.close()
+        d.stop()
