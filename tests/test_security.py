@@ -285,7 +285,8 @@ def test_robot_host_behind_the_acl_closes_the_loop_and_nobody_fakes_its_state(tm
                          "[[bindings]]\n[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n"
                          "[bindings.robot]\nfeedback = true\nfeedback_timeout_ms = 500\n")
     # The readers are another observer's session (a session hears its own puts locally, not through the router).
-    sensor, dashboard, reader = (node(cell, i) for i in ("sensor-kinect0", "observer-dashboard0", "observer-foxglove0"))
+    identities = ("sensor-kinect0", "observer-dashboard0", "observer-foxglove0")
+    sensor, dashboard, reader = (node(cell, i) for i in identities)
     states: list[dict] = []
     commands: list[dict] = []
     subs = [reader.declare_subscriber("teleop/robot/arm0/state",
