@@ -278,7 +278,7 @@ def test_new_generation_revokes_the_old_certificate(tmp_path, endpoint):
 
 @pytest.mark.slow
 def test_robot_host_behind_the_acl_closes_the_loop_and_nobody_fakes_its_state(tmp_path, cell, mtls_router):
-    """`teleopd robot` as robot-arm0 gets the URDF, its commands and feeds the daemon; a dashboard's forged fault is dropped."""
+    """`teleopd robot` as robot-arm0 gets the URDF and its commands, feeds the daemon; a forged fault is dropped."""
     daemon_zenoh = cell / "daemon-teleopd0" / "client-mtls.json5"
     d = ConfiguredDaemon(tmp_path, f'[zenoh]\nmode = "client"\nconnect = ["{mtls_router}"]\n'
                          f'config_file = "{daemon_zenoh}"\n'
