@@ -305,3 +305,18 @@ def test_bridge_namespace_under_the_prefix_is_refused(tmp_path):
     toml = SHIPPED_CELL.read_text().replace('mode = "rmw_zenoh"', 'mode = "bridge"')
     with pytest.raises(make_cell.CellError, match="under prefix"):
         make_cell.load_cell(write_cell_toml(tmp_path, toml))
+
+
+@pytest.mark.parametrize("mode,namespace", [("rmw_zenoh", "teleop"), ("rmw_zenoh", ""), ("rmw_zenoh", "site/cell3"),
+                                            ("bridge", "ros"), ("bridge", "")])
+def test_every_ros2_variant_renders_a_config_zenoh_accepts(tmp_path, mode, namespace):
+    """Each [ros2] mode and namespace shape yields router configs zenoh parses, with the daemon's topics pinned."""
+    toml = SHIPPED_CELL.read_text().replace('mode = "rmw_zenoh"', f'mode = "{mode}"').replace(
+        'namespace = "teleop"', f'namespace = "{namespace}"')
+    cell = make_cell.load_cell(write_cell_toml(tmp_path, toml))
+    for auth in ("mtls", "usrpwd"):
+        (tmp_path / f"{auth}.json5").write_text(make_cell.render_router(cell, auth))
+        acl = Acl(tmp_path / f"{auth}.json5")
+        topic = "/".join(p for p in (namespace, "arm0", "joint_commands") if p)
+        key = topic if mode == "bridge" else f"0/{topic}/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e"
+        assert acl.senders("put", key) == {"daemon-teleopd0"}, key

@@ -269,7 +269,8 @@ def learn_subscriptions(cell: Cell) -> Grant:
     """Publishers are told which subscriptions exist (metadata only) so they send what someone reads."""
     keys = [f"{cell.prefix}/**"]
     if cell.ros2.enabled:
-        keys.append(f"{cell.ros2.domain_id}/**" if cell.ros2.mode == "rmw_zenoh" else f"{cell.ros2.namespace}/**")
+        ns = cell.ros2.namespace.strip("/")
+        keys.append(f"{cell.ros2.domain_id}/**" if cell.ros2.mode == "rmw_zenoh" else f"{ns}/**" if ns else "**")
     return Grant("learn-subscriptions", OUT, ("declare_subscriber",), tuple(dict.fromkeys(keys)),
                  "publishers learn which subscriptions exist (metadata only, no data)")
 
