@@ -9,6 +9,7 @@ on each request (and on the WebSocket upgrade) and answer 401 when it is False.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import hmac
 import ipaddress
 import logging
@@ -96,7 +97,10 @@ def is_authorized(headers: Mapping[str, str], query: Mapping[str, str], token: s
     if token is None:
         return True
     presented = _presented(headers, query)
-    return presented is not None and hmac.compare_digest(presented.encode("utf-8"), token.encode("utf-8"))
+    if presented is None:
+        return False
+    # Digests of equal length: the comparison time says nothing about the token, not even its length.
+    return hmac.compare_digest(hashlib.sha256(presented.encode()).digest(), hashlib.sha256(token.encode()).digest())
 
 
 def _unauthorized() -> web.Response:
