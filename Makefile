@@ -27,8 +27,12 @@ system-deps:
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libfreenect-dev libfreenect-bin >/dev/null; \
 	  else echo "error: the Kinect v1 sensor needs libfreenect-dev and libfreenect-bin (apt-get, as root)"; exit 1; fi; }
 
+# ruff, then the quick tests, then the process-level ones (marked slow), so a unit failure shows in seconds.
+# ARGS goes to both pytest runs (e.g. ARGS=tests/test_ik.py); a run that selects no test (exit 5) is fine.
 test: $(STAMP) system-deps
-	$(PY) -m pytest $(ARGS)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest -m "not slow" $(ARGS) || [ $$? -eq 5 ]
+	$(PY) -m pytest -m slow $(ARGS) || [ $$? -eq 5 ]
 
 demo: $(STAMP)
 	$(VENV)/bin/teleopd demo $(ARGS)

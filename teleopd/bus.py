@@ -23,8 +23,12 @@ log = logging.getLogger("teleopd.bus")
 def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     """The connection options of Zenoh's own tools."""
     parser.add_argument("-m", "--mode", choices=["peer", "client", "router"], help="Zenoh session mode")
-    parser.add_argument("-l", "--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (repeatable)")
-    parser.add_argument("-e", "--connect", action="append", metavar="ENDPOINT", help="endpoint to connect to (repeatable)")
+    parser.add_argument(
+        "-l", "--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (repeatable)"
+    )
+    parser.add_argument(
+        "-e", "--connect", action="append", metavar="ENDPOINT", help="endpoint to connect to (repeatable)"
+    )
     parser.add_argument("--zenoh-config", metavar="FILE", help="native Zenoh JSON5 config (TLS, auth, ACL)")
     parser.add_argument("--multicast-scouting", action="store_true", default=None, help="enable multicast scouting")
     parser.add_argument("--prefix", help="key prefix (default: teleop)")
@@ -147,8 +151,9 @@ def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: D
                 (rejected or counters).count(str(sample.key_expr), e)
                 return
             except Exception as e:  # a checker bug: counted, never escapes into Zenoh's thread
-                (rejected or counters).count(str(sample.key_expr),
-                                             messages.MessageError("invalid", f"check failed ({type(e).__name__}: {e})"))
+                (rejected or counters).count(
+                    str(sample.key_expr), messages.MessageError("invalid", f"check failed ({type(e).__name__}: {e})")
+                )
                 return
         deliver(msg, recv_ns)
 

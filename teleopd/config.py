@@ -151,7 +151,7 @@ class SafetyConfig:
 
 @dataclass(frozen=True)
 class PlausibilityConfig:
-    """Physical bounds of sensor messages; a message outside them is rejected before any stage (teleopd.plausibility)."""
+    """Physical bounds of sensor messages; one outside them is rejected before any stage (teleopd.plausibility)."""
 
     enabled: bool = True
     min_depth_m: float = 0.1  # every joint's z (camera frame) at least this...

@@ -157,7 +157,11 @@ class BindingRuntime:
         """Why a valid skeleton must not drive the arm ("" if it may)."""
         if skeleton["sensor_id"] != self.cfg.sensor_id:
             return "sensor_id_mismatch"
-        if self.last_seq is not None and skeleton["seq"] <= self.last_seq and skeleton["stamp_ns"] <= self.last_stamp_ns:
+        if (
+            self.last_seq is not None
+            and skeleton["seq"] <= self.last_seq
+            and skeleton["stamp_ns"] <= self.last_stamp_ns
+        ):
             # A duplicate or a replay of old frames. A restarted sensor also counts seq from 0 again,
             # but its stamps are newer, so it is followed.
             return "stale_frame"

@@ -1,4 +1,4 @@
-"""Failure isolation of a binding: a stage that raises loses one frame, is counted, and can mark the binding degraded."""
+"""Failure isolation of a binding: a raising stage loses one frame, is counted, and may mark the binding degraded."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Log lines: one per event with level and key=value fields, readable in journald and a terminal, repeats rate-limited."""
+"""Log lines: one per event with level and key=value fields, for journald and a terminal, repeats rate-limited."""
 
 from __future__ import annotations
 

@@ -476,7 +476,9 @@ def cmd_info(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
-    state = "complete" if info["complete"] else f"truncated ({info['error'] or 'no footer'}); recovered what precedes it"
+    state = (
+        "complete" if info["complete"] else f"truncated ({info['error'] or 'no footer'}); recovered what precedes it"
+    )
     print(f"file:      {info['path']} ({info['file_bytes'] / 1e6:.2f} MB, {state})")
     if info["messages"]:
         start = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(info["start_ns"] / 1e9))

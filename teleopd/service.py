@@ -201,7 +201,9 @@ async def serve(config: Config, reload_config: Callable[[], Config] | None = Non
             log.error("reload rejected, keeping the running config: the new config cannot start (%s: %s)",
                       type(e).__name__, e)
             return
-        log.info("reload: %d change(s): %s", len(changes), ", ".join(changes[:12]) + (" ..." if len(changes) > 12 else ""))
+        log.info(
+            "reload: %d change(s): %s", len(changes), ", ".join(changes[:12]) + (" ..." if len(changes) > 12 else "")
+        )
         config, prepared, reload_requested = new, stages, True  # the new daemon runs the stages just loaded
         logging.getLogger().setLevel(new.log_level.upper())
         notifier.reloading()

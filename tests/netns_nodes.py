@@ -25,8 +25,7 @@ import time
 import zenoh
 
 from teleopd import messages
-
-from .frames import STANDING, skeleton
+from teleopd.sim.stick import STANDING, skeleton
 
 
 def _session(endpoint: str) -> zenoh.Session:

@@ -6,13 +6,16 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from teleopd import messages
 from teleopd.ik.model import Robot
+from teleopd.sim.stick import STANDING, skeleton
 
 from .conftest import client_session
-from .frames import STANDING, skeleton
 from .test_daemon import RUNTIME_ONLY
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 HOLD_MS = 200.0
 

@@ -7,12 +7,15 @@ import time
 
 import msgpack
 import numpy as np
+import pytest
 import zenoh
 
 from teleopd import messages
+from teleopd.sim.stick import STANDING, depth, skeleton
 
 from .conftest import DaemonProcess, client_session, open_session, query_one
-from .frames import STANDING, depth, skeleton
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 # These tests are about the runtime, not the models: the hand and gesture stages stay off.
 RUNTIME_ONLY = """
@@ -203,7 +206,7 @@ def test_absurd_intrinsics_are_rejected(daemon):
 
 
 def test_wildcard_queries_tell_two_daemons_apart(tmp_path):
-    """status, config and urdf replies carry each daemon's concrete key, so `teleop/daemon/*/config` names who answered."""
+    """status, config and urdf replies carry each daemon's own key, so `teleop/daemon/*/config` names who answered."""
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     a = DaemonProcess(tmp_path / "a", RUNTIME_ONLY)
@@ -213,9 +216,11 @@ def test_wildcard_queries_tell_two_daemons_apart(tmp_path):
     try:
         a.wait_ready(s)
         b.wait_ready(s, "teleopd1")
-        for selector, expected in (("teleop/daemon/*/config", {"teleop/daemon/teleopd0/config", "teleop/daemon/teleopd1/config"}),
-                                   ("teleop/daemon/*/status", {"teleop/daemon/teleopd0/status", "teleop/daemon/teleopd1/status"}),
-                                   ("teleop/robot/*/urdf", {"teleop/robot/arm0/urdf", "teleop/robot/arm1/urdf"})):
+        for selector, expected in (
+            ("teleop/daemon/*/config", {"teleop/daemon/teleopd0/config", "teleop/daemon/teleopd1/config"}),
+            ("teleop/daemon/*/status", {"teleop/daemon/teleopd0/status", "teleop/daemon/teleopd1/status"}),
+            ("teleop/robot/*/urdf", {"teleop/robot/arm0/urdf", "teleop/robot/arm1/urdf"}),
+        ):
             replies = [r.ok for r in s.get(selector, timeout=5.0) if r.ok is not None]
             assert {str(r.key_expr) for r in replies} == expected, selector
         status = {str(r.ok.key_expr): messages.decode(r.ok.payload.to_bytes())

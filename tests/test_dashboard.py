@@ -23,9 +23,9 @@ from teleopd import messages
 from teleopd.dashboard.server import depth_preview, project
 from teleopd.dashboard.urdf import parse_urdf
 from teleopd.robots import default_urdf_path
+from teleopd.sim.stick import INTRINSICS, STANDING, skeleton
 
 from .conftest import ROOT, client_session, free_port
-from .frames import INTRINSICS, STANDING, skeleton
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -183,6 +183,7 @@ def test_depth_preview_and_projection_are_pure_and_small():
         parse_urdf("<robot><link name='a'/><link name='b'/></robot>")  # two roots
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (make system-deps installs it)")
 def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
     from playwright.sync_api import sync_playwright
@@ -277,6 +278,7 @@ def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
     print(f"screenshots in {shots}")
 
 
+@pytest.mark.slow
 def test_stalled_browser_drops_frames_not_the_bus(dashboard):
     """A client that never reads its socket: the dashboard keeps taking every sample and drops for that client."""
     dash = dashboard("--depth-fps", "1000")
@@ -325,6 +327,7 @@ def daemon_config() -> str:
     return text
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (make system-deps installs it)")
 def test_page_follows_the_real_daemon(dashboard, daemon, tmp_path):
     """Status, liveliness, URDF, commands and hand crops from `teleopd run`, and the daemon going away."""
@@ -390,6 +393,7 @@ def _sim_available() -> bool:
     return importlib.util.find_spec("teleopd.sim.publisher") is not None
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (make system-deps installs it)")
 @pytest.mark.skipif(not _sim_available(), reason="the simulator's publisher (teleopd sim) is not in this tree yet")
 def test_page_updates_while_the_simulator_runs(dashboard, daemon, tmp_path):

@@ -8,7 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from .conftest import ROOT
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 
 def _processes_mentioning(text: str) -> list[int]:

@@ -25,10 +25,12 @@ from teleopd.config import MappingConfig
 from teleopd.ik.model import Robot
 from teleopd.mapping import hand_goal
 from teleopd.safety import MAX_DT_S
+from teleopd.sim.stick import STANDING, depth, skeleton
 
 from .conftest import ROOT, DaemonProcess, client_session, free_port, query_one
-from .frames import STANDING, depth, skeleton
 from .test_daemon import RUNTIME_ONLY
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 FPS = 30.0
 ACCELERATION = 10.0  # rad/s^2, SafetyConfig.max_acceleration default

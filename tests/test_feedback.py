@@ -9,9 +9,8 @@ import numpy as np
 from teleopd import messages
 from teleopd.config import BindingConfig, RobotConfig
 from teleopd.pipeline import Frame
+from teleopd.sim.stick import STANDING
 from teleopd.stages.arm import ArmStage
-
-from .frames import STANDING
 
 TIMEOUT_S = 0.25
 LIMIT = 0.35

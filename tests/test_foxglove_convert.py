@@ -11,8 +11,7 @@ from teleopd import messages
 from teleopd.foxglove.convert import CameraPose, Converter, camera_transforms, depth_image, serialized
 from teleopd.foxglove.robot import RobotModel
 from teleopd.ik.model import Robot
-
-from .frames import depth, skeleton
+from teleopd.sim.stick import depth, skeleton
 
 
 def chain_to(model: RobotModel, link: str, names, q) -> np.ndarray:

@@ -11,14 +11,15 @@ from mcap.reader import make_reader
 
 from teleopd import messages, recording
 from teleopd.loopback import loopback_endpoint
+from teleopd.sim.stick import depth, skeleton
 
 from .conftest import client_session
-from .frames import depth, skeleton
 from .test_daemon import RUNTIME_ONLY
 from .test_recording import ToolProcess, listening_session, wait_recorder_hears
 
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
-@pytest.mark.slow
+
 def test_recording_has_foxglove_schemas_and_replay_leaves_them_alone(daemon, tmp_path):
     """Depth, skeleton, arm model and transforms in Foxglove schemas; a replay republishes the teleop keys only."""
     d = daemon(RUNTIME_ONLY)

@@ -15,10 +15,12 @@ import aiohttp
 import pytest
 
 from teleopd import messages
+from teleopd.sim.stick import depth, skeleton
 
 from .conftest import ROOT, client_session, free_port, stop_process
-from .frames import depth, skeleton
 from .test_daemon import RUNTIME_ONLY
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01  # server -> client binary opcode: subscription id (u32), log time (u64), payload
@@ -76,7 +78,6 @@ def wait_listening(port: int, proc: subprocess.Popen, timeout: float = 60.0) -> 
     raise AssertionError(f"nothing listens on {port}")
 
 
-@pytest.mark.slow
 def test_tokenless_loopback_refuses_foreign_origins(tmp_path):
     """Without a token, a page of another site cannot open the stream; Foxglove's app and native clients can."""
     port = free_port()
@@ -100,7 +101,6 @@ def test_public_bind_without_token_is_refused():
     assert run.returncode == 2 and "without a token" in run.stderr
 
 
-@pytest.mark.slow
 def test_websocket_client_sees_channels_and_a_depth_frame(daemon, tmp_path):
     """Depth (RawImage), skeleton (SceneUpdate), the arm (model + /tf from JointCommands) and JSON channels."""
     d = daemon(RUNTIME_ONLY)

@@ -18,9 +18,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from teleopd import messages
+from teleopd.sim.stick import depth, skeleton
 
 from .conftest import DaemonProcess, client_session, query_one
-from .frames import depth, skeleton
 from .test_daemon import RUNTIME_ONLY
 
 DEPTH_KEY = "teleop/sensor/kinect0/depth"
@@ -201,7 +201,11 @@ def huge_dimensions(draw):
 @st.composite
 def versions(draw):
     key = draw(keys)
-    v = draw(st.one_of(st.integers(-(2**63), 2**64 - 1).filter(lambda x: x != 1), st.floats(), st.text(max_size=4), st.none()))
+    v = draw(
+        st.one_of(
+            st.integers(-(2**63), 2**64 - 1).filter(lambda x: x != 1), st.floats(), st.text(max_size=4), st.none()
+        )
+    )
     return key, messages.encode({**valid_message(key), "v": v})
 
 
@@ -214,42 +218,49 @@ def _get(msg, path):
 # --- the properties ---
 
 
+@pytest.mark.slow
 @FUZZ
 @given(key=keys, payload=st.binary(max_size=4096))
 def test_random_bytes(fuzz, key, payload):
     fuzz.send_bad_then_probe(key, payload)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(case=wrong_types())
 def test_valid_msgpack_with_wrong_types(fuzz, case):
     fuzz.send_bad_then_probe(*case)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(case=non_finite())
 def test_nan_and_inf(fuzz, case):
     fuzz.send_bad_then_probe(*case)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(case=truncated())
 def test_truncated(fuzz, case):
     fuzz.send_bad_then_probe(*case)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(case=huge_dimensions())
 def test_huge_dimensions(fuzz, case):
     fuzz.send_bad_then_probe(*case)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(case=versions())
 def test_unknown_versions(fuzz, case):
     fuzz.send_bad_then_probe(*case)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", sorted(INPUTS))
 def test_crafted_payloads(fuzz, key):
     """Named edge cases with a known kind each (not just the oracle's word for it)."""
@@ -271,6 +282,7 @@ def test_crafted_payloads(fuzz, key):
         fuzz.send_bad_then_probe(key, payload)
 
 
+@pytest.mark.slow
 def test_bad_skeleton_contents(fuzz):
     """Semantic errors inside a SkeletonFrame: too many bodies, a missing or unknown joint, a short vector."""
     base = skeleton(1)
@@ -290,6 +302,7 @@ def test_bad_skeleton_contents(fuzz):
         fuzz.send_bad_then_probe(SKELETON_KEY, payload)
 
 
+@pytest.mark.slow
 def test_burst_of_garbage_between_frames(fuzz):
     """Hundreds of bad payloads as fast as Zenoh takes them, a valid frame every tenth: exact totals at the end,
     every valid frame accounted for (processed or overwritten by a newer one), the newest one processed."""
@@ -323,6 +336,7 @@ def test_burst_of_garbage_between_frames(fuzz):
     assert fuzz.daemon.proc.poll() is None
 
 
+@pytest.mark.slow
 def test_queryables_survive_odd_selectors(fuzz):
     """Status and config queries with parameters and payloads still answer; the daemon keeps serving."""
     for selector in ("teleop/daemon/teleopd0/status?x=1;y", "teleop/daemon/teleopd0/status?_time=[..]",
@@ -344,6 +358,7 @@ def test_decoder_raises_only_message_error(case):
         pass
 
 
+@pytest.mark.slow
 def test_non_string_schema_is_counted(fuzz):
     """The decoder bug above must not let a message go uncounted: the bus counts it."""
     for schema in ([], {}, [1, 2]):
@@ -422,11 +437,12 @@ def test_adversarial_values_never_crash_and_commands_stay_in_limits(semantic, pa
     assert semantic.checker.checked["JointCommand"] > 0
 
 
+@pytest.mark.slow
 def test_crafted_adversarial_frames(semantic):
     """The named cases: 16 bodies, all joints in one point, a body behind the sensor, cx = 1e300, a 1×4096 image."""
     import numpy as np
 
-    from .frames import INTRINSICS, STANDING
+    from teleopd.sim.stick import INTRINSICS, STANDING
 
     one_point = {n: (0.0, 0.0, 2.0) for n in STANDING}
     behind = {n: (x, y, -z) for n, (x, y, z) in STANDING.items()}

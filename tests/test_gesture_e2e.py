@@ -5,9 +5,13 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
+
 from teleopd import messages
 
 from .conftest import client_session, query_one, run_sim
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 SEED = 4  # a 'gestures' scenario whose (seeded) order ends with stop, then circle
 

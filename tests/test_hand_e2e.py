@@ -11,15 +11,13 @@ from teleopd import messages
 
 from .conftest import client_session, run_sim
 
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
+
 ALLOWANCE_FRAMES = 15  # after a true transition the command may lag (paper 1 scores its filter so)
 FLOOR = 0.90  # agreement on scored frames; the shipped model's measured figures are in docs/results/hand.md
 
 
-@pytest.mark.parametrize("profile", [
-    "kinect_v1",
-    pytest.param("realsense_d435", marks=pytest.mark.slow),
-    pytest.param("azure_kinect_nfov", marks=pytest.mark.slow),
-])
+@pytest.mark.parametrize("profile", ["kinect_v1", "realsense_d435", "azure_kinect_nfov"])
 def test_gripper_follows_ground_truth(daemon, profile):
     """At every sensor profile, the unchanged daemon's gripper command follows the true hand state."""
     d = daemon("[[bindings]]\n[bindings.gesture]\nenabled = false\n")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from teleopd.config import GuardConfig
 from teleopd.isolation import StageError, StageFailures
 
@@ -92,11 +94,11 @@ async def _run_isolation_scenario(tmp_path) -> None:
     from teleopd import messages
     from teleopd.config import from_dict
     from teleopd.daemon import Daemon
+    from teleopd.sim.stick import depth, skeleton
     from teleopd.stages.arm import ArmStage, GripperStage
     from teleopd.stages.user import UserStage
 
     from .conftest import client_session, free_port
-    from .frames import depth, skeleton
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     cfg = from_dict({"zenoh": {"listen": [endpoint]},
@@ -171,6 +173,7 @@ async def _run_isolation_scenario(tmp_path) -> None:
         await task
 
 
+@pytest.mark.slow
 def test_failing_stage_drops_frames_degrades_holds_and_restarts(tmp_path):
     """One failing frame is dropped and counted; a run of them degrades the binding while the arm holds; past
     restart_after_failures the binding restarts with fresh stages, commands continuing without a jump or a seq reset."""

@@ -51,7 +51,7 @@ def _netns_unavailable() -> str | None:
 
 
 _REASON = _netns_unavailable()
-pytestmark = pytest.mark.skipif(_REASON is not None, reason=f"multi-host test skipped: {_REASON}")
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(_REASON is not None, reason=f"multi-host test skipped: {_REASON}")]
 
 
 def sh(*args: str) -> None:
@@ -167,8 +167,10 @@ def test_commands_flow_hold_on_cut_and_resume(tmp_path):
         wait_until(lambda: observer.events("ready"), 30, "the dashboard host's observer", [observer])
         wait_until(lambda: observer.events("status"), 90, "Status from the daemon host at the dashboard host",
                    [observer, daemon])
-        sensors = [NsProcess(cell.ns["sensor"], "sensor", cell.endpoint("sensor"), tmp_path / "sensor.log", "kinect0"),
-                   NsProcess(cell.ns["sensor2"], "sensor", cell.endpoint("sensor2"), tmp_path / "sensor2.log", "kinect1")]
+        sensors = [
+            NsProcess(cell.ns["sensor"], "sensor", cell.endpoint("sensor"), tmp_path / "sensor.log", "kinect0"),
+            NsProcess(cell.ns["sensor2"], "sensor", cell.endpoint("sensor2"), tmp_path / "sensor2.log", "kinect1"),
+        ]
         procs += sensors
         alive = [observer, daemon, *sensors]
 
@@ -180,12 +182,12 @@ def test_commands_flow_hold_on_cut_and_resume(tmp_path):
 
         # 1. End to end, both bindings: sensor hosts -> router -> daemon host -> router -> dashboard host.
         for robot in ("arm0", "arm1"):
-            flowing = wait_until(lambda: [s for s in status(robot) if s["processed"] >= 30], 60,
+            flowing = wait_until(lambda robot=robot: [s for s in status(robot) if s["processed"] >= 30], 60,
                                  f"frames processed for {robot}", alive)
         arm_wired = flowing[-1]["state"] is not None  # Status carries the arm state once the arm stage runs
         if arm_wired:
             for robot in ("arm0", "arm1"):
-                wait_until(lambda: any(j["state"] == "tracking" for j in joints(robot)), 60,
+                wait_until(lambda robot=robot: any(j["state"] == "tracking" for j in joints(robot)), 60,
                            f"JointCommands of {robot} in state tracking at the dashboard host", alive)
 
         # 2. Cut the first sensor's link: its input goes stale and arm0 holds; arm1 keeps tracking.
@@ -206,7 +208,9 @@ def test_commands_flow_hold_on_cut_and_resume(tmp_path):
         assert status("arm0")[-1]["skeletons_in"] == frozen_in
         # The other binding never noticed: its frames kept flowing and its arm kept tracking.
         during = status("arm1", n1)
-        assert during and all(s["input_age_ms"] is not None and s["input_age_ms"] < HOLD_AFTER_MS for s in during), during
+        assert during and all(s["input_age_ms"] is not None and s["input_age_ms"] < HOLD_AFTER_MS for s in during), (
+            during
+        )
         assert during[-1]["skeletons_in"] > during[0]["skeletons_in"]
         if arm_wired:
             assert {j["state"] for j in joints("arm1", j1)} == {"tracking"}
@@ -225,9 +229,11 @@ def test_commands_flow_hold_on_cut_and_resume(tmp_path):
                               "JointCommand state tracking for arm0 after restore", [observer, daemon])
             resume_s = back[0]["t"] - t_up
         hold_text = "n/a" if hold_after_cut_s is None else f"{hold_after_cut_s:.3f} s"
-        print(f"\nmulti-host: cut->hold at the dashboard host {hold_text} (hold_after_ms={HOLD_AFTER_MS:g}); "
-              f"restore->resume {resume_s:.3f} s; other binding kept tracking; arm stage "
-              f"{'wired: asserted on JointCommand.state' if arm_wired else 'NOT wired yet: WAITING, asserted on Status only'}")
+        asserted_on = "wired: asserted on JointCommand.state" if arm_wired else "not wired: asserted on Status only"
+        print(
+            f"\nmulti-host: cut->hold at the dashboard host {hold_text} (hold_after_ms={HOLD_AFTER_MS:g}); "
+            f"restore->resume {resume_s:.3f} s; other binding kept tracking; arm stage {asserted_on}"
+        )
         assert not observer.events("invalid")
         t0 = time.monotonic()
         daemon.proc.send_signal(signal.SIGTERM)

@@ -10,8 +10,7 @@ import pytest
 from teleopd import messages
 from teleopd.config import ConfigError, PlausibilityConfig, from_dict
 from teleopd.plausibility import Implausible, check
-
-from .frames import STANDING, depth, skeleton
+from teleopd.sim.stick import STANDING, depth, skeleton
 
 CFG = PlausibilityConfig()
 
@@ -22,7 +21,9 @@ def skel(joints: dict | None = None, **kw) -> dict:
 
 def depth_msg(width: int = 640, height: int = 480, **intrinsics) -> dict:
     k = {"fx": 580.0, "fy": 580.0, "cx": (width - 1) / 2, "cy": (height - 1) / 2, **intrinsics}
-    return messages.decode(messages.encode(messages.depth_frame("kinect0", 1, 0, np.zeros((height, width), np.uint16), k)))
+    return messages.decode(
+        messages.encode(messages.depth_frame("kinect0", 1, 0, np.zeros((height, width), np.uint16), k))
+    )
 
 
 def moved(f) -> dict:
@@ -63,7 +64,7 @@ def test_a_small_child_passes():
     (moved(lambda p: np.array([p[0], p[1], p[2] + 20.0])), "z = 22 m"),
 ])
 def test_joints_outside_the_sensors_range_are_joint_range(joints, text):
-    """The issue's crash bodies and bodies behind or too far from the sensor: kind joint_range, the joint named."""
+    """Bodies absurdly far or scaled, behind or too far from the sensor: kind joint_range, the joint named."""
     with pytest.raises(Implausible, match=re.escape(text)) as e:
         check(skel(joints), CFG)
     assert e.value.kind == "joint_range"

@@ -19,9 +19,11 @@ import zenoh
 from mcap.reader import make_reader
 
 from teleopd import messages, recording
+from teleopd.sim.stick import INTRINSICS, STANDING, skeleton
 
 from .conftest import ROOT, DaemonProcess, client_session, free_port, query_one
-from .frames import INTRINSICS, STANDING, skeleton
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 
 def listening_session(endpoint: str) -> zenoh.Session:
@@ -435,7 +437,7 @@ def test_lockstep_replays_into_fresh_daemons_give_identical_outputs(live_session
 
 
 def test_replay_at_recorded_timing_reproduces_the_live_outputs(live_session, daemon):
-    """The issue's requirement: a replay into a fresh daemon reproduces the live session's outputs."""
+    """A replay into a fresh daemon reproduces the live session's outputs."""
     path, frames, live_status = live_session
     assert live_status["frames_overwritten"] == 0, "the live daemon skipped frames; nothing to reproduce exactly"
     live_outputs = [(m.topic, m.data) for m in recording.iter_messages(path) if m.topic in OUTPUT_KEYS]

@@ -38,6 +38,7 @@ def test_checks_name_the_bad_key(ros2, bindings, message):
             from_dict(data)
 
 
+@pytest.mark.slow
 def test_check_config_accepts_the_section(tmp_path):
     """`teleopd check-config` passes a file with [ros2] enabled and fails one with a bad domain."""
     good = tmp_path / "good.toml"

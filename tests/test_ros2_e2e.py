@@ -11,10 +11,12 @@ import zenoh
 from teleopd import messages
 from teleopd.ros2 import ROS_TYPES, Attachment, decode_joint_state
 from teleopd.ros2.names import entity_gid
+from teleopd.sim.stick import skeleton
 
 from .conftest import client_session
-from .frames import skeleton
 from .test_daemon import RUNTIME_ONLY
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 JS = ROS_TYPES["joint_commands"]
 JOINTS_KEY = f"0/teleop/arm0/joint_commands/{JS.dds_name}/{JS.hash}"
@@ -48,7 +50,6 @@ def tokens(session: zenoh.Session) -> list[str]:
     return [str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**", timeout=2.0) if r.ok is not None]
 
 
-@pytest.mark.slow
 def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
     """JointState on rmw_zenoh's key for every JointCommand, with the attachment; node and publisher tokens."""
     d = daemon(RUNTIME_ONLY + "\n[ros2]\nenabled = true\n")
@@ -111,7 +112,6 @@ def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
     assert not gone  # the tokens go with the daemon: `ros2 node list` forgets it
 
 
-@pytest.mark.slow
 def test_bridge_mode_plain_keys_without_attachment(daemon):
     """zenoh-bridge-ros2dds mode: <namespace>/<robot_id>/<leaf> keys, CDR payloads, no attachment, no tokens."""
     d = daemon(RUNTIME_ONLY + '\n[ros2]\nenabled = true\nmode = "bridge"\nnamespace = "ros"\n')

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import time
 
+import pytest
+
 from teleopd.router import router_config
 
 from .conftest import free_port
@@ -26,6 +28,7 @@ def test_config_defaults_and_overrides(tmp_path):
     assert json.loads(conf.get_json("transport/link/tx/lease")) == 3000
 
 
+@pytest.mark.slow
 def test_two_cells_joined_by_their_routers(tmp_path):
     """Each cell's nodes connect only to their own router; the routers connect; a site view sees both."""
     a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"

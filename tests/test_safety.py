@@ -101,7 +101,7 @@ def test_hold_after_stale_input_then_smooth_resume():
     assert lim.step(now + DT).q.tolist() == cmd.q.tolist()  # held positions stay put
     far = np.clip(ROBOT.neutral - 1.0, ROBOT.lower, ROBOT.upper)
     now += DT
-    for k in range(200):  # resume with a far goal: ramps, never jumps
+    for _ in range(200):  # resume with a far goal: ramps, never jumps
         now += DT
         cmd = lim.step(now, far, "tracking")
         assert cmd.state == "tracking"

@@ -16,6 +16,7 @@ import time
 import pytest
 
 from teleopd import messages
+from teleopd.sim.stick import skeleton
 
 from .conftest import ROOT, query_one, stop_process
 from .deploy_helpers import (
@@ -28,7 +29,8 @@ from .deploy_helpers import (
     tls_endpoint,
     wait_for,
 )
-from .frames import skeleton
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 JOINTS = "teleop/robot/arm0/joints"
 SKELETON = "teleop/sensor/kinect0/skeleton"
@@ -276,7 +278,6 @@ def test_new_generation_revokes_the_old_certificate(tmp_path, endpoint):
         router.stop()
 
 
-@pytest.mark.slow
 def test_robot_host_behind_the_acl_closes_the_loop_and_nobody_fakes_its_state(tmp_path, cell, mtls_router):
     """`teleopd robot` as robot-arm0 gets the URDF and its commands, feeds the daemon; a forged fault is dropped."""
     daemon_zenoh = cell / "daemon-teleopd0" / "client-mtls.json5"

@@ -38,6 +38,7 @@ class _Frames:
         return iter(self.items)
 
 
+@pytest.mark.slow
 def test_list_with_no_device_is_empty_and_succeeds():
     """--list prints no device line and exits 0."""
     r = _sensor("--list")
@@ -45,6 +46,7 @@ def test_list_with_no_device_is_empty_and_succeeds():
     assert r.stdout.strip() == ""
 
 
+@pytest.mark.slow
 def test_help_names_every_device_and_playback():
     """--help names realsense, k4a, freenect and --playback."""
     r = _sensor("--help")
@@ -53,6 +55,7 @@ def test_help_names_every_device_and_playback():
         assert word in r.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind, looked_for", [("realsense", "RealSense"), ("k4a", "Azure Kinect"),
                                               ("freenect", "Kinect v1")])
 def test_no_device_is_a_clear_error(kind, looked_for):
@@ -62,6 +65,7 @@ def test_no_device_is_a_clear_error(kind, looked_for):
     assert looked_for in r.stderr and "found" in r.stderr, r.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_truncated_realsense_recording_fails_clearly(tmp_path):
     """A .db3 cut in half: a non-zero exit naming the file."""
     path = tmp_path / "cut.db3"
@@ -73,6 +77,7 @@ def test_truncated_realsense_recording_fails_clearly(tmp_path):
     assert "bad recording" in r.stderr and str(path) in r.stderr, r.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_garbage_k4a_recording_fails_clearly(tmp_path):
     """Bytes that are not Matroska: a non-zero exit naming the file."""
     path = tmp_path / "noise.mkv"
@@ -82,6 +87,7 @@ def test_garbage_k4a_recording_fails_clearly(tmp_path):
     assert "bad recording" in r.stderr and str(path) in r.stderr, r.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_truncated_fakenect_dump_fails_clearly(tmp_path):
     """A depth frame file cut short: a non-zero exit naming that file (before fakenect would abort)."""
     dump = tmp_path / "dump"
@@ -93,6 +99,7 @@ def test_truncated_fakenect_dump_fails_clearly(tmp_path):
     assert "bad recording" in r.stderr and victim.name in r.stderr, r.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_missing_recording_fails_clearly(tmp_path):
     """A path that does not exist: a non-zero exit naming it."""
     r = _sensor("--device", "realsense", "--playback", str(tmp_path / "none.db3"), "-e", f"tcp/127.0.0.1:{free_port()}")

@@ -20,7 +20,6 @@ from teleopd.service import Notifier, config_changes
 
 from .conftest import ROOT, client_session, free_port
 
-
 # The hand model (shipped) loads before READY=1; the gesture stage is off so the test needs no other weights.
 BINDING = "[[bindings]]\n[bindings.gesture]\nenabled = false\n"
 
@@ -105,6 +104,7 @@ def test_repeat_filter_limits_floods_and_reports_the_count():
     assert "repeated=99" in r.getMessage()
 
 
+@pytest.mark.slow
 def test_notify_watchdog_reload_and_stop(tmp_path):
     notify = NotifySocket(tmp_path / "notify")
     config = tmp_path / "teleopd.toml"
@@ -181,6 +181,7 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         notify.close()
 
 
+@pytest.mark.slow
 def test_reload_that_fails_while_starting_goes_back_to_the_running_config(tmp_path):
     """The new config loads but its Zenoh session cannot open (listen port taken): the old one serves again."""
     notify = NotifySocket(tmp_path / "notify")
@@ -224,11 +225,15 @@ def test_reload_that_fails_while_starting_goes_back_to_the_running_config(tmp_pa
     assert proc.returncode == 0, log.read_text()
 
 
+@pytest.mark.slow
 def test_journald_format_uses_priority_prefix(tmp_path):
     """Under journald ($JOURNAL_STREAM matching stderr) lines carry <N> priorities and no own timestamp."""
     out = tmp_path / "err"
-    code = ("import logging, os, sys; st = os.fstat(2); os.environ['JOURNAL_STREAM'] = f'{st.st_dev}:{st.st_ino}';"
-            "from teleopd import logs; logs.setup('info'); logging.getLogger('teleopd').warning('hold: input_age_ms=%d', 250)")
+    code = (
+        "import logging, os, sys; st = os.fstat(2); os.environ['JOURNAL_STREAM'] = f'{st.st_dev}:{st.st_ino}';"
+        "from teleopd import logs; logs.setup('info');"
+        "logging.getLogger('teleopd').warning('hold: input_age_ms=%d', 250)"
+    )
     with open(out, "w") as f:
         subprocess.run([sys.executable, "-c", code], stderr=f, check=True, cwd=ROOT)
     assert out.read_text().strip() == "<4>WARNING teleopd: hold: input_age_ms=250"

@@ -5,8 +5,8 @@ import pytest
 
 from teleopd.sim import Person, Pose, Scene, Sensor, Subject, render_frame
 from teleopd.sim.noise import apply_noise
-from teleopd.sim.raycast import PERSON_BASE
 from teleopd.sim.profiles import PROFILES, profile
+from teleopd.sim.raycast import PERSON_BASE
 
 SPECS = {  # name: (width, height, fx, kind)
     "kinect_v1": (640, 480, 580.0, "structured_light"),

@@ -11,10 +11,13 @@ from pathlib import Path
 
 import jsonschema
 import numpy as np
+import pytest
 import zenoh
 
 from teleopd import messages
 from teleopd.loopback import free_port
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -105,8 +108,22 @@ def test_sim_exits_cleanly_on_sigterm():
     import signal
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "teleopd", "sim", "--scenario", "mix", "-m", "peer", "-l", f"tcp/127.0.0.1:{free_port()}"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "teleopd",
+            "sim",
+            "--scenario",
+            "mix",
+            "-m",
+            "peer",
+            "-l",
+            f"tcp/127.0.0.1:{free_port()}",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         for line in proc.stdout:  # wait until it is publishing

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from teleopd.sim import JOINT_NAMES, Pose, Scene, Person, Sensor, SkeletonModel, SkeletonParams, Subject
+from teleopd.sim import JOINT_NAMES, Person, Pose, Scene, Sensor, SkeletonModel, SkeletonParams, Subject
 from teleopd.sim.skeleton import SIGMA
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from teleopd.sim import HandPose, Sensor
-from teleopd.sim.body import Subject, joints_and_prims, Pose
+from teleopd.sim.body import Pose, Subject, joints_and_prims
 from teleopd.sim.hand import HandDims, HandPlacement, hand_primitives
 from teleopd.sim.raycast import render
 from teleopd.sim.sampling import sample_hand_scene
@@ -21,7 +21,10 @@ def _area(model: str, pose: HandPose) -> int:
 @pytest.mark.parametrize("model", ["capsule", "ellipsoid"])
 def test_closing_the_hand_shrinks_its_silhouette(model):
     """Both hand models: a fist facing the sensor covers far fewer pixels than an open hand."""
-    open_, fist = _area(model, HandPose.sample(np.random.default_rng(0), "open")), _area(model, HandPose("fist", (1.0,) * 4, (0.0,) * 4, "fist"))
+    open_, fist = (
+        _area(model, HandPose.sample(np.random.default_rng(0), "open")),
+        _area(model, HandPose("fist", (1.0,) * 4, (0.0,) * 4, "fist")),
+    )
     assert open_ > 1.4 * fist > 0
 
 

@@ -7,7 +7,11 @@ The long run with RSS and latency trends is in docs/RELIABILITY.md.
 
 from __future__ import annotations
 
+import pytest
+
 from tools import soak
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 # Per-binding tables (soak writes one [[bindings]] header per stream): the arm side only, as in test_daemon.
 ARM_ONLY = "[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = false\n"

@@ -6,10 +6,14 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from teleopd import messages
+from teleopd.sim.stick import depth, skeleton
 
 from .conftest import ROOT, client_session, free_port
-from .frames import depth, skeleton
+
+pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
 
 
 def test_watch_prints_decoded_summaries_and_flags_invalid_payloads():

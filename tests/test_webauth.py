@@ -182,6 +182,7 @@ def test_tokenless_loopback_dashboard_answers_loopback_names_only():
         dash.stop()
 
 
+@pytest.mark.slow
 def test_dashboard_refuses_to_start_exposed_without_a_token():
     """--http 0.0.0.0:PORT without --token-file exits at once with an error naming the way out."""
     r = subprocess.run([sys.executable, "-m", "teleopd", "dashboard", "-l", f"tcp/127.0.0.1:{free_port()}",
@@ -190,6 +191,7 @@ def test_dashboard_refuses_to_start_exposed_without_a_token():
     assert "refusing to serve on 0.0.0.0 without a token" in r.stderr and "--insecure-public" in r.stderr
 
 
+@pytest.mark.slow
 def test_dashboard_serves_https_with_tls_cert(tmp_path, token_file):
     """--tls-cert/--tls-key: the page is served over HTTPS (and still needs the token); plain HTTP gets nothing."""
     cert, key = self_signed(tmp_path)
@@ -214,6 +216,7 @@ def test_dashboard_serves_https_with_tls_cert(tmp_path, token_file):
         proc.wait(timeout=10)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (make system-deps)")
 def test_page_opened_with_token_goes_live_in_chromium(token_file):
     """A browser opening /?token=TOKEN loads the assets and its WebSocket connects; without it, a 401 page."""

@@ -55,13 +55,22 @@ def versions_table() -> str:
         except md.PackageNotFoundError:
             return "not installed"
 
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
+    ).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True,
                            cwd=ROOT).stdout.strip()
     rows = [
-        ("CPU", f"{cpu.get('Model name', '?')} ({cpu.get('Hypervisor vendor', 'bare metal')}"
-                f"{' VM' if 'Hypervisor vendor' in cpu else ''})"),
-        ("Cores", f"{cpu.get('CPU(s)', '?')} ({cpu.get('Thread(s) per core', '?')} thread(s) per core), shared with other jobs"),
+        (
+            "CPU",
+            f"{cpu.get('Model name', '?')} ({cpu.get('Hypervisor vendor', 'bare metal')}"
+            f"{' VM' if 'Hypervisor vendor' in cpu else ''})",
+        ),
+        (
+            "Cores",
+            f"{cpu.get('CPU(s)', '?')} ({cpu.get('Thread(s) per core', '?')} thread(s) per core), "
+            "shared with other jobs",
+        ),
         ("Caches", f"L1d {cpu.get('L1d cache', '?')}, L2 {cpu.get('L2 cache', '?')}, L3 {cpu.get('L3 cache', '?')}"),
         ("Memory", f"{mem_kb / 2**20:.1f} GiB"),
         ("Kernel", platform.release()),
@@ -131,7 +140,11 @@ def run_tool(script: Path, args: list[str], timeout: float) -> tuple[str, float]
             out, rc = proc.stdout, proc.returncode
             err = proc.stderr
         except subprocess.TimeoutExpired as e:
-            out, rc, err = (e.stdout or b"").decode() if isinstance(e.stdout, bytes) else (e.stdout or ""), "timeout", ""
+            out, rc, err = (
+                (e.stdout or b"").decode() if isinstance(e.stdout, bytes) else (e.stdout or ""),
+                "timeout",
+                "",
+            )
         wall = time.monotonic() - t0
         sys.stdout.write(out)
         if rc != 0:

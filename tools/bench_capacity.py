@@ -23,10 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import harness  # noqa: E402
-from teleopd import loopback  # noqa: E402
+import harness
+from teleopd import loopback
 
 FRAME_MS = 1000.0 / 30
 
@@ -74,14 +72,23 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
     sent = len(sensor.sent)
     overwritten = sum(b["frames_overwritten"] for b in status["bindings"])
     return {
-        "streams": n_streams, "fps": fps, "seconds": round(wall, 2), "frames_sent": sent,
-        "latency_ms": harness.summary(ms), "delivered": (sent - missing) / sent if sent else 0.0,
-        "frames_without_command": missing, "frames_overwritten_total": overwritten,
+        "streams": n_streams,
+        "fps": fps,
+        "seconds": round(wall, 2),
+        "frames_sent": sent,
+        "latency_ms": harness.summary(ms),
+        "delivered": (sent - missing) / sent if sent else 0.0,
+        "frames_without_command": missing,
+        "frames_overwritten_total": overwritten,
         "per_stream": per_stream,
-        "daemon_cpu_pct": 100 * (cpu1 - cpu0) / wall, "daemon_cpu_pct_per_stream": 100 * (cpu1 - cpu0) / wall / n_streams,
-        "bench_cpu_pct": 100 * (self1 - self0) / wall, "sensor_late_frames": sensor.late,
-        "rss_mb_idle": round(rss_idle, 1), "rss_mb": round(rss, 1),
-        "decode_errors": status["counters"]["decode_errors_total"], "load1": round(os.getloadavg()[0], 2),
+        "daemon_cpu_pct": 100 * (cpu1 - cpu0) / wall,
+        "daemon_cpu_pct_per_stream": 100 * (cpu1 - cpu0) / wall / n_streams,
+        "bench_cpu_pct": 100 * (self1 - self0) / wall,
+        "sensor_late_frames": sensor.late,
+        "rss_mb_idle": round(rss_idle, 1),
+        "rss_mb": round(rss, 1),
+        "decode_errors": status["counters"]["decode_errors_total"],
+        "load1": round(os.getloadavg()[0], 2),
     }
 
 
@@ -106,10 +113,12 @@ def sustained(r: dict, min_delivered: float) -> bool:
 
 def line(r: dict) -> str:
     lat = r["latency_ms"]
-    return (f"{r['streams']:2d} stream(s) @ {r['fps']:.0f} fps: p50 {lat['p50']:6.2f} ms  p99 {lat['p99']:6.2f} ms  "
-            f"max {lat['max']:7.2f} ms  delivered {100 * r['delivered']:5.1f}%  daemon CPU {r['daemon_cpu_pct']:5.1f}% "
-            f"({r['daemon_cpu_pct_per_stream']:.1f}%/stream)  bench CPU {r['bench_cpu_pct']:.0f}%  RSS {r['rss_mb']:.0f} MiB"
-            f"  sensor late {r['sensor_late_frames']}  load {r['load1']}")
+    return (
+        f"{r['streams']:2d} stream(s) @ {r['fps']:.0f} fps: p50 {lat['p50']:6.2f} ms  p99 {lat['p99']:6.2f} ms  "
+        f"max {lat['max']:7.2f} ms  delivered {100 * r['delivered']:5.1f}%  daemon CPU {r['daemon_cpu_pct']:5.1f}% "
+        f"({r['daemon_cpu_pct_per_stream']:.1f}%/stream)  bench CPU {r['bench_cpu_pct']:.0f}%  "
+        f"RSS {r['rss_mb']:.0f} MiB  sensor late {r['sensor_late_frames']}  load {r['load1']}"
+    )
 
 
 def plot(streams: list[dict], rates: list[dict], path: Path) -> None:
@@ -202,9 +211,16 @@ def main(argv: list[str] | None = None) -> dict:
         if not sustained(r, args.min_delivered):
             break
         best_fps = r["fps"]
-    result = {"sweep_streams": streams, "sweep_fps": rates, "max_streams_sustained": best,
-              "max_fps_sustained": best_fps, "sustained_streams": ok_streams, "sustained_fps": ok_rates,
-              "notes": notes, "criterion": f"p99 <= {FRAME_MS:.1f} ms and >= {100 * args.min_delivered:.0f}% of frames answered"}
+    result = {
+        "sweep_streams": streams,
+        "sweep_fps": rates,
+        "max_streams_sustained": best,
+        "max_fps_sustained": best_fps,
+        "sustained_streams": ok_streams,
+        "sustained_fps": ok_rates,
+        "notes": notes,
+        "criterion": f"p99 <= {FRAME_MS:.1f} ms and >= {100 * args.min_delivered:.0f}% of frames answered",
+    }
     print(f"capacity: {best} stream(s) at 30 fps sustained (goal >= 4); single stream up to {best_fps:.0f} fps "
           f"({result['criterion']})")
     if args.plot:
@@ -235,9 +251,13 @@ def markdown(r: dict, command: str, plot_path: str) -> str:
     except ValueError:
         pass
     per_stream = [p["daemon_cpu_pct_per_stream"] for p in r["sweep_streams"] if p["streams"] >= 4]
-    cpu_note = (f" The daemon's own CPU per stream at ≥ 4 streams is {min(per_stream):.1f}–{max(per_stream):.1f} % of one"
-                f" core, so one core's worth of daemon CPU carries about {100 / np.median(per_stream):.0f} streams"
-                " when nothing else competes for it." if per_stream else "")
+    cpu_note = (
+        f" The daemon's own CPU per stream at ≥ 4 streams is {min(per_stream):.1f}–{max(per_stream):.1f} % of one"
+        f" core, so one core's worth of daemon CPU carries about {100 / np.median(per_stream):.0f} streams"
+        " when nothing else competes for it."
+        if per_stream
+        else ""
+    )
     return f"""Command: `.venv/bin/python {command}` (a fresh daemon per point; sensor and consumer in the bench
 process; CPU % is of one core, from /proc; every figure is the median over {r['sweep_streams'][0].get('passes', 1)}
 passes over the same points; criterion: {r['criterion']}).{cpu_note}

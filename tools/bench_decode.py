@@ -9,18 +9,14 @@ shows what validation and pairing cost on top of parsing.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import msgpack
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd import messages  # noqa: E402
-from teleopd.pairing import Pairer  # noqa: E402
-from tests.frames import INTRINSICS, STANDING  # noqa: E402
+from teleopd import messages
+from teleopd.pairing import Pairer
+from teleopd.sim.stick import INTRINSICS, STANDING
 
 
 def measure(fn, repeats: int) -> np.ndarray:
@@ -65,9 +61,11 @@ def main() -> dict:
         "bare_msgpack_p50_us": float(np.median(bare_t)),
         "ratio_p50": float(np.median(ours_t) / np.median(bare_t)),
     }
-    print(f"decode+validate+pair 640x480 depth + skeleton: p50 {result['decode_validate_pair_p50_us']:.1f} us, "
-          f"p99 {result['decode_validate_pair_p99_us']:.1f} us; bare msgpack p50 {result['bare_msgpack_p50_us']:.1f} us; "
-          f"ratio {result['ratio_p50']:.2f}x  (target p50 <= 300 us)")
+    print(
+        f"decode+validate+pair 640x480 depth + skeleton: p50 {result['decode_validate_pair_p50_us']:.1f} us, "
+        f"p99 {result['decode_validate_pair_p99_us']:.1f} us; bare msgpack p50 {result['bare_msgpack_p50_us']:.1f} us; "
+        f"ratio {result['ratio_p50']:.2f}x  (target p50 <= 300 us)"
+    )
     return result
 
 

@@ -24,10 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import harness  # noqa: E402
-from teleopd import loopback  # noqa: E402
+import harness
+from teleopd import loopback
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -63,10 +61,16 @@ def main(argv: list[str] | None = None) -> dict:
         daemon.wait_ready(consumer_sess)
         echo.wait_ready(consumer_sess)
         targets = {
-            "floor": (harness.Sensor(sensor_sess, [harness.Stream("kinect0", prefix=harness.FLOOR_PREFIX, source=args.source)]),
-                      harness.Consumer(consumer_sess, f"{harness.FLOOR_PREFIX}/robot/*/joints")),
-            "daemon": (harness.Sensor(sensor_sess, [harness.Stream("kinect0", source=args.source)]),
-                       harness.Consumer(consumer_sess, "teleop/robot/*/joints")),
+            "floor": (
+                harness.Sensor(
+                    sensor_sess, [harness.Stream("kinect0", prefix=harness.FLOOR_PREFIX, source=args.source)]
+                ),
+                harness.Consumer(consumer_sess, f"{harness.FLOOR_PREFIX}/robot/*/joints"),
+            ),
+            "daemon": (
+                harness.Sensor(sensor_sess, [harness.Stream("kinect0", source=args.source)]),
+                harness.Consumer(consumer_sess, "teleop/robot/*/joints"),
+            ),
         }
         if args.garbage:
             dirty = harness.Sensor(sensor_sess, [harness.Stream("kinect0", source=args.source)])
@@ -111,9 +115,16 @@ def main(argv: list[str] | None = None) -> dict:
     dirty = np.concatenate(counted["garbage"]) if "garbage" in counted else np.zeros(0)
     b = status["bindings"][0]
     result = {
-        "fps": 30, "source": args.source, "shared_memory": shm, "notes": notes, "seconds_per_round": args.seconds, "rounds": args.rounds,
-        "daemon_ms": harness.summary(ours), "floor_ms": harness.summary(floor),
-        "garbage_per_frame": args.garbage, "daemon_with_garbage_ms": harness.summary(dirty),
+        "fps": 30,
+        "source": args.source,
+        "shared_memory": shm,
+        "notes": notes,
+        "seconds_per_round": args.seconds,
+        "rounds": args.rounds,
+        "daemon_ms": harness.summary(ours),
+        "floor_ms": harness.summary(floor),
+        "garbage_per_frame": args.garbage,
+        "daemon_with_garbage_ms": harness.summary(dirty),
         "garbage_ratio_p50": float(np.median(dirty) / np.median(ours)) if dirty.size and ours.size else None,
         "daemon_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["daemon"]],
         "floor_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["floor"]],
@@ -123,10 +134,13 @@ def main(argv: list[str] | None = None) -> dict:
         "sensor_late_frames": late,
         "command_states": states,
         "status_latency_ms": b["latency_ms"],
-        "status_frames": {k: b[k] for k in ("skeletons_in", "depth_in", "frames_processed", "frames_overwritten",
-                                            "depth_unpaired")},
-        "decode_errors": status["counters"]["decode_errors"], "garbage_put": garbage_put,
-        "daemon_rss_mb": round(rss, 1), "daemon_cpu_s_total": round(cpu_daemon, 2),
+        "status_frames": {
+            k: b[k] for k in ("skeletons_in", "depth_in", "frames_processed", "frames_overwritten", "depth_unpaired")
+        },
+        "decode_errors": status["counters"]["decode_errors"],
+        "garbage_put": garbage_put,
+        "daemon_rss_mb": round(rss, 1),
+        "daemon_cpu_s_total": round(cpu_daemon, 2),
     }
     print(report(result))
     if args.json:
@@ -154,17 +168,21 @@ def markdown(r: dict, command: str) -> str:
     d, f = r["daemon_ms"], r["floor_ms"]
     ok = d["p50"] <= 1.5 * f["p50"] and d["p99"] <= 2.0 * f["p99"]
     rows = [
-        f"| daemon (sensor put → JointCommand received) | {d['n']} | {d['p50']:.2f} | {d['p99']:.2f} | {d['max']:.2f} |",
-        f"| bare Zenoh floor (same payloads, trivial echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | {f['max']:.2f} |",
+        f"| daemon (sensor put → JointCommand received) | {d['n']} | {d['p50']:.2f} | {d['p99']:.2f} | "
+        f"{d['max']:.2f} |",
+        f"| bare Zenoh floor (same payloads, trivial echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | "
+        f"{f['max']:.2f} |",
     ]
     g = r["daemon_with_garbage_ms"]
     if g["n"]:
-        rows.append(f"| daemon, {r['garbage_per_frame']} bad payloads put before each frame | {g['n']} | {g['p50']:.2f} | "
-                    f"{g['p99']:.2f} | {g['max']:.2f} |")
+        rows.append(
+            f"| daemon, {r['garbage_per_frame']} bad payloads put before each frame | {g['n']} | {g['p50']:.2f} | "
+            f"{g['p99']:.2f} | {g['max']:.2f} |"
+        )
     stages = "\n".join(f"| {k} | {v['p50']:.3f} | {v['p99']:.3f} | {v['max']:.3f} | {v['count']} |"
                        for k, v in r["status_latency_ms"].items())
     return f"""Command: `.venv/bin/python {command}` — one sensor at 30 fps (640×480 mono16 depth + skeleton; source
-`{r['source']}`{": teleopd.sim pick_and_place, ray-cast Kinect v1 depth" if r['source'] == 'sim' else ": a stick figure with a circling hand"}), {r['rounds']} interleaved rounds of {r['seconds_per_round']:.0f} s per target after a warm-up. Latency is
+`{r["source"]}`{": teleopd.sim pick_and_place, ray-cast Kinect v1 depth" if r["source"] == "sim" else ": a stick figure with a circling hand"}), {r["rounds"]} interleaved rounds of {r["seconds_per_round"]:.0f} s per target after a warm-up. Latency is
 CLOCK_MONOTONIC from just before the sensor's depth put to the first JointCommand for that frame in a consumer
 session; daemon and echo are separate processes.
 
@@ -172,10 +190,10 @@ session; daemon and echo are separate processes.
 |---|---|---|---|---|
 {chr(10).join(rows)}
 
-Daemon's own share at p50: **{_f(r['daemon_share_p50_ms'])} ms** (ratio daemon/floor {_f(r['ratio_p50'])}×); per-round p50 daemon
-{[round(x, 2) for x in r['daemon_round_p50_ms'] if x is not None]} ms, floor {[round(x, 2) for x in r['floor_round_p50_ms'] if x is not None]} ms.
-Goal p50 ≤ 1.5× and p99 ≤ 2× the floor's (p99 ratio {d['p99'] / f['p99']:.2f}×): **{'met' if ok else 'not met'}**.{garbage_note(r)} Frames without a command: {r['frames_without_command']['daemon']}
-(daemon), {r['frames_without_command']['floor']} (floor); command states seen: {r['command_states']}.
+Daemon's own share at p50: **{_f(r["daemon_share_p50_ms"])} ms** (ratio daemon/floor {_f(r["ratio_p50"])}×); per-round p50 daemon
+{[round(x, 2) for x in r["daemon_round_p50_ms"] if x is not None]} ms, floor {[round(x, 2) for x in r["floor_round_p50_ms"] if x is not None]} ms.
+Goal p50 ≤ 1.5× and p99 ≤ 2× the floor's (p99 ratio {d["p99"] / f["p99"]:.2f}×): **{"met" if ok else "not met"}**.{garbage_note(r)} Frames without a command: {r["frames_without_command"]["daemon"]}
+(daemon), {r["frames_without_command"]["floor"]} (floor); command states seen: {r["command_states"]}.
 
 Per stage, inside the daemon (Status `bindings[0].latency_ms`, ms, last ≤ 1024 frames; `e2e` is the skeleton's
 arrival in the daemon to its commands being put):
@@ -184,9 +202,9 @@ arrival in the daemon to its commands being put):
 |---|---|---|---|---|
 {stages}
 
-Daemon RSS at the end {r['daemon_rss_mb']} MiB.
+Daemon RSS at the end {r["daemon_rss_mb"]} MiB.
 {"".join(f"{chr(10)}Note: {n}." for n in r.get("notes", []))}
-"""
+"""  # noqa: E501 (a line here is a line of the generated Markdown)
 
 
 def report(r: dict) -> str:
@@ -195,12 +213,15 @@ def report(r: dict) -> str:
         f"end to end, 1 sensor at 30 fps, {r['rounds']} rounds x {r['seconds_per_round']:.0f} s, "
         f"{d['n']} frames (daemon) / {f['n']} (floor):",
         f"  daemon: p50 {d['p50']:.2f} ms  p99 {d['p99']:.2f} ms  max {d['max']:.2f} ms   (goal: 1.5x / 2x the floor)",
-        f"  floor : p50 {f['p50']:.2f} ms  p99 {f['p99']:.2f} ms  max {f['max']:.2f} ms   (bare Zenoh echo, same payloads)",
+        f"  floor : p50 {f['p50']:.2f} ms  p99 {f['p99']:.2f} ms  max {f['max']:.2f} ms"
+        "   (bare Zenoh echo, same payloads)",
     ]
     if r["ratio_p50"] is not None:
-        lines.append(f"  daemon share p50 {r['daemon_share_p50_ms']:.2f} ms; ratio daemon/floor p50 {r['ratio_p50']:.2f}x; "
-                     f"per-round p50 daemon {[round(x, 2) for x in r['daemon_round_p50_ms'] if x is not None]} "
-                     f"floor {[round(x, 2) for x in r['floor_round_p50_ms'] if x is not None]}")
+        lines.append(
+            f"  daemon share p50 {r['daemon_share_p50_ms']:.2f} ms; ratio daemon/floor p50 {r['ratio_p50']:.2f}x; "
+            f"per-round p50 daemon {[round(x, 2) for x in r['daemon_round_p50_ms'] if x is not None]} "
+            f"floor {[round(x, 2) for x in r['floor_round_p50_ms'] if x is not None]}"
+        )
     g = r["daemon_with_garbage_ms"]
     if g["n"]:
         lines.append(f"  daemon with {r['garbage_per_frame']} bad payloads before each frame: p50 {g['p50']:.2f} ms  "

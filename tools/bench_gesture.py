@@ -55,7 +55,7 @@ def main() -> None:
         window_cpu.append(c2 - c1)
     load1 = os.getloadavg()
     print(f"Command: `.venv/bin/python tools/bench_gesture.py --windows {args.windows} --threads {args.threads}`")
-    print(f"CPU: {platform.processor() or platform.machine()} ({os.cpu_count()} cores shared by the team), "
+    print(f"CPU: {platform.processor() or platform.machine()} ({os.cpu_count()} cores, shared with other jobs), "
           f"torch {torch.__version__}, {args.threads} thread(s); load average {load0[0]:.2f} at start, "
           f"{load1[0]:.2f} at the end; window t = {cfg.window_frames} frames, 640×480 depth input")
     print()

@@ -14,18 +14,14 @@ import argparse
 import dataclasses
 import os
 import platform
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.config import HandConfig  # noqa: E402
-from teleopd.hand.classifier import HandClassifier, classify_hand  # noqa: E402
-from teleopd.hand.crop import crop_hand  # noqa: E402
+from teleopd.config import HandConfig
+from teleopd.hand.classifier import HandClassifier, classify_hand
+from teleopd.hand.crop import crop_hand
 
 
 def stats(samples: list[float]) -> str:
@@ -95,7 +91,8 @@ def main() -> None:
                 cnn_t.append(c3 - c2)
     print(f"CPU: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
           f"model {clf.config.label()} ({clf.representation}), {len(scenes)} distinct 640×480 frames")
-    print(f"load average {load0[0]:.2f} at start, {os.getloadavg()[0]:.2f} at the end (2 cores shared by the team)")
+    print(f"load average {load0[0]:.2f} at start, {os.getloadavg()[0]:.2f} at the end "
+          f"({os.cpu_count()} cores, shared with other jobs)")
     print(f"crop + CNN (classify_hand), wall: {stats(full)}")
     print(f"crop + CNN (classify_hand), thread CPU time: {stats(full_cpu)}")
     print(f"crop only, thread CPU time: {stats(crop_t)}")

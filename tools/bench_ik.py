@@ -274,7 +274,8 @@ def main(argv: list[str] | None = None) -> int:
         "Machine:",
         "",
         *[f"    {ln}" for ln in head],
-        f"    load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end (2 cores shared by the team)",
+        f"    load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end "
+        f"({os.cpu_count()} cores, shared with other jobs)",
         "",
         f"Warm: {args.frames} frames at 30 Hz per path; cold: {args.cold} random reachable goals. ok = within 1 mm "
         "(and 1 degree for 6D). jump = largest per-frame joint change / (velocity limit x 1/30 s); jumps > 1 = "

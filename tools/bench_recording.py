@@ -8,17 +8,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd import messages, recording  # noqa: E402
-from teleopd.dashboard.server import Target, Views  # noqa: E402
+from teleopd import messages, recording
+from teleopd.dashboard.server import Target, Views
 
 
 def sim_frames(n: int, distinct: int = 8) -> list[tuple[str, bytes, str]]:

@@ -19,11 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.sim import Background, Person, Scene, Sensor, SkeletonModel, Subject, render_frame  # noqa: E402
-from teleopd.sim.alloc import tune_allocator  # noqa: E402
-from teleopd.sim.sampling import random_pose, sample_hand_scene  # noqa: E402
+from teleopd.sim import Background, Person, Scene, Sensor, SkeletonModel, Subject, render_frame
+from teleopd.sim.alloc import tune_allocator
+from teleopd.sim.sampling import random_pose, sample_hand_scene
 
 
 def scenes(rng: np.random.Generator, n: int, two: bool) -> list[Scene]:
@@ -65,7 +63,9 @@ def noise_table(seed: int = 0) -> None:
         err = np.concatenate([(m[m > 0].astype(float) - 1000 * z)
                               for m in (apply_noise(np.full((240, 320), z, np.float32), s, rng) for _ in range(4))])
         model = 1000 * s.sigma_z(z)
-        print(f"{z:5.2f}   {model:16.2f}   {err.std():17.2f}   {err.std() / model:5.2f}   {1000 * s.quantum_m(z):11.2f}")
+        print(
+            f"{z:5.2f}   {model:16.2f}   {err.std():17.2f}   {err.std() / model:5.2f}   {1000 * s.quantum_m(z):11.2f}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:

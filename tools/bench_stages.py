@@ -21,15 +21,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import harness  # noqa: E402
-from teleopd import loopback  # noqa: E402
-from teleopd import messages  # noqa: E402
-from teleopd.bus import Publisher  # noqa: E402
-from teleopd.config import BindingConfig, GestureConfig, HandConfig, MappingConfig, from_dict  # noqa: E402
-from teleopd.pairing import Pairer  # noqa: E402
-from teleopd.pipeline import Frame, Pipeline, bodies_from_skeleton  # noqa: E402
+import harness
+from teleopd import loopback, messages
+from teleopd.bus import Publisher
+from teleopd.config import BindingConfig, GestureConfig, HandConfig, MappingConfig, from_dict
+from teleopd.pairing import Pairer
+from teleopd.pipeline import Frame, Pipeline, bodies_from_skeleton
 
 
 def timed(fn, n: int) -> np.ndarray:

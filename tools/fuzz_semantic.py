@@ -7,7 +7,7 @@ frames keeps the arm tracking in between. Every command the daemon publishes is 
 the URDF's position and velocity limits. At the end: 0 crashes, Status still answers, and with the bounds
 on, Status counts exactly the rejections the in-process oracle (`teleopd.plausibility.check`) predicts.
 
-    nice -n 10 .venv/bin/python -m tools.fuzz_semantic --messages 100000 [--bounds off] [--json OUT]
+    nice -n 10 .venv/bin/python tools/fuzz_semantic.py --messages 100000 [--bounds off] [--json OUT]
 """
 
 from __future__ import annotations
@@ -27,12 +27,11 @@ import zenoh
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
+import harness
 from teleopd import loopback, messages, plausibility
 from teleopd.config import PlausibilityConfig, RobotConfig
 from teleopd.ik.model import Robot
-from tests.frames import INTRINSICS, STANDING
-
-from . import harness
+from teleopd.sim.stick import INTRINSICS, STANDING
 
 __all__ = ["CommandChecker", "Fuzzer", "frame_pairs"]
 
@@ -101,7 +100,7 @@ SIZES = [(640, 480), (848, 480), (640, 576), (1, 1), (2, 3), (3, 2), (7, 5), (64
 
 @st.composite
 def frame_pairs(draw, sensor_id: str = "kinect0") -> tuple[dict, dict]:
-    """(DepthFrame, SkeletonFrame) dicts of one seq, schema-valid, values adversarial; seq and stamp set by the sender."""
+    """(DepthFrame, SkeletonFrame) dicts of one seq, schema-valid, values adversarial; the sender sets seq and stamp."""
     width, height = draw(st.sampled_from(SIZES))
     fill = draw(st.sampled_from([0, 1, 500, 1500, 2000, 3000, 65535]))
     depth = messages.depth_frame(sensor_id, 0, 0, np.full((height, width), fill, np.uint16),
@@ -265,7 +264,9 @@ def run(n_messages: int, bounds_on: bool = True, valid_share: float = 0.1, seed:
     return result
 
 
-def _settled(daemon: harness.Daemon, sess: zenoh.Session, fuzzer: Fuzzer, last: int, timeout: float = 60.0) -> dict | None:
+def _settled(
+    daemon: harness.Daemon, sess: zenoh.Session, fuzzer: Fuzzer, last: int, timeout: float = 60.0
+) -> dict | None:
     """Status once the last (valid) frame is processed and every rejection counted; None if it never answers."""
     deadline = time.monotonic() + timeout
     status = None

@@ -24,12 +24,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.config import HandConfig  # noqa: E402
-from teleopd.hand import dataset  # noqa: E402
-from teleopd.hand.model import count_weights, grid  # noqa: E402
-from teleopd.hand.train import TrainBudget, accuracy, predict, train_model  # noqa: E402
+from teleopd.config import HandConfig
+from teleopd.hand import dataset
+from teleopd.hand.model import count_weights, grid
+from teleopd.hand.train import TrainBudget, accuracy, predict, train_model
 
 REPS = ("binarized", "segmented")
 

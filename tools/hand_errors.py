@@ -20,11 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.config import HandConfig  # noqa: E402
-from teleopd.hand import dataset  # noqa: E402
-from teleopd.hand.classifier import HandClassifier  # noqa: E402
+from teleopd.config import HandConfig
+from teleopd.hand import dataset
+from teleopd.hand.classifier import HandClassifier
 
 FACTORS = {  # name -> (dataset field, bin edges)
     "hand depth (m)": ("hand_depth_m", [1.5, 2.0, 2.5, 3.0, 3.5]),

@@ -23,11 +23,10 @@ import msgpack
 import numpy as np
 import zenoh
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from teleopd import loopback, messages
+from teleopd.sim.stick import INTRINSICS, STANDING
 
-from teleopd import loopback, messages  # noqa: E402
-from tests.frames import INTRINSICS, STANDING  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 FLOOR_PREFIX = "floor"  # the echo process reads floor/sensor/<id>/{depth,skeleton}, answers floor/robot/<robot>/joints
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -87,7 +86,7 @@ def sim_cycle(scenario: str = "pick_and_place", frames: int = 150) -> list[tuple
 class Stream:
     """One sensor: its id, key prefix and a pre-rendered cycle of frames.
 
-    source "stick": a standing user (tests/frames.py) whose right hand circles, drawn as discs on a wall;
+    source "stick": a standing user (teleopd/sim/stick.py) whose right hand circles, drawn as discs on a wall;
     source "sim": a teleopd.sim scenario (ray-cast Kinect v1 depth with noise), played forth and back so
     the loop never jumps.
     """
@@ -135,10 +134,13 @@ class Sensor:
             for kind in ("depth", "skeleton"):
                 self._pubs[(s.sensor_id, kind)] = sess.declare_publisher(
                     f"{s.prefix}/sensor/{s.sensor_id}/{kind}",
-                    encoding=zenoh.Encoding(messages.encoding(f"teleop.{'DepthFrame' if kind == 'depth' else 'SkeletonFrame'}")),
+                    encoding=zenoh.Encoding(
+                        messages.encoding(f"teleop.{'DepthFrame' if kind == 'depth' else 'SkeletonFrame'}")
+                    ),
                     # BLOCK: a lost input frame is then the daemon's doing; DROP: what a sensor host would rather do
                     congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
-                    reliability=zenoh.Reliability.RELIABLE)
+                    reliability=zenoh.Reliability.RELIABLE,
+                )
         self.late = 0  # frames put more than one period after their slot (the sensor itself could not keep up)
         self.garbage: list[bytes] = []  # bad payloads put on the skeleton key just before each frame
         self.garbage_per_frame = 0

@@ -27,10 +27,9 @@ import os
 import re
 import secrets
 import sys
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-
-import tomllib
 
 __all__ = ["Cell", "CellError", "Grant", "grants", "load_cell", "render_client", "render_router", "write_cell"]
 

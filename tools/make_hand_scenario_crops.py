@@ -23,10 +23,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.config import HandConfig  # noqa: E402
-from teleopd.hand.crop import crop_hand, crop_settings  # noqa: E402
+from teleopd.config import HandConfig
+from teleopd.hand.crop import crop_hand, crop_settings
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,12 +19,11 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from teleopd import messages, recording
+from teleopd.loopback import free_port
+from teleopd.sim.stick import depth, skeleton
 
-from teleopd import messages, recording  # noqa: E402
-from teleopd.loopback import free_port  # noqa: E402
-from tests.frames import depth, skeleton  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> int:

@@ -23,9 +23,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import harness
 import numpy as np
 
+import harness
 from teleopd import loopback
 
 ROUTER_PORT = 7447

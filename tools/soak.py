@@ -20,10 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import harness  # noqa: E402
-from teleopd import loopback  # noqa: E402
+import harness
+from teleopd import loopback
 
 DOC = harness.ROOT / "docs" / "RELIABILITY.md"
 
@@ -60,7 +58,9 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
             stalled = subprocess.Popen([sys.executable, "-c", STALLED, daemon.endpoint, stalled_subscriber],
                                        stdout=subprocess.PIPE, text=True)
             assert stalled.stdout.readline().strip() == "subscribed"
-        sensor = harness.Sensor(sensor_sess, [harness.Stream(f"kinect{i}", phase=0.7 * i, source=source) for i in range(streams)])
+        sensor = harness.Sensor(
+            sensor_sess, [harness.Stream(f"kinect{i}", phase=0.7 * i, source=source) for i in range(streams)]
+        )
         consumer = harness.Consumer(consumer_sess)
         next_seq = sensor.run(warmup, 1)
         time.sleep(0.5)
@@ -82,10 +82,14 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
             cpu = harness.cpu_seconds(daemon.proc.pid)
             st = daemon.status(consumer_sess)
             sample = {
-                "t_s": round(time.monotonic() - t_start, 1), "rss_mb": round(harness.rss_mb(daemon.proc.pid), 2),
+                "t_s": round(time.monotonic() - t_start, 1),
+                "rss_mb": round(harness.rss_mb(daemon.proc.pid), 2),
                 "cpu_pct": round(100 * (cpu - cpu_prev) / ((now_ns - t_cpu_ns) / 1e9), 1),
-                "frames": len(window), "unanswered": missing, **{k: round(v, 3) for k, v in harness.summary(ms).items()},
-                "processed": st["counters"]["frames_processed"], "overwritten": st["counters"]["frames_overwritten"],
+                "frames": len(window),
+                "unanswered": missing,
+                **{k: round(v, 3) for k, v in harness.summary(ms).items()},
+                "processed": st["counters"]["frames_processed"],
+                "overwritten": st["counters"]["frames_overwritten"],
                 "decode_errors": st["counters"]["decode_errors_total"],
                 "states": {b["robot_id"]: b.get("state") for b in st["bindings"]},
                 "load1": round(os.getloadavg()[0], 2),
@@ -168,7 +172,9 @@ def verdict(r: dict) -> dict[str, bool]:
     }
     if r.get("rss_slope_mb_per_min") is not None:
         growth = r["rss_last_third_mb"] - r["rss_first_third_mb"]
-        checks[f"RSS flat (median of the last third - first third = {growth:+.1f} MiB, limit ±5 MiB)"] = abs(growth) < 5.0
+        checks[f"RSS flat (median of the last third - first third = {growth:+.1f} MiB, limit ±5 MiB)"] = (
+            abs(growth) < 5.0
+        )
         checks["latency flat (last-third p50 within 1.5x of first-third)"] = (
             r["p50_last_third_ms"] <= 1.5 * r["p50_first_third_ms"] + 0.5)
     return checks
@@ -191,7 +197,9 @@ def plot(r: dict, path: Path) -> None:
     b.set_xlabel("minutes")
     b.grid(alpha=0.3)
     b.legend()
-    a.set_title(f"soak: {r['streams']} streams at 30 fps, {r['seconds'] / 60:.0f} min, sampled every {r['sample_s']:.0f} s")
+    a.set_title(
+        f"soak: {r['streams']} streams at 30 fps, {r['seconds'] / 60:.0f} min, sampled every {r['sample_s']:.0f} s"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -202,20 +210,22 @@ def markdown(r: dict, command: str, plot_rel: str) -> str:
     lat = r["latency_ms"]
     rows = "\n".join(f"| {s['t_s']:.0f} | {s['rss_mb']:.1f} | {s['cpu_pct']:.0f} | {s['frames']} | {s['unanswered']} | "
                      f"{s['p50']:.2f} | {s['p99']:.2f} | {s['max']:.2f} | {s.get('load1', '')} |" for s in r["samples"])
-    streams = "\n".join(f"| {k} | {v['sent']} | {v['received']} | {v['processed']} | {v['overwritten']} | {v['answered']} |"
-                        for k, v in r["per_stream"].items())
-    return f"""Command: `.venv/bin/python {command}` — {r['streams']} streams of 640×480 depth + skeleton at 30 fps into
-one daemon ({r['streams']} bindings), {r['seconds'] / 60:.1f} min after a warm-up; sensor and driver sessions in the soak
-process, the daemon a subprocess{f"; plus a consumer subscribed to `{r['stalled_subscriber']}` whose callback never returns" if r.get('stalled_subscriber') else ""}.
+    streams = "\n".join(
+        f"| {k} | {v['sent']} | {v['received']} | {v['processed']} | {v['overwritten']} | {v['answered']} |"
+        for k, v in r["per_stream"].items()
+    )
+    return f"""Command: `.venv/bin/python {command}` — {r["streams"]} streams of 640×480 depth + skeleton at 30 fps into
+one daemon ({r["streams"]} bindings), {r["seconds"] / 60:.1f} min after a warm-up; sensor and driver sessions in the soak
+process, the daemon a subprocess{f"; plus a consumer subscribed to `{r['stalled_subscriber']}` whose callback never returns" if r.get("stalled_subscriber") else ""}.
 
 {chr(10).join(f"- {'PASS' if ok else 'FAIL'}: {name}" for name, ok in checks.items())}
 
-Whole run: {lat['n']} frames, p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms, max {lat['max']:.2f} ms (sensor put → JointCommand).
-RSS {r['rss_first_mb']} → {r['rss_last_mb']} MiB (max {r.get('rss_max_mb')}); medians of the first and last thirds
-{r['rss_first_third_mb']} → {r['rss_last_third_mb']} MiB; least-squares slope {r['rss_slope_mb_per_min']} MiB/min (first sample
-excluded; one transient sample moves it). p50 first third {r['p50_first_third_ms']} ms → last third {r['p50_last_third_ms']} ms;
-p99 {r['p99_first_third_ms']} → {r['p99_last_third_ms']} ms. Decode errors {r['decode_errors']}; sensor slots missed by the
-sensor itself {r['sensor_late']}.
+Whole run: {lat["n"]} frames, p50 {lat["p50"]:.2f} ms, p99 {lat["p99"]:.2f} ms, max {lat["max"]:.2f} ms (sensor put → JointCommand).
+RSS {r["rss_first_mb"]} → {r["rss_last_mb"]} MiB (max {r.get("rss_max_mb")}); medians of the first and last thirds
+{r["rss_first_third_mb"]} → {r["rss_last_third_mb"]} MiB; least-squares slope {r["rss_slope_mb_per_min"]} MiB/min (first sample
+excluded; one transient sample moves it). p50 first third {r["p50_first_third_ms"]} ms → last third {r["p50_last_third_ms"]} ms;
+p99 {r["p99_first_third_ms"]} → {r["p99_last_third_ms"]} ms. Decode errors {r["decode_errors"]}; sensor slots missed by the
+sensor itself {r["sensor_late"]}.
 
 | stream | sent | received | processed | overwritten (latest-value) | answered |
 |---|---|---|---|---|---|
@@ -231,7 +241,7 @@ sensor itself {r['sensor_late']}.
 {rows}
 
 </details>
-"""
+"""  # noqa: E501 (a line here is a line of the generated Markdown)
 
 
 def write_section(text: str, body: str, name: str = "soak") -> str:

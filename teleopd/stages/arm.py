@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-
 from typing import Callable
 
 import numpy as np

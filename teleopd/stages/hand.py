@@ -57,7 +57,9 @@ class HandStage:
             crop, p = classify_hand(self.classifier, frame.depth, frame.intrinsics, joint, self.cfg)
         calibrated = None if p is None else self.classifier.calibrated(p)
         uncertain = calibrated is not None and (
-            max(calibrated, 1.0 - calibrated) < self.cfg.uncertain_below or not self.classifier.in_distribution(crop.image))
+            max(calibrated, 1.0 - calibrated) < self.cfg.uncertain_below
+            or not self.classifier.in_distribution(crop.image)
+        )
         state = self.filter.update(None if uncertain else p)
         raw = "unknown" if p is None or uncertain else ("closed" if p >= 0.5 else "open")
         if p is not None:

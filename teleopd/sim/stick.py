@@ -1,4 +1,4 @@
-"""Hand-written test frames: a person standing 2 m in front of the sensor, no simulator needed."""
+"""A stick-figure sensor: hand-written frames of a person standing 2 m in front of a flat wall, no ray casting."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import time
 
 import numpy as np
 
-from teleopd import messages
+from .. import messages
+
+__all__ = ["INTRINSICS", "STANDING", "depth", "skeleton"]
 
 INTRINSICS = {"fx": 580.0, "fy": 580.0, "cx": 319.5, "cy": 239.5}
 
@@ -27,10 +29,12 @@ STANDING = {
 
 def skeleton(seq: int, joints: dict | None = None, body_id: int = 1, sensor_id: str = "kinect0",
              stamp_ns: int | None = None) -> dict:
+    """A SkeletonFrame message with one body (STANDING unless `joints` is given)."""
     return messages.skeleton_frame(sensor_id, seq, time.time_ns() if stamp_ns is None else stamp_ns,
                                    {body_id: joints or STANDING})
 
 
 def depth(seq: int, sensor_id: str = "kinect0", stamp_ns: int | None = None, wall_mm: int = 3000) -> dict:
+    """A DepthFrame message of a flat wall `wall_mm` away (the body is not drawn)."""
     img = np.full((480, 640), wall_mm, dtype=np.uint16)
     return messages.depth_frame(sensor_id, seq, time.time_ns() if stamp_ns is None else stamp_ns, img, INTRINSICS)
