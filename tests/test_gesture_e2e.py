@@ -61,8 +61,13 @@ def test_stop_gesture_pauses_the_arm(daemon):
         with lock:
             events_, commands_, truth_ = list(events), list(commands), dict(truth)
         binding = query_one(s, "teleop/daemon/teleopd0/status")["bindings"][0]
-        print(binding["latency_ms"], {k: binding[k] for k in ("skeletons_in", "depth_in", "frames_processed", "frames_overwritten",
-                                       "depth_unpaired")})
+        print(
+            binding["latency_ms"],
+            {
+                k: binding[k]
+                for k in ("skeletons_in", "depth_in", "frames_processed", "frames_overwritten", "depth_unpaired")
+            },
+        )
         performed = [g for i, g in sorted(truth_.items()) if g != "stand" and truth_.get(i - 1) != g]
         print("performed:", performed, "recognized:", [(e["label"], round(e["confidence"], 2)) for e in events_])
         assert "stop" in performed

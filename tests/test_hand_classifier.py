@@ -94,7 +94,6 @@ def test_shipped_model_accuracy_on_fresh_subjects(tmp_path):
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
     from make_hand_dataset import generate
-
     from teleopd.hand import dataset
 
     # Seed 12345: subjects never used in training (the shipped model saw dataset seed 0 and scenario seeds).

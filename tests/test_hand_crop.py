@@ -146,7 +146,7 @@ def test_crop_on_rendered_frames_frames_the_true_hand(rendered):
 
     intr = Sensor().intrinsics
     assert len(rendered) >= 6
-    for frame, gt in rendered:
+    for frame, _ in rendered:
         hand = frame.joints[0]["hand_right"]
         crop = crop_hand(frame.depth, intr, hand, BIN)
         assert crop.ok, crop.reason

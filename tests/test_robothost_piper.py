@@ -33,7 +33,10 @@ class FakeArm:
         self.gripper_um = 35000
         self.received: list[can.Message] = []
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._send, daemon=True), threading.Thread(target=self._recv, daemon=True)]
+        self._threads = [
+            threading.Thread(target=self._send, daemon=True),
+            threading.Thread(target=self._recv, daemon=True),
+        ]
         for t in self._threads:
             t.start()
 

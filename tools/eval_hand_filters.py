@@ -117,7 +117,7 @@ def score_all(seqs: dict[int, dict], q: int, threshold: float, clip: float) -> d
     out: dict[str, list] = {}
     for name, (make, allowance) in filters(q, threshold, clip).items():
         rows = []
-        for s, d in seqs.items():
+        for d in seqs.values():
             p = [None if np.isnan(x) else float(x) for x in d["p"]]
             states = run(make(), p)
             rows.append(score_sequence(d["truth"], d["transition"], states, FPS, allowance))
@@ -154,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threshold", type=float, default=HandConfig().llr_threshold)
     ap.add_argument("--clip", type=float, default=HandConfig().llr_clip)
     ap.add_argument("--max-delay-ms", type=float, default=150.0)
-    ap.add_argument("--cache", default="", help="rendered crops of the sequences (default data/hand_pnp_eval[_PROFILE].npz)")
+    ap.add_argument(
+        "--cache", default="", help="rendered crops of the sequences (default data/hand_pnp_eval[_PROFILE].npz)"
+    )
     ap.add_argument("--sensor-profile", default="kinect_v1", help="simulated camera (teleopd.sim.profiles)")
     ap.add_argument("--uncertain-below", type=float, default=HandConfig().uncertain_below,
                     help="abstain as the stage does (0 = never)")
@@ -213,7 +215,9 @@ def main(argv: list[str] | None = None) -> int:
                                 "missed": sum(r.missed_switches for r in rows), "spurious_per_min": spur}
     per_frame = np.concatenate([seqs[s]["p"] for s in seeds])
     abstained = int(sum(seqs[s]["abstained"].sum() for s in seeds))
-    print(f"\nunknown frames: {int(np.isnan(per_frame).sum())} of {len(per_frame)} ({abstained} abstained as uncertain)")
+    print(
+        f"\nunknown frames: {int(np.isnan(per_frame).sum())} of {len(per_frame)} ({abstained} abstained as uncertain)"
+    )
     result.update(profile=args.sensor_profile, uncertain_below=args.uncertain_below, abstained=abstained,
                   unknown=int(np.isnan(per_frame).sum()), frames=len(per_frame))
     if args.json:

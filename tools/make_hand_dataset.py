@@ -82,8 +82,13 @@ def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor
                 variety: bool = False):
     """One (crop, metadata) pair, or None when the hand is out of view or hidden."""
     if variety:
-        scene, meta = sample_hand_scene(rng, subject, closed, near_body_p=0.15,
-                                        depth_range=(max(0.85, sensor.min_range_m), min(3.9, sensor.max_range_m - 0.05)))
+        scene, meta = sample_hand_scene(
+            rng,
+            subject,
+            closed,
+            near_body_p=0.15,
+            depth_range=(max(0.85, sensor.min_range_m), min(3.9, sensor.max_range_m - 0.05)),
+        )
         scene, dress = dress_scene(rng, scene, subject, closed)
         meta.update(dress)
     else:
@@ -175,7 +180,9 @@ def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_su
     return out
 
 
-def contact_sheet(data: dict[str, np.ndarray], path: str | Path, per_row: int = 12, threshold_mm: float = 150.0) -> None:
+def contact_sheet(
+    data: dict[str, np.ndarray], path: str | Path, per_row: int = 12, threshold_mm: float = 150.0
+) -> None:
     """PNG: per pose kind, a row of raw crops (depth relative to the nearest reading) over their
     binarization at D_min + T inside the central 2L window (red box), as the hand stage sees them."""
     crops, kinds = data["crops"], data["kind"]
@@ -220,7 +227,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sensor-profile", default="kinect_v1", choices=list(PROFILES))
     ap.add_argument("--variety", action="store_true",
                     help="hand geometry families, gloves, sleeves, watches, held objects, hands near the body")
-    ap.add_argument("--renderer", default="capsule", choices=HAND_MODELS, help="hand model (needs --variety unless capsule)")
+    ap.add_argument(
+        "--renderer", default="capsule", choices=HAND_MODELS, help="hand model (needs --variety unless capsule)"
+    )
     ap.add_argument("--out", default="data/hand.npz")
     ap.add_argument("--sheet", help="also write a contact-sheet PNG here")
     args = ap.parse_args(argv)

@@ -16,12 +16,11 @@ import cv2
 import numpy as np
 
 from teleopd.sim import Person, Pose, Scene, Subject, render_frame
-from teleopd.sim.body import ArmPose
+from teleopd.sim.body import FORWARD, LEFT, UP
 from teleopd.sim.hand import HandPose
 from teleopd.sim.noise import apply_noise
 from teleopd.sim.profiles import PROFILES
-from teleopd.sim.sampling import shoulder_positions, fit_arm
-from teleopd.sim.body import FORWARD, LEFT, UP
+from teleopd.sim.sampling import fit_arm, shoulder_positions
 
 
 def measured_std(sensor, z: float) -> float:
@@ -41,7 +40,15 @@ def scene() -> Scene:
     pose = Pose(z=2.2, yaw=0.2)
     sh = shoulder_positions(subject, pose)
     rel = 0.45 * FORWARD - 0.1 * LEFT + 0.05 * UP
-    arm = fit_arm(np.random.default_rng(0), subject, sh["right"], rel, FORWARD, -FORWARD, HandPose.sample(np.random.default_rng(1), "open"))
+    arm = fit_arm(
+        np.random.default_rng(0),
+        subject,
+        sh["right"],
+        rel,
+        FORWARD,
+        -FORWARD,
+        HandPose.sample(np.random.default_rng(1), "open"),
+    )
     return Scene(people=[Person(subject, Pose(z=2.2, yaw=0.2, right=arm))], back_wall_z=3.6,
                  boxes=[(np.array([0.7, -0.4, 2.0]), np.eye(3), np.array([0.4, 0.4, 0.3]))])
 
@@ -65,7 +72,9 @@ def main(argv: list[str] | None = None) -> int:
         img = cv2.applyColorMap(img, cv2.COLORMAP_TURBO)
         img[d == 0] = 0
         img = cv2.resize(img, (int(s.width * 360 / s.height), 360))
-        cv2.putText(img, f"{name} {s.width}x{s.height} f={s.fx:g}", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2)
+        cv2.putText(
+            img, f"{name} {s.width}x{s.height} f={s.fx:g}", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2
+        )
         tiles.append(img)
     if args.png:
         cv2.imwrite(args.png, np.hstack(tiles))

@@ -58,7 +58,9 @@ def load_crops(path: str, cfg: HandConfig, random_test_share: float = 0.0, progr
     return random_split(data, random_test_share) if random_test_share > 0 else data
 
 
-def training_set(data: dict, extra: list[str], cfg: HandConfig, random_test_share: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def training_set(
+    data: dict, extra: list[str], cfg: HandConfig, random_test_share: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Images and labels of `data`'s train split plus every --extra file (scenario crops, other seeds' train splits)."""
     train = (data["split"] == 0) & data["ok"]
     xs, ys = [data["image"][train]], [data["label"][train]]
@@ -85,7 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--arch", default="2/(3,5)/32/2/(160,160)")
     ap.add_argument("--representation", choices=("binarized", "segmented"), default="binarized")
-    ap.add_argument("--crop-k", type=float, default=HandConfig().crop_k, help="K of L = K/d (the stored windows allow <= 93)")
+    ap.add_argument(
+        "--crop-k", type=float, default=HandConfig().crop_k, help="K of L = K/d (the stored windows allow <= 93)"
+    )
     ap.add_argument("--threshold-mm", type=float, default=HandConfig().threshold_mm, help="T of D_min + T")
     ap.add_argument("--occluder-margin-mm", type=float, default=HandConfig().occluder_margin_mm,
                     help="readings this far in front of the hand are occluders (0 = off)")
@@ -106,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--init", default="", help="fine-tune from these .safetensors (same architecture)")
-    ap.add_argument("--teacher", default="", help="distil from this .safetensors (same preprocessing, any architecture)")
+    ap.add_argument(
+        "--teacher", default="", help="distil from this .safetensors (same preprocessing, any architecture)"
+    )
     ap.add_argument("--distill-weight", type=float, default=TrainBudget().distill_weight)
     ap.add_argument("--distill-temperature", type=float, default=TrainBudget().distill_temperature)
     ap.add_argument("--out", default="", help="write .safetensors here")
@@ -136,13 +142,23 @@ def main(argv: list[str] | None = None) -> int:
     model = train_model(arch, x_train, y_train, budget, desc=arch.label(), init=init, teacher=teacher)
     p = predict(model, data["image"][test])
     metrics = {
-        "arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
-        **crop_settings(cfg), "test_accuracy": accuracy(p, data["label"][test]), "test_samples": int(test.sum()),
-        "train_samples": int(min(len(y_train), args.max_train or len(y_train))), "extra": args.extra,
+        "arch": arch.label(),
+        "weights": count_weights(model),
+        "representation": args.representation,
+        **crop_settings(cfg),
+        "test_accuracy": accuracy(p, data["label"][test]),
+        "test_samples": int(test.sum()),
+        "train_samples": int(min(len(y_train), args.max_train or len(y_train))),
+        "extra": args.extra,
         "test_subjects": sorted(int(s) for s in np.unique(data["subject"][test])),
-        "per_kind": per_kind(p, data, test), "unknown_crops": int((~data["ok"]).sum()),
-        "budget": dataclasses.asdict(budget), "init": args.init, "teacher": args.teacher,
-        "split": f"random {args.random_split:g}" if args.random_split else "by subject", "data": str(args.data), "seconds": round(time.perf_counter() - t0, 1),
+        "per_kind": per_kind(p, data, test),
+        "unknown_crops": int((~data["ok"]).sum()),
+        "budget": dataclasses.asdict(budget),
+        "init": args.init,
+        "teacher": args.teacher,
+        "split": f"random {args.random_split:g}" if args.random_split else "by subject",
+        "data": str(args.data),
+        "seconds": round(time.perf_counter() - t0, 1),
     }
     for path in args.also_test:
         other = load_crops(path, cfg, args.random_split)

@@ -40,7 +40,12 @@ import numpy as np
 from teleopd.config import HandConfig
 
 SIDE = 50  # CNN input side, paper 1 §3.3
-PREPROCESSING = ("crop_k", "threshold_mm", "occluder_margin_mm", "surface_step_mm")  # the HandConfig fields that change a crop
+PREPROCESSING = (
+    "crop_k",
+    "threshold_mm",
+    "occluder_margin_mm",
+    "surface_step_mm",
+)  # the HandConfig fields that change a crop
 
 
 @dataclass(frozen=True)

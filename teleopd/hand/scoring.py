@@ -56,7 +56,7 @@ def score_sequence(truth: np.ndarray, transition: np.ndarray, states: np.ndarray
     segs = segments(truth, scored)
     ok = (states == truth) & scored
     if allowance:
-        for (s0, _, prev), (s1, _, _) in zip(segs, segs[1:]):
+        for (_, _, prev), (s1, _, _) in zip(segs, segs[1:]):
             window = np.zeros_like(scored)
             window[s1: s1 + allowance] = True
             ok |= window & scored & (states == prev)
@@ -79,5 +79,12 @@ def score_sequence(truth: np.ndarray, transition: np.ndarray, states: np.ndarray
     initial_wrong = int(bool(segs) and states[first] != segs[0][2])
     spurious = max(0, switches - matched - initial_wrong)
     n = int(scored.sum())
-    return SequenceScore(float(ok.sum() / n) if n else float("nan"), n, tuple(delays), tuple(label_delays), missed, spurious,
-                         len(states) / fps / 60.0)
+    return SequenceScore(
+        float(ok.sum() / n) if n else float("nan"),
+        n,
+        tuple(delays),
+        tuple(label_delays),
+        missed,
+        spurious,
+        len(states) / fps / 60.0,
+    )

@@ -88,7 +88,10 @@ class MujocoDriver:
         # Gripper joints: actuated joints off the arm chain; open = the end of their range furthest from zero.
         self._grip: list[tuple[int, int, float, float]] = []  # (actuator, qpos address, closed end, open end)
         for j, name in enumerate(names):
-            if name in self.joint_names or int(model.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            if name in self.joint_names or int(model.jnt_type[j]) not in (
+                int(mujoco.mjtJoint.mjJNT_HINGE),
+                int(mujoco.mjtJoint.mjJNT_SLIDE),
+            ):
                 continue
             lo, hi = model.jnt_range[j]
             closed_end, open_end = (lo, hi) if abs(hi) >= abs(lo) else (hi, lo)

@@ -102,8 +102,15 @@ class PiperDriver:
             state, message = "estop", "emergency stop (arm_status 0x01)"
         elif code in (0x02, 0x03, 0x04, 0x05, 0x06, 0x07, 0x08, 0x09, 0x0A, 0x0E, 0x0F):
             state, message = "fault", f"arm_status 0x{code:02X} {getattr(status.arm_status, 'name', '')}".strip()
-        return Measured(positions=q, velocities=qd, efforts=effort, gripper=clamp_opening(width_m / self.gripper_open_m),
-                        gripper_width_m=width_m, state=state, message=message)
+        return Measured(
+            positions=q,
+            velocities=qd,
+            efforts=effort,
+            gripper=clamp_opening(width_m / self.gripper_open_m),
+            gripper_width_m=width_m,
+            state=state,
+            message=message,
+        )
 
     def close(self) -> None:
         # The arm keeps its last target when the stream stops; it is not disabled (that would drop it).

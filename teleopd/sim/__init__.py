@@ -1,4 +1,6 @@
-"""Synthetic depth sensors (Kinect v1 by default; profiles.py for others): articulated people and scenes ray-cast into noisy depth, skeletons and truth.
+"""Synthetic depth sensors: articulated people and scenes ray-cast into noisy depth, skeletons and truth.
+
+Kinect v1 by default; profiles.py has the others.
 
     rng = np.random.default_rng(0)
     sensor = Sensor()
@@ -16,12 +18,28 @@ right hand on the image's left. See body.py for the body frame and noise.py for 
 from ..messages import JOINT_NAMES
 from .body import ArmPose, Pose, Subject, relaxed_arm
 from .hand import HAND_POSES, HandDims, HandPose
-from .scene import Background, Frame, Person, Scene, render_frame
 from .profiles import PROFILES, profile
+from .scene import Background, Frame, Person, Scene, render_frame
 from .sensor import Sensor
 from .skeleton import SkeletonModel, SkeletonParams
 
 __all__ = [
-    "JOINT_NAMES", "ArmPose", "Pose", "Subject", "relaxed_arm", "HAND_POSES", "HandDims", "HandPose",
-    "Background", "Frame", "Person", "Scene", "render_frame", "PROFILES", "profile", "Sensor", "SkeletonModel", "SkeletonParams",
+    "JOINT_NAMES",
+    "ArmPose",
+    "Pose",
+    "Subject",
+    "relaxed_arm",
+    "HAND_POSES",
+    "HandDims",
+    "HandPose",
+    "Background",
+    "Frame",
+    "Person",
+    "Scene",
+    "render_frame",
+    "PROFILES",
+    "profile",
+    "Sensor",
+    "SkeletonModel",
+    "SkeletonParams",
 ]

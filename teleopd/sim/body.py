@@ -18,7 +18,6 @@ from .hand import HandDims, HandPlacement, HandPose, hand_center, hand_primitive
 from .raycast import BODY, LEFT_HAND, RIGHT_HAND, Primitives, person_label
 from .vec import cross, norm, rot_about, unit
 
-
 UP = np.array([0.0, 0.0, 1.0])
 FORWARD = np.array([1.0, 0.0, 0.0])
 LEFT = np.array([0.0, 1.0, 0.0])
@@ -215,9 +214,13 @@ def joints_and_prims(subject: Subject, pose: Pose, person: int = 0, solids: bool
         ]
         fore = unit(J[f"wrist_{side}"] - J[f"elbow_{side}"])
         if subject.sleeve_m > 0:  # the cuff ends just past the wrist crease
-            prims.capsules.append((J[f"elbow_{side}"], J[f"wrist_{side}"] + 0.02 * fore, r_fore + subject.sleeve_m, body))
+            prims.capsules.append(
+                (J[f"elbow_{side}"], J[f"wrist_{side}"] + 0.02 * fore, r_fore + subject.sleeve_m, body)
+            )
         if subject.watch == side:
-            prims.capsules.append((J[f"wrist_{side}"] - 0.045 * fore, J[f"wrist_{side}"] - 0.02 * fore, r_fore + 0.009, body))
+            prims.capsules.append(
+                (J[f"wrist_{side}"] - 0.045 * fore, J[f"wrist_{side}"] - 0.02 * fore, r_fore + 0.009, body)
+            )
         shape, place = hands[side]
         part = RIGHT_HAND if side == "right" else LEFT_HAND
         prims.extend(hand_primitives(subject.hand, shape, place, person_label(person, part)))

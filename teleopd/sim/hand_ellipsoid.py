@@ -84,7 +84,7 @@ def thumb_chain(dims: HandDims, pose: HandPose) -> list[tuple[np.ndarray, np.nda
     if norm(axis) < 1e-6:
         axis = _D
     out, p, d = [], cmc, d1
-    for k, (length, bend) in enumerate(((0.25 * L, 0.0), (0.16 * L, 0.9 * flex), (0.12 * L, 0.8 * flex))):
+    for length, bend in ((0.25 * L, 0.0), (0.16 * L, 0.9 * flex), (0.12 * L, 0.8 * flex)):
         d = _rot(axis, bend) @ d
         q = p + length * d
         out.append((p, q))

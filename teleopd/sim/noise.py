@@ -13,8 +13,9 @@ applied in this order, every parameter in `Sensor`:
    wander by about a pixel from frame to frame.
 3. Axial noise and disparity quantization: z + N(0, s²) is converted to disparity f·b/z, rounded
    to 1/8 px and back. Half of the noise variance is spatially smooth over ~1.5 px (block matching
-   makes neighbouring pixels err together), half is white. s is chosen so the total spread (noise plus quantization, s² + q²/12 with q
-   the depth quantum) equals sigma_z = 1.2 mm + 1.9 mm·(z − 0.4 m)²/m² (Nguyen, Izadi & Lovell 2012).
+   makes neighbouring pixels err together), half is white. s is chosen so the total spread (noise plus
+   quantization, s² + q²/12 with q the depth quantum) equals sigma_z = 1.2 mm + 1.9 mm·(z − 0.4 m)²/m²
+   (Nguyen, Izadi & Lovell 2012).
 4. Dropouts (0 = no reading): edge pixels with edge_dropout_p, structures at most thin_px wide
    across a depth edge (distant fingers) with thin_dropout_p, random isolated holes, and anything
    outside [min_range, max_range] after noise.
@@ -25,7 +26,6 @@ from __future__ import annotations
 import numpy as np
 
 from .sensor import Sensor
-
 
 _BANK_SIDE = 2048
 _banks: dict[tuple[float, float], np.ndarray] = {}

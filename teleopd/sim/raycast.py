@@ -38,8 +38,12 @@ class Primitives:
     """Solids of one scene, all in the optical frame; labels are uint8 part codes."""
 
     capsules: list[tuple[np.ndarray, np.ndarray, float, int]] = field(default_factory=list)  # a, b, radius, label
-    ellipsoids: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = field(default_factory=list)  # centre, R, semi-axes, label
-    boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = field(default_factory=list)  # centre, R, half-extents, label
+    ellipsoids: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = field(
+        default_factory=list
+    )  # centre, R, semi-axes, label
+    boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = field(
+        default_factory=list
+    )  # centre, R, half-extents, label
     planes: list[tuple[np.ndarray, float, int]] = field(default_factory=list)  # n, d (n·p = d), label
 
     def extend(self, other: "Primitives") -> None:

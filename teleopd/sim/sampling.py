@@ -134,7 +134,9 @@ def random_pose(rng: np.random.Generator, subject: Subject, x: float, z: float, 
         rel = reach_target(rng, subject, side)
         for _ in range(5):
             a, n = hand_orientation(rng, ORIENTATIONS[-1], FORWARD)
-            arm = fit_arm(rng, subject, sh[side], rel, a, n, HandPose.sample(rng, "open" if rng.random() < .5 else "fist"), side)
+            arm = fit_arm(
+                rng, subject, sh[side], rel, a, n, HandPose.sample(rng, "open" if rng.random() < 0.5 else "fist"), side
+            )
             if arm is not None:
                 arms[side] = arm
                 break

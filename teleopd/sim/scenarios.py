@@ -235,8 +235,14 @@ def walk_turn(rng: np.random.Generator, fps: float = 30.0, seconds: float = 12.0
         x = x_amp * math.sin(2 * math.pi * u)  # across and back
         vx = math.cos(2 * math.pi * u)
         yaw = math.radians(60) * math.sin(4 * math.pi * u)
-        pose = Pose(x=x, z=z + 0.3 * math.sin(2 * math.pi * u + 1.0), yaw=yaw, lean=0.03,
-                    right=arm_at(keys, t), left=relaxed_arm(subject, "left", swing=0.15 * math.sin(2 * math.pi * 1.8 * t)))
+        pose = Pose(
+            x=x,
+            z=z + 0.3 * math.sin(2 * math.pi * u + 1.0),
+            yaw=yaw,
+            lean=0.03,
+            right=arm_at(keys, t),
+            left=relaxed_arm(subject, "left", swing=0.15 * math.sin(2 * math.pi * 1.8 * t)),
+        )
         pose = _walk(pose, 2 * math.pi * 1.8 * t, 0.3 * abs(vx) + 0.05)
         yield Step(stage, [Person(subject, pose)], "walk_turn")
 
@@ -317,7 +323,9 @@ def steps(name: str, seed: int, fps: float = 30.0) -> Iterator[Step]:
     yield from _MAKERS[name](np.random.default_rng([seed, 0, list(_MAKERS).index(name)]), fps)
 
 
-def play(name: str, seed: int = 0, sensor: Sensor | None = None, fps: float = 30.0) -> Iterator[tuple[Frame, dict, Step]]:
+def play(
+    name: str, seed: int = 0, sensor: Sensor | None = None, fps: float = 30.0
+) -> Iterator[tuple[Frame, dict, Step]]:
     """Render a scenario: per frame the Frame, the GroundTruth fields (all but sensor_id, seq,
     stamp_ns, schema, v) and the Step (for its dropout/skip flags)."""
     sensor = sensor or Sensor()
@@ -367,7 +375,7 @@ def contact_sheet(name: str, seed: int, path: str, every: int = 15, count: int =
 
     sensor = Sensor()
     tiles = []
-    for i, (frame, truth, step) in enumerate(play(name, seed, sensor)):
+    for i, (frame, truth, _) in enumerate(play(name, seed, sensor)):
         if i % every:
             continue
         d = frame.depth.astype(np.float32)
@@ -378,7 +386,8 @@ def contact_sheet(name: str, seed: int, path: str, every: int = 15, count: int =
             if np.isfinite(u) and np.isfinite(v):
                 cv2.circle(img, (int(u), int(v)), 6, (0, 0, 255), 2)
         flags = ("T" if truth["transition"] else "") + ("D" if truth["dropout"] else "")
-        text = f"{i} {truth['hand']}/{truth['hand_pose']} {truth['gesture']} {truth['gesture_phase']:.2f} id{truth['body_id']} {flags}"
+        text = (f"{i} {truth['hand']}/{truth['hand_pose']} {truth['gesture']} {truth['gesture_phase']:.2f} "
+                f"id{truth['body_id']} {flags}")
         cv2.putText(img, text, (6, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 255, 255), 2)
         tiles.append(cv2.resize(img, (320, 240)))
         if len(tiles) == count:

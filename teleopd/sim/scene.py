@@ -10,7 +10,7 @@ import numpy as np
 
 from .body import Pose, Subject, person_in_ground
 from .noise import apply_noise
-from .raycast import CLUTTER, FLOOR, PERSON_BASE, RIGHT_HAND, LEFT_HAND, WALL, Primitives, render
+from .raycast import CLUTTER, FLOOR, LEFT_HAND, PERSON_BASE, RIGHT_HAND, WALL, Primitives, render
 from .sensor import Sensor
 from .skeleton import SkeletonModel
 

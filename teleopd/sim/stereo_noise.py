@@ -26,7 +26,9 @@ from .sensor import Sensor
 __all__ = ["stereo_noise"]
 
 
-def stereo_noise(z: np.ndarray, sensor: Sensor, rng: np.random.Generator, origin: tuple[int, int] = (0, 0)) -> np.ndarray:
+def stereo_noise(
+    z: np.ndarray, sensor: Sensor, rng: np.random.Generator, origin: tuple[int, int] = (0, 0)
+) -> np.ndarray:
     """uint16 millimetre image from ideal depth z (metres, float32, inf = nothing)."""
     h, w = z.shape
     zf = np.minimum(z, BIG)
@@ -56,7 +58,9 @@ def stereo_noise(z: np.ndarray, sensor: Sensor, rng: np.random.Generator, origin
         bad.ravel()[eidx[drop]] = True
     fb = np.float32(sensor.fb)
     sub = np.float32(sensor.subpixel)
-    disp = fb / zz + np.float32(sensor.disparity_sigma_px) * bank_window(rng, (h, w), sensor.noise_corr, sensor.noise_corr_px)
+    disp = fb / zz + np.float32(sensor.disparity_sigma_px) * bank_window(
+        rng, (h, w), sensor.noise_corr, sensor.noise_corr_px
+    )
     q = np.rint(disp * sub)
     np.maximum(q, np.float32(1.0), out=q)
     mm = np.rint(np.float32(1000.0) * fb * sub / q)

@@ -47,11 +47,21 @@ def varied_subject(rng: np.random.Generator, subject_id: int, model: str = "caps
         height = float(rng.uniform(1.75, 2.00))
         palm, scale = float(rng.uniform(0.095, 0.115)), float(rng.uniform(1.05, 1.25))
     elif family == "slender":
-        scale, ratio, length = float(rng.uniform(0.75, 0.9)), float(rng.uniform(0.42, 0.45)), float(rng.uniform(2.2, 2.45))
+        scale, ratio, length = (
+            float(rng.uniform(0.75, 0.9)),
+            float(rng.uniform(0.42, 0.45)),
+            float(rng.uniform(2.2, 2.45)),
+        )
     elif family == "stocky":
-        scale, ratio, length = float(rng.uniform(1.1, 1.3)), float(rng.uniform(0.5, 0.53)), float(rng.uniform(1.95, 2.15))
+        scale, ratio, length = (
+            float(rng.uniform(1.1, 1.3)),
+            float(rng.uniform(0.5, 0.53)),
+            float(rng.uniform(1.95, 2.15)),
+        )
     glove = float(rng.uniform(0.002, 0.006)) if rng.random() < 0.15 else 0.0
-    hand = HandDims(palm_width=palm, length=palm * length, palm_ratio=ratio, finger_scale=scale, glove_m=glove, model=model)
+    hand = HandDims(
+        palm_width=palm, length=palm * length, palm_ratio=ratio, finger_scale=scale, glove_m=glove, model=model
+    )
     subject = replace(base, height=height, hand=hand,
                       sleeve_m=float(rng.uniform(0.01, 0.04)) if rng.random() < 0.35 else 0.0,
                       watch=str(rng.choice(["left", "right"])) if rng.random() < 0.3 else "")
