@@ -6,6 +6,8 @@ import argparse
 import asyncio
 import sys
 
+__all__ = ["add_parser"]
+
 
 def cmd_dashboard(args: argparse.Namespace) -> int:
     from ..bus import apply_zenoh_args, open_session

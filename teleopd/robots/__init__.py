@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib.metadata
 from pathlib import Path
 
+__all__ = ["DEFAULT_URDF", "EXAMPLE_ROBOTS", "default_urdf_path", "example_robot"]
+
 DEFAULT_URDF = Path(__file__).with_name("vp6242.urdf")
 
 # name -> (URDF path inside example-robot-data's robots/ folder, end-effector frame)

@@ -24,22 +24,6 @@ from .sensor import Sensor
 from .skeleton import SkeletonModel, SkeletonParams
 
 __all__ = [
-    "JOINT_NAMES",
-    "ArmPose",
-    "Pose",
-    "Subject",
-    "relaxed_arm",
-    "HAND_POSES",
-    "HandDims",
-    "HandPose",
-    "Background",
-    "Frame",
-    "Person",
-    "Scene",
-    "render_frame",
-    "PROFILES",
-    "profile",
-    "Sensor",
-    "SkeletonModel",
-    "SkeletonParams",
+    "JOINT_NAMES", "ArmPose", "Pose", "Subject", "relaxed_arm", "HAND_POSES", "HandDims", "HandPose", "Background",
+    "Frame", "Person", "Scene", "render_frame", "PROFILES", "profile", "Sensor", "SkeletonModel", "SkeletonParams",
 ]

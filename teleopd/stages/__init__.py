@@ -15,6 +15,8 @@ import torch
 from ..config import BindingConfig
 from ..pipeline import Stage
 
+__all__ = ["build_stages"]
+
 
 def build_stages(binding: BindingConfig) -> list[Stage]:
     """The stages of one binding; models and the URDF load here, so a bad one fails at start."""
