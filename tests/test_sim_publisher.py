@@ -108,22 +108,9 @@ def test_sim_exits_cleanly_on_sigterm():
     import signal
 
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "teleopd",
-            "sim",
-            "--scenario",
-            "mix",
-            "-m",
-            "peer",
-            "-l",
-            f"tcp/127.0.0.1:{free_port()}",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
+        [sys.executable, "-m", "teleopd", "sim", "--scenario", "mix", "-m", "peer", "-l",
+         f"tcp/127.0.0.1:{free_port()}"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     try:
         for line in proc.stdout:  # wait until it is publishing

@@ -72,23 +72,15 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
     sent = len(sensor.sent)
     overwritten = sum(b["frames_overwritten"] for b in status["bindings"])
     return {
-        "streams": n_streams,
-        "fps": fps,
-        "seconds": round(wall, 2),
-        "frames_sent": sent,
-        "latency_ms": harness.summary(ms),
-        "delivered": (sent - missing) / sent if sent else 0.0,
-        "frames_without_command": missing,
-        "frames_overwritten_total": overwritten,
+        "streams": n_streams, "fps": fps, "seconds": round(wall, 2), "frames_sent": sent,
+        "latency_ms": harness.summary(ms), "delivered": (sent - missing) / sent if sent else 0.0,
+        "frames_without_command": missing, "frames_overwritten_total": overwritten,
         "per_stream": per_stream,
         "daemon_cpu_pct": 100 * (cpu1 - cpu0) / wall,
         "daemon_cpu_pct_per_stream": 100 * (cpu1 - cpu0) / wall / n_streams,
-        "bench_cpu_pct": 100 * (self1 - self0) / wall,
-        "sensor_late_frames": sensor.late,
-        "rss_mb_idle": round(rss_idle, 1),
-        "rss_mb": round(rss, 1),
-        "decode_errors": status["counters"]["decode_errors_total"],
-        "load1": round(os.getloadavg()[0], 2),
+        "bench_cpu_pct": 100 * (self1 - self0) / wall, "sensor_late_frames": sensor.late,
+        "rss_mb_idle": round(rss_idle, 1), "rss_mb": round(rss, 1),
+        "decode_errors": status["counters"]["decode_errors_total"], "load1": round(os.getloadavg()[0], 2),
     }
 
 
@@ -211,16 +203,10 @@ def main(argv: list[str] | None = None) -> dict:
         if not sustained(r, args.min_delivered):
             break
         best_fps = r["fps"]
-    result = {
-        "sweep_streams": streams,
-        "sweep_fps": rates,
-        "max_streams_sustained": best,
-        "max_fps_sustained": best_fps,
-        "sustained_streams": ok_streams,
-        "sustained_fps": ok_rates,
-        "notes": notes,
-        "criterion": f"p99 <= {FRAME_MS:.1f} ms and >= {100 * args.min_delivered:.0f}% of frames answered",
-    }
+    result = {"sweep_streams": streams, "sweep_fps": rates, "max_streams_sustained": best,
+              "max_fps_sustained": best_fps, "sustained_streams": ok_streams, "sustained_fps": ok_rates,
+              "notes": notes,
+              "criterion": f"p99 <= {FRAME_MS:.1f} ms and >= {100 * args.min_delivered:.0f}% of frames answered"}
     print(f"capacity: {best} stream(s) at 30 fps sustained (goal >= 4); single stream up to {best_fps:.0f} fps "
           f"({result['criterion']})")
     if args.plot:

@@ -115,16 +115,9 @@ def main(argv: list[str] | None = None) -> dict:
     dirty = np.concatenate(counted["garbage"]) if "garbage" in counted else np.zeros(0)
     b = status["bindings"][0]
     result = {
-        "fps": 30,
-        "source": args.source,
-        "shared_memory": shm,
-        "notes": notes,
-        "seconds_per_round": args.seconds,
-        "rounds": args.rounds,
-        "daemon_ms": harness.summary(ours),
-        "floor_ms": harness.summary(floor),
-        "garbage_per_frame": args.garbage,
-        "daemon_with_garbage_ms": harness.summary(dirty),
+        "fps": 30, "source": args.source, "shared_memory": shm, "notes": notes, "seconds_per_round": args.seconds,
+        "rounds": args.rounds, "daemon_ms": harness.summary(ours), "floor_ms": harness.summary(floor),
+        "garbage_per_frame": args.garbage, "daemon_with_garbage_ms": harness.summary(dirty),
         "garbage_ratio_p50": float(np.median(dirty) / np.median(ours)) if dirty.size and ours.size else None,
         "daemon_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["daemon"]],
         "floor_round_p50_ms": [float(np.median(x)) if x.size else None for x in counted["floor"]],
@@ -137,10 +130,8 @@ def main(argv: list[str] | None = None) -> dict:
         "status_frames": {
             k: b[k] for k in ("skeletons_in", "depth_in", "frames_processed", "frames_overwritten", "depth_unpaired")
         },
-        "decode_errors": status["counters"]["decode_errors"],
-        "garbage_put": garbage_put,
-        "daemon_rss_mb": round(rss, 1),
-        "daemon_cpu_s_total": round(cpu_daemon, 2),
+        "decode_errors": status["counters"]["decode_errors"], "garbage_put": garbage_put,
+        "daemon_rss_mb": round(rss, 1), "daemon_cpu_s_total": round(cpu_daemon, 2),
     }
     print(report(result))
     if args.json:

@@ -40,15 +40,8 @@ def scene() -> Scene:
     pose = Pose(z=2.2, yaw=0.2)
     sh = shoulder_positions(subject, pose)
     rel = 0.45 * FORWARD - 0.1 * LEFT + 0.05 * UP
-    arm = fit_arm(
-        np.random.default_rng(0),
-        subject,
-        sh["right"],
-        rel,
-        FORWARD,
-        -FORWARD,
-        HandPose.sample(np.random.default_rng(1), "open"),
-    )
+    arm = fit_arm(np.random.default_rng(0), subject, sh["right"], rel, FORWARD, -FORWARD,
+                  HandPose.sample(np.random.default_rng(1), "open"))
     return Scene(people=[Person(subject, Pose(z=2.2, yaw=0.2, right=arm))], back_wall_z=3.6,
                  boxes=[(np.array([0.7, -0.4, 2.0]), np.eye(3), np.array([0.4, 0.4, 0.3]))])
 

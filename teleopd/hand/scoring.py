@@ -79,12 +79,5 @@ def score_sequence(truth: np.ndarray, transition: np.ndarray, states: np.ndarray
     initial_wrong = int(bool(segs) and states[first] != segs[0][2])
     spurious = max(0, switches - matched - initial_wrong)
     n = int(scored.sum())
-    return SequenceScore(
-        float(ok.sum() / n) if n else float("nan"),
-        n,
-        tuple(delays),
-        tuple(label_delays),
-        missed,
-        spurious,
-        len(states) / fps / 60.0,
-    )
+    return SequenceScore(float(ok.sum() / n) if n else float("nan"), n, tuple(delays), tuple(label_delays), missed,
+                         spurious, len(states) / fps / 60.0)

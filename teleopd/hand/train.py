@@ -65,16 +65,9 @@ def _soft_labels(teacher: torch.nn.Module, x: torch.Tensor, temperature: float, 
     return torch.cat(out) if out else torch.zeros(0, 2)
 
 
-def train_model(
-    config: HandNetConfig | torch.nn.Module,
-    images: np.ndarray,
-    labels: np.ndarray,
-    budget: TrainBudget = TrainBudget(),
-    progress: bool = True,
-    desc: str = "train",
-    init: HandNet | None = None,
-    teacher: torch.nn.Module | None = None,
-) -> torch.nn.Module:
+def train_model(config: HandNetConfig | torch.nn.Module, images: np.ndarray, labels: np.ndarray,
+                budget: TrainBudget = TrainBudget(), progress: bool = True, desc: str = "train",
+                init: HandNet | None = None, teacher: torch.nn.Module | None = None) -> torch.nn.Module:
     """Adam + cross-entropy on (N, 50, 50) float32 images with 0/1 labels, optionally distilled from `teacher`.
 
     `config` is a HandNet's, or any module from (N, 1, 50, 50) to class logits (diagnostic probes).

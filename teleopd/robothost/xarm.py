@@ -14,30 +14,12 @@ __all__ = ["XArmDriver", "joint_names"]
 # xArm 6 joint ranges, rad (UFACTORY user manual); xArm 5 and 7 differ in count, the 6's ranges are kept
 # per joint position as a cautious common set.
 LIMITS = {
-    5: [
-        (-2 * math.pi, 2 * math.pi),
-        (-2.059, 2.0944),
-        (-3.927, 0.19198),
-        (-1.69297, math.pi),
-        (-2 * math.pi, 2 * math.pi),
-    ],
-    6: [
-        (-2 * math.pi, 2 * math.pi),
-        (-2.059, 2.0944),
-        (-3.927, 0.19198),
-        (-2 * math.pi, 2 * math.pi),
-        (-1.69297, math.pi),
-        (-2 * math.pi, 2 * math.pi),
-    ],
-    7: [
-        (-2 * math.pi, 2 * math.pi),
-        (-2.059, 2.0944),
-        (-2 * math.pi, 2 * math.pi),
-        (-0.19198, 3.927),
-        (-2 * math.pi, 2 * math.pi),
-        (-1.69297, math.pi),
-        (-2 * math.pi, 2 * math.pi),
-    ],
+    5: [(-2 * math.pi, 2 * math.pi), (-2.059, 2.0944), (-3.927, 0.19198), (-1.69297, math.pi),
+        (-2 * math.pi, 2 * math.pi)],
+    6: [(-2 * math.pi, 2 * math.pi), (-2.059, 2.0944), (-3.927, 0.19198), (-2 * math.pi, 2 * math.pi),
+        (-1.69297, math.pi), (-2 * math.pi, 2 * math.pi)],
+    7: [(-2 * math.pi, 2 * math.pi), (-2.059, 2.0944), (-2 * math.pi, 2 * math.pi), (-0.19198, 3.927),
+        (-2 * math.pi, 2 * math.pi), (-1.69297, math.pi), (-2 * math.pi, 2 * math.pi)],
 }
 MAX_VELOCITY = math.pi  # rad/s, the xArm joint speed limit (180 deg/s)
 GRIPPER_OPEN = 850  # xArm gripper position units: 850 fully open, 0 closed

@@ -28,9 +28,8 @@ from .sensor import Sensor
 log = logging.getLogger("teleopd.sim")
 
 
-def frame_messages(
-    sensor_id: str, seq: int, stamp_ns: int, frame, truth: dict, sensor: Sensor
-) -> tuple[dict, dict, dict]:
+def frame_messages(sensor_id: str, seq: int, stamp_ns: int, frame, truth: dict,
+                   sensor: Sensor) -> tuple[dict, dict, dict]:
     """DepthFrame, SkeletonFrame and GroundTruth dicts of one rendered frame."""
     depth = messages.depth_frame(sensor_id, seq, stamp_ns, frame.depth, sensor.intrinsics)
     skeleton = messages.skeleton_frame(sensor_id, seq, stamp_ns, {b["body_id"]: b["joints"] for b in frame.bodies})
@@ -68,17 +67,9 @@ async def run_publisher(args: argparse.Namespace, zcfg: ZenohConfig | None = Non
         pub_skel = Publisher(session, keys.skeleton(zcfg.prefix, sid), "teleop.SkeletonFrame")
         pub_truth = Publisher(session, keys.truth(zcfg.prefix, sid), "teleop.GroundTruth")
         pubs = [pub_depth, pub_skel, pub_truth]
-        log.info(
-            "sim: scenario %s seed %s at %.1f fps, sensor profile %s (%dx%d), on %s/sensor/%s/{depth,skeleton,truth}",
-            args.scenario,
-            args.seed,
-            fps,
-            sensor.name,
-            sensor.width,
-            sensor.height,
-            zcfg.prefix,
-            sid,
-        )
+        log.info("sim: scenario %s seed %s at %.1f fps, sensor profile %s (%dx%d), "
+                 "on %s/sensor/%s/{depth,skeleton,truth}",
+                 args.scenario, args.seed, fps, sensor.name, sensor.width, sensor.height, zcfg.prefix, sid)
         t0 = time.monotonic()
         due = t0
         seq = 0
