@@ -69,6 +69,7 @@ def check_limits(robot: Robot, cmds: list[dict]) -> None:
 
 
 def test_static_skeleton_reaches_target_and_holds_then_resumes(daemon):
+    """A still user's hand is reached; the arm holds while the sensor is quiet and resumes after."""
     robot = Robot.load(None)
     d = daemon(RUNTIME_ONLY + f"[bindings.safety]\nhold_after_ms = {HOLD_MS}\n")
     s = client_session(d.endpoint)
@@ -111,6 +112,7 @@ def test_static_skeleton_reaches_target_and_holds_then_resumes(daemon):
 
 
 def test_fast_motion_never_exceeds_velocity_limits(daemon):
+    """A hand swinging faster than the arm may follow never drives a joint past its velocity limit."""
     robot = Robot.load(None)
     d = daemon(RUNTIME_ONLY)
     s = client_session(d.endpoint)

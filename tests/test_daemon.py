@@ -39,6 +39,7 @@ def wait_status(session, predicate, timeout=30.0):
 
 
 def test_ingest_status_config_and_clean_shutdown(daemon):
+    """Frames in, Status and config answered on the bus, and a clean exit on SIGTERM."""
     d = daemon(RUNTIME_ONLY)
     s = client_session(d.endpoint)
     try:
@@ -87,6 +88,7 @@ BAD_PAYLOADS = {
 
 
 def test_malformed_input_is_counted_and_survived(daemon):
+    """Malformed payloads are counted by kind, and a valid frame after them is still processed."""
     d = daemon(RUNTIME_ONLY)
     s = client_session(d.endpoint)
     try:

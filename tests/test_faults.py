@@ -169,6 +169,7 @@ def binding_status(session) -> dict:
 
 
 def test_sensor_disappears_and_returns(rig, robot):
+    """While the sensor is gone the driver gets hold commands, never silence; tracking resumes within the limits."""
     d, s, sensor, driver = rig
     sensor.stream(range(1, 46))
     driver.wait_for(lambda m: m["source"]["seq"] == 45)
@@ -195,6 +196,7 @@ def test_sensor_disappears_and_returns(rig, robot):
 
 
 def test_depth_without_skeleton_then_skeleton_without_depth(rig, robot):
+    """Depth alone moves nothing and is counted; a skeleton alone is followed."""
     d, s, sensor, driver = rig
     # Depth only: nothing to follow; the arm does not move, nothing is processed, every frame is counted.
     sensor.stream(range(1, 31), with_skeleton=False)
@@ -218,6 +220,7 @@ def test_depth_without_skeleton_then_skeleton_without_depth(rig, robot):
 
 
 def test_out_of_order_duplicate_and_replayed_seq(rig, robot):
+    """Duplicate, swapped and replayed seq never break the limits; the newest frame's goal is the last target."""
     d, s, sensor, driver = rig
     sensor.stream(range(1, 31))
     for seq in range(31, 41):  # every frame twice
@@ -243,6 +246,7 @@ def test_out_of_order_duplicate_and_replayed_seq(rig, robot):
 
 
 def test_clock_jumps_in_stamp_ns(rig, robot):
+    """Jumps and a stuck clock in stamp_ns leave pairing by seq, tracking and the limits intact."""
     d, s, sensor, driver = rig
     jumps = [(range(1, 21), 0), (range(21, 41), 3600 * 10**9), (range(41, 61), -3600 * 10**9),
              (range(61, 71), None), (range(71, 81), -(2**62)), (range(81, 91), 2**62), (range(91, 121), 0)]

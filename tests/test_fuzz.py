@@ -222,6 +222,7 @@ def _get(msg, path):
 @FUZZ
 @given(key=keys, payload=st.binary(max_size=4096))
 def test_random_bytes(fuzz, key, payload):
+    """Random bytes are counted under exactly the decoder's kind, and the next valid pair is answered."""
     fuzz.send_bad_then_probe(key, payload)
 
 
@@ -229,6 +230,7 @@ def test_random_bytes(fuzz, key, payload):
 @FUZZ
 @given(case=wrong_types())
 def test_valid_msgpack_with_wrong_types(fuzz, case):
+    """Valid msgpack with a value of the wrong type is counted under the decoder's kind and survived."""
     fuzz.send_bad_then_probe(*case)
 
 
@@ -236,6 +238,7 @@ def test_valid_msgpack_with_wrong_types(fuzz, case):
 @FUZZ
 @given(case=non_finite())
 def test_nan_and_inf(fuzz, case):
+    """NaN or infinity in any float, seq or stamp is counted and survived."""
     fuzz.send_bad_then_probe(*case)
 
 
@@ -243,6 +246,7 @@ def test_nan_and_inf(fuzz, case):
 @FUZZ
 @given(case=truncated())
 def test_truncated(fuzz, case):
+    """A message truncated at any offset is counted and survived."""
     fuzz.send_bad_then_probe(*case)
 
 
@@ -250,6 +254,7 @@ def test_truncated(fuzz, case):
 @FUZZ
 @given(case=huge_dimensions())
 def test_huge_dimensions(fuzz, case):
+    """Width or height beyond the cap, zero, negative or not matching the data is refused before allocation."""
     fuzz.send_bad_then_probe(*case)
 
 
@@ -257,6 +262,7 @@ def test_huge_dimensions(fuzz, case):
 @FUZZ
 @given(case=versions())
 def test_unknown_versions(fuzz, case):
+    """A message whose `v` is anything but 1 is counted and survived."""
     fuzz.send_bad_then_probe(*case)
 
 

@@ -14,6 +14,7 @@ from .deploy_helpers import RouterProcess, local_config, open_node, wait_for
 
 
 def test_config_defaults_and_overrides(tmp_path):
+    """The router's config: defaults, the shipped file under command-line endpoints, scouting always off."""
     conf = router_config()
     assert json.loads(conf.get_json("mode")) == "router"
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/0.0.0.0:7447"]

@@ -68,6 +68,7 @@ def node(cell, identity: str, auth: str = "mtls"):
 
 
 def test_unauthenticated_nodes_cannot_connect(tmp_path, cell, mtls_router, tmp_path_factory):
+    """Without this cell's client certificate (none, another CA's, plain TCP, a peer) nothing connects."""
     endpoint = mtls_router
     # No client certificate (TLS only): refused by mutual TLS.
     no_cert = local_config("client-tls.json5", tmp_path, endpoint=endpoint, certs=cell / "router" / "certs")
@@ -164,6 +165,7 @@ def test_identities_with_the_real_daemon(tmp_path, cell, mtls_router):
 
 
 def test_user_password_auth_and_acl(tmp_path, cell, endpoint):
+    """A wrong password, an unknown user or no credentials are refused; the ACL keeps each identity to its own keys."""
     router = RouterProcess(tmp_path, cell / "router" / "router-usrpwd-acl.json5")
     router.wait_ready()
 

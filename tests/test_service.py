@@ -55,12 +55,14 @@ class NotifySocket:
 
 
 def test_without_notify_socket_nothing_is_sent():
+    """Without $NOTIFY_SOCKET the notifier is off and sends nothing."""
     n = Notifier(env={})
     assert not n.enabled and n.watchdog_s == 0
     assert not n.ready("x") and not n.watchdog() and not n.stopping()
 
 
 def test_abstract_socket_and_watchdog_pid():
+    """READY reaches an abstract notify socket; a watchdog meant for another PID is not fed."""
     name = f"teleopd-test-{os.getpid()}"
     server = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     server.bind(b"\0" + name.encode())
@@ -80,6 +82,7 @@ def test_abstract_socket_and_watchdog_pid():
 
 
 def test_config_changes_name_the_keys():
+    """config_changes names each changed key by its dotted path, and nothing for equal configs."""
     old = Config()
     new = from_dict({"status_period_s": 2.0, "bindings": [{"safety": {"hold_after_ms": 300.0}}]})
     assert config_changes(old, new) == ["bindings[0].safety.hold_after_ms", "status_period_s"]
@@ -87,6 +90,7 @@ def test_config_changes_name_the_keys():
 
 
 def test_repeat_filter_limits_floods_and_reports_the_count():
+    """A flood of one warning is held back within the window and its count reported after; info lines never are."""
     clock = [0.0]
     f = logs.RepeatFilter(window_s=5.0, clock=lambda: clock[0])
 
@@ -106,6 +110,7 @@ def test_repeat_filter_limits_floods_and_reports_the_count():
 
 @pytest.mark.slow
 def test_notify_watchdog_reload_and_stop(tmp_path):
+    """Under a notify socket the daemon sends READY, feeds the watchdog, reloads on SIGHUP and stops on SIGTERM."""
     notify = NotifySocket(tmp_path / "notify")
     config = tmp_path / "teleopd.toml"
     config.write_text("status_period_s = 1.0\n" + BINDING)

@@ -33,6 +33,7 @@ def _jsonable(msg: dict) -> dict:
 
 
 def test_sim_publishes_valid_depth_skeleton_and_truth_over_zenoh():
+    """`teleopd sim` publishes schema-valid DepthFrame, SkeletonFrame and GroundTruth over Zenoh."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     # The publisher starts (and listens) before this process opens any Zenoh session.
     proc = subprocess.Popen(
@@ -105,6 +106,7 @@ def test_sim_publishes_valid_depth_skeleton_and_truth_over_zenoh():
 
 
 def test_sim_exits_cleanly_on_sigterm():
+    """`teleopd sim` exits with code 0 on SIGTERM while publishing."""
     import signal
 
     proc = subprocess.Popen(

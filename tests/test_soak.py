@@ -18,6 +18,7 @@ ARM_ONLY = "[bindings.hand]\nenabled = false\n[bindings.gesture]\nenabled = fals
 
 
 def test_short_soak_loses_nothing_beyond_latest_value():
+    """Two streams for seconds: nothing lost in transit, every frame processed or counted overwritten, and answered."""
     r = soak.run_soak(streams=2, seconds=6.0, sample_s=2.0, extra_toml=ARM_ONLY, warmup=1.0,
                       log=lambda line: None)
     assert r["lost_in_transit"] == 0, r["per_stream"]

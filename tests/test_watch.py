@@ -17,6 +17,7 @@ pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the
 
 
 def test_watch_prints_decoded_summaries_and_flags_invalid_payloads():
+    """`teleopd watch` prints one summary per message and flags a payload that does not decode."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     watch = subprocess.Popen(
         [sys.executable, "-m", "teleopd", "watch", "teleop/**", "--seconds", "8", "-l", endpoint],
