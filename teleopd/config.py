@@ -63,12 +63,12 @@ class GestureConfig:
 
     enabled: bool = True
     model: str = ""  # path to .safetensors; "" = the shipped model
-    frame_step: int = 2  # use every this many frames: the motion representation runs at 15 fps of 30
-    window_frames: int = 30  # sliding window (memory size t) in used frames: 2 s at 15 fps
-    stride_frames: int = 1  # classify every this many used frames
+    sample_hz: float = 15.0  # the motion representation samples the stream at this rate, by frame stamps
+    window_frames: int = 30  # sliding window (memory size t) in samples: 2 s at 15 Hz
+    stride_frames: int = 1  # classify every this many samples
     threshold: float = 0.98  # minimum class probability to emit a GestureEvent
     consecutive: int = 2  # agreeing windows (at 15 Hz) needed before emitting
-    refractory_s: float = 1.5  # no new event for this long after one
+    refractory_s: float = 1.5  # no repeat of the same label for this long after its event (others may follow at once)
     # An event waits until the user holds still or has finished: a window holding the first half of a
     # gesture can look like another one, and the window's label is final only once the motion settles.
     settle_frames: int = 1  # newest frame differences that must all be still (0 = emit at once)
@@ -238,7 +238,7 @@ def _check(config: Config) -> Config:
             "hand.threshold_mm": b.hand.threshold_mm,
             "hand.consecutive_q": b.hand.consecutive_q,
             "hand.llr_threshold": b.hand.llr_threshold,
-            "gesture.frame_step": b.gesture.frame_step,
+            "gesture.sample_hz": b.gesture.sample_hz,
             "gesture.window_frames": b.gesture.window_frames,
             "gesture.stride_frames": b.gesture.stride_frames,
             "safety.velocity_scale": b.safety.velocity_scale,

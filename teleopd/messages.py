@@ -196,7 +196,7 @@ RECORDS: dict[str, Checker] = {
     "teleop.GestureEvent": _record(
         {"sensor_id": _str, **STAMPED, "body_id": _int(0, 2**31 - 1), "label": _enum(*GESTURES),
          "confidence": PROB, "scores": _map(PROB, len(GESTURES))},
-        {"action": _enum("pause", "resume", "toggle_mode", "none")},
+        {"action": _enum("pause", "resume", "toggle_mode", "none"), "probabilities": _map(PROB, len(GESTURES))},
     ),
     "teleop.JointCommand": _record(
         {"robot_id": _str, **STAMPED, "source": SOURCE, "names": _list(_str, 1, 64),

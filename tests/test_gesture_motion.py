@@ -117,3 +117,38 @@ def test_motion_levels_are_newest_first_means():
         imager.push_difference(np.full((2, 2), i / 10, dtype=np.float32))
     np.testing.assert_allclose(imager.motion_levels(3), [0.6, 0.5, 0.4])
     np.testing.assert_allclose(imager.motion_levels(9), [0.6, 0.5, 0.4, 0.3])  # at most t
+
+
+def test_a_frame_after_a_lost_sample_spreads_its_difference():
+    imager = MotionImager(5, size=4)
+    j = skeleton(0.0, 2.0)
+    first, moved = np.full((480, 640), 2000, np.uint16), np.full((480, 640), 1700, np.uint16)
+    imager.push(first, K, j)
+    imager.push(moved, K, j, span=2)  # two samples' worth of change: half in each
+    assert imager.filled == 2
+    levels = imager.motion_levels(2)
+    assert levels[0] == pytest.approx(levels[1]) and levels[0] > 0
+
+
+PROFILES = {  # (width, height, fx): Kinect v1, RealSense D435, Azure Kinect NFOV
+    "kinect_v1": (640, 480, 580.0), "d435": (848, 480, 425.0), "k4a_nfov": (640, 576, 504.0),
+}
+
+
+def test_body_crop_is_the_same_at_every_sensor_geometry():
+    """The metric box and each frame's intrinsics cut the same part of a rendered person at all three sensors."""
+    from teleopd.sim import Person, Pose, Scene, Sensor, Subject, render_frame
+    from teleopd.sim.gestures import GestureSpec, gesture_pose
+
+    subject = Subject.sample(np.random.default_rng(3), 3)
+    pose, _ = gesture_pose(subject, Pose(x=0.2, z=2.5), GestureSpec("stop"), 0.7)
+    scene = Scene(people=[Person(subject, pose)])
+    crops = {}
+    for name, (w, h, f) in PROFILES.items():
+        sensor = Sensor(width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2)
+        frame = render_frame(scene, sensor, np.random.default_rng(0))
+        crops[name] = body_crop(frame.depth, sensor.intrinsics, body_box(frame.joints[0]))
+    assert (crops["kinect_v1"] > 0).mean() > 0.1  # the person is in the crop
+    for name in ("d435", "k4a_nfov"):
+        diff = np.abs(crops[name] - crops["kinect_v1"])
+        assert diff.mean() < 0.01 and (diff > 0.2).mean() < 0.005, name

@@ -8,23 +8,23 @@ import pytest
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
 from teleopd.gesture.recognizer import GestureRecognizer
-from teleopd.gesture.streams import FPS, plan_stream, render_stream
-from teleopd.gesture.training import coverage
 from teleopd.gesture.motion import MotionImager
+from teleopd.gesture.training import coverage
 from teleopd.sim import Sensor
+from teleopd.sim.streams import FPS, plan_stream, render_stream
 
 HELD_OUT = 9  # a subject the shipped model was not trained on (see MODEL_CARD.md)
 SEED = 4242  # not a training seed: fresh performances
+STEP = 2  # the recognizer samples 15 Hz of the 30 fps stream: only those frames are rendered
 
 
 @pytest.fixture(scope="module")
 def stream():
-    """Five commands (one each) with idle gaps, then 8 s idle; rendered at the recognizer's 15 fps."""
+    """Five commands (one each) with idle gaps, then 8 s idle; rendered at the recognizer's 15 Hz."""
     plan = plan_stream(SEED, HELD_OUT, 5, idle_s=(2.5, 3.0))
     plan = replace(plan, duration_s=plan.duration_s + 8.0)
-    cfg = GestureConfig()
     sensor = Sensor()
-    frames = list(render_stream(plan, SEED, sensor, step=cfg.frame_step))
+    frames = list(render_stream(plan, SEED, sensor, step=STEP))
     return plan, frames, sensor
 
 
@@ -34,7 +34,7 @@ def test_shipped_model_above_floor_on_fresh_windows(stream):
     cfg = GestureConfig()
     t = cfg.window_frames
     imager = MotionImager(t)
-    segs = [(round(s * FPS / cfg.frame_step), round(e * FPS / cfg.frame_step), gm.CLASSES.index(lab))
+    segs = [(round(s * FPS / STEP), round(e * FPS / STEP), gm.CLASSES.index(lab))
             for lab, s, e in plan.segments()]
     images, labels = [], []
     for k, f in enumerate(frames):
@@ -57,10 +57,10 @@ def test_shipped_model_above_floor_on_fresh_windows(stream):
 def test_recognizer_one_event_per_gesture_none_when_idle(stream):
     plan, frames, sensor = stream
     cfg = GestureConfig()
-    rec = GestureRecognizer(gm.load(), replace(cfg, frame_step=1))  # frames are already every frame_step-th
+    rec = GestureRecognizer(gm.load(), cfg)
     events = [r for f in frames if (r := rec.push(f.depth, sensor.intrinsics, f.joints, f.stamp_s)) is not None]
     segs = plan.segments()
-    window_s = cfg.window_frames * cfg.frame_step / FPS
+    window_s = cfg.window_frames / cfg.sample_hz
     last_end = segs[-1][2]
     assert not [e for e in events if e.stamp_s > last_end + window_s + 0.5], "event during the idle tail"
     per_segment = [[e for e in events if s <= e.stamp_s <= end + window_s + 0.5] for _, s, end in segs]
@@ -72,7 +72,7 @@ def test_recognizer_one_event_per_gesture_none_when_idle(stream):
 
 def test_a_recorded_trace_replays_to_the_same_events_across_a_reset(stream):
     plan, frames, sensor = stream
-    cfg = replace(GestureConfig(), frame_step=1, refractory_s=30.0)  # only the reset lets a second event through
+    cfg = replace(GestureConfig(), refractory_s=30.0)  # only a reset lets the same label through again
     rec = GestureRecognizer(gm.load(), cfg)
     rec.trace = []
     live = []
@@ -125,30 +125,85 @@ def test_settle_zero_emits_at_once():
     assert _scripted(rec, [("stop", 0.99, MOVING)] * 6) == [("stop", 2)]
 
 
+def test_a_different_gesture_may_follow_at_once():
+    # Back-to-back commands (stop, then circle 0.3 s later): the refractory period holds back only a
+    # repeat of the same label, so the circle is not swallowed.
+    rec = GestureRecognizer(gm.load(), GestureConfig(consecutive=2, settle_frames=0, refractory_s=2.0))
+    script = [("stop", 0.99, STILL)] * 4 + [("circle", 0.99, STILL)] * 4
+    assert _scripted(rec, script) == [("stop", 1), ("circle", 5)]
+
+
+def test_the_same_gesture_is_held_back_for_the_refractory_period():
+    # stop, a glimpse of stand (which re-arms the label), stop again within 2 s: one event; after 2 s: two.
+    cfg = GestureConfig(consecutive=2, settle_frames=0, refractory_s=2.0)
+    again = [("stop", 0.99, STILL)] * 3 + [("stand", 0.99, STILL)] + [("stop", 0.99, STILL)] * 3
+    assert _scripted(GestureRecognizer(gm.load(), cfg), again) == [("stop", 1)]
+    later = [("stop", 0.99, STILL)] * 3 + [("stand", 0.99, STILL)] * 30 + [("stop", 0.99, STILL)] * 3
+    assert _scripted(GestureRecognizer(gm.load(), cfg), later) == [("stop", 1), ("stop", 34)]
+
+
+def test_event_carries_calibrated_probabilities():
+    model = gm.load()
+    model.temperature = 2.0
+    rec = GestureRecognizer(model, GestureConfig(consecutive=1, settle_frames=0))
+    probs = np.full(len(gm.CLASSES), 0.002, np.float32)
+    probs[gm.CLASSES.index("stop")] = 0.99
+    event = rec.decide(probs, 0.0, np.zeros(1))
+    assert event is not None and event.confidence == pytest.approx(0.99)
+    assert sum(event.probabilities.values()) == pytest.approx(1.0)
+    # T = 2: p ∝ sqrt(raw); the top class stays on top, less sure than the raw softmax
+    expected = np.sqrt(0.99) / (np.sqrt(0.99) + 5 * np.sqrt(0.002))
+    assert event.probabilities["stop"] == pytest.approx(expected, rel=1e-5)
+
+
 STANDING = {"hip_center": (0.0, 0.0, 2.0), "spine": (0.0, -0.2, 2.0), "shoulder_center": (0.0, -0.45, 2.0),
             "head": (0.0, -0.6, 2.0)}
 DEPTH = np.zeros((480, 640), np.uint16)
 
 
-def _push_seqs(rec: GestureRecognizer, seqs) -> None:
-    for seq in seqs:
-        rec.push(DEPTH, (580.0, 580.0, 319.5, 239.5), STANDING, seq / 30, seq)
+def _push_stamps(rec: GestureRecognizer, stamps) -> None:
+    for t in stamps:
+        rec.push(DEPTH, (580.0, 580.0, 319.5, 239.5), STANDING, t)
 
 
-def test_frames_are_chosen_by_sensor_frame_number_not_arrival():
-    # 90 sensor frames (3 s at 30 fps), every 3rd lost: the window still gets one frame per 2 sensor frames.
-    rec = GestureRecognizer(gm.load(), GestureConfig(frame_step=2, window_frames=100))
-    _push_seqs(rec, [s for s in range(90) if s % 3 != 2])
-    assert rec.imager.filled == 45 - 1  # 45 used frames, 44 differences (counting arrivals would give 29)
+def test_samples_are_taken_by_time_not_by_arrival():
+    # 3 s at 30 fps with every 3rd frame lost: the window still holds one sample per 1/15 s.
+    rec = GestureRecognizer(gm.load(), GestureConfig(sample_hz=15.0, window_frames=100))
+    _push_stamps(rec, [i / 30 for i in range(90) if i % 3 != 2])
+    assert rec.imager.filled == 45 - 1  # 45 samples, 44 differences (counting arrivals would give 29)
 
 
-def test_lost_frames_or_a_restarted_sensor_restart_the_window():
-    rec = GestureRecognizer(gm.load(), GestureConfig(frame_step=2))
-    _push_seqs(rec, range(41))
+def test_stamp_jitter_and_sensor_rate_do_not_change_the_sample_rate():
+    rng = np.random.default_rng(0)
+    for fps in (30.0, 60.0, 15.0):
+        rec = GestureRecognizer(gm.load(), GestureConfig(sample_hz=15.0, window_frames=100))
+        n = int(4 * fps)  # 4 s
+        _push_stamps(rec, [i / fps + rng.uniform(-0.004, 0.004) for i in range(n)])
+        assert rec.imager.filled == 60 - 1, fps  # 60 samples of 4 s at 15 Hz, whatever the sensor's rate
+
+
+def test_windows_are_judged_at_most_at_the_sample_rate():
+    rec = GestureRecognizer(gm.load(), GestureConfig(sample_hz=15.0))
+    rec.trace = []
+    _push_stamps(rec, [i / 60 for i in range(int(6 * 60))])  # 6 s at 60 fps
+    stamps = np.array([w[0] for w in rec.trace if w is not None])
+    assert len(stamps) > 0 and np.all(np.diff(stamps) > 1 / 15 - 0.02)
+
+
+def test_a_lost_sample_is_spread_over_its_slot():
+    # Both frames of one 1/15 s slot lost: the next frame stands for two samples, the window keeps its span.
+    rec = GestureRecognizer(gm.load(), GestureConfig(sample_hz=15.0, window_frames=100))
+    _push_stamps(rec, [i / 30 for i in range(40) if i not in (20, 21)])
+    assert rec.imager.filled == 20 - 1
+
+
+def test_a_long_gap_or_stamps_going_back_restart_the_window():
+    rec = GestureRecognizer(gm.load(), GestureConfig(sample_hz=15.0))
+    _push_stamps(rec, [i / 30 for i in range(41)])
     assert rec.imager.filled == 20
-    _push_seqs(rec, [60])  # 19 frames late: the difference would span 0.6 s
+    _push_stamps(rec, [60 / 30])  # 0.6 s late: a difference across it would show all of that motion at once
     assert rec.imager.filled == 0
-    _push_seqs(rec, range(62, 80))
+    _push_stamps(rec, [i / 30 for i in range(62, 80)])
     assert rec.imager.filled == 9
-    _push_seqs(rec, [3])  # numbers went back
+    _push_stamps(rec, [3 / 30])  # stamps went back (a restarted sensor)
     assert rec.imager.filled == 0

@@ -1,6 +1,6 @@
 """Online scoring: Levenshtein accuracy, idle false triggers, delay."""
 
-from teleopd.gesture.scoring import Segment, edit_distance, levenshtein_accuracy, score_stream
+from teleopd.gesture.scoring import Segment, edit_distance, event_outcomes, levenshtein_accuracy, score_stream
 
 
 def test_edit_distance():
@@ -18,3 +18,9 @@ def test_score_stream_counts_idle_triggers_and_delays():
     assert s.idle_s == 20.0 - 2.0 - 3.0
     assert [round(d, 3) for d in s.delays_s] == [0.2, 0.5]
     assert (s + s).false_per_min == s.false_per_min
+
+
+def test_event_outcomes_mark_the_first_right_event_of_each_gesture():
+    segs = [Segment("stop", 2.0, 3.0), Segment("circle", 10.0, 12.0)]
+    events = [("stop", 3.2), ("stop", 3.5), ("point_left", 6.0), ("turn_around", 11.0), ("circle", 12.5)]
+    assert event_outcomes(segs, events, tail_s=1.0) == [True, False, False, False, True]

@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> dict:
     notes.append(f"gesture CNN: {gnote}")
     gcfg = GestureConfig()
     recognizer = GestureRecognizer(gmodel, gcfg)
-    for k in usable[: gcfg.window_frames * max(gcfg.frame_step, 1) + 5]:  # fill a window first
+    for k in usable[: gcfg.window_frames + 5]:  # fill a window first
         recognizer.imager.push(decoded[k][0]["depth"], decoded[k][0]["intrinsics"], joints[k])
 
     def motion(i):

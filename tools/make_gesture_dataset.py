@@ -49,12 +49,10 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.sim import JOINT_NAMES, Background, Person, Pose, Scene, Sensor, SkeletonModel, SkeletonParams, Subject, render_frame  # noqa: E402,E501
-from teleopd.sim.alloc import tune_allocator  # noqa: E402
-from teleopd.sim.gestures import GESTURES, GestureSpec, gesture_pose  # noqa: E402
-from teleopd.sim.sampling import random_pose, random_yaw  # noqa: E402
+from teleopd.sim import JOINT_NAMES, Background, Person, Pose, Scene, Sensor, SkeletonModel, SkeletonParams, Subject, render_frame  # noqa: E501
+from teleopd.sim.alloc import tune_allocator
+from teleopd.sim.gestures import GESTURES, GestureSpec, gesture_pose
+from teleopd.sim.sampling import random_pose, random_yaw
 
 FPS = 30.0
 BAND_M = 1.0  # the stored band is z_ref ± BAND_M

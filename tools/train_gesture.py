@@ -30,7 +30,7 @@ from teleopd.gesture.training import Jitter, confusion, coverage, f_scores, trai
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "data" / "gesture"
-STEP = 2  # the motion representation runs at 15 fps (GestureConfig.frame_step)
+STEP = 2  # the motion representation samples 15 Hz of the 30 fps stream (GestureConfig.sample_hz)
 MEMORIES = (23, 30, 45)  # memory sizes t stored per window, in used frames (1.5, 2, 3 s)
 STRIDE = 2  # a window every STRIDE used frames
 VERSION = "_v2"  # stream plan version in the cache names
@@ -49,9 +49,9 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
     """Render one subject's stream and store its windows (all memory sizes) and segments."""
     from tqdm import tqdm
 
-    from teleopd.gesture.motion import MotionImager
-    from teleopd.gesture.streams import COMMANDS, FPS, plan_stream, render_stream
+    from teleopd.gesture.motion import MotionImager, body_box
     from teleopd.sim import Sensor
+    from teleopd.sim.streams import COMMANDS, FPS, plan_stream, render_stream
 
     out = CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}{VERSION}.npz"
     if out.exists():
@@ -62,7 +62,7 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
     images = {t: [] for t in MEMORIES}
     ends: list[int] = []
     n = int(np.ceil(plan.duration_s * FPS))
-    frames = render_stream(plan, seed, sensor, body_only=True, step=STEP)
+    frames = render_stream(plan, seed, sensor, box_of=body_box, step=STEP)
     for k, f in enumerate(tqdm(frames, total=len(range(0, n, STEP)), desc=f"subject {subject}", unit="fr", mininterval=10)):
         ok = imager.push(f.depth, sensor.intrinsics, f.joints)
         if ok and k % STRIDE == 0 and imager.filled >= min(MEMORIES):
@@ -269,7 +269,7 @@ The architecture is stored in the file's metadata and checked at load (`Architec
 **Trained on**: simulated depth streams only (teleopd.sim: ray-cast Kinect v1 with its noise and
 skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 0.6–1.6× speed,
 0.7–1.3× amplitude), subjects {summary["train_subjects"]} (seeded identities of
-teleopd.gesture.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py{_early(summary.get("early_stand"))}.
+teleopd.sim.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py{_early(summary.get("early_stand"))}.
 SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") else ""}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
 {_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
 
@@ -405,8 +405,7 @@ def eval_clips(args) -> None:
     """The shipped model on tools/make_gesture_dataset.py clips (the paper's protocol: one clip, one label)."""
     from tqdm import tqdm
 
-    sys.path.insert(0, str(ROOT / "tools"))
-    from make_gesture_dataset import decode
+    from make_gesture_dataset import decode  # tools/ is on sys.path when this script runs
 
     from teleopd.gesture.motion import MotionImager
 
@@ -435,6 +434,86 @@ def eval_clips(args) -> None:
     print(json.dumps(out, indent=1))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+def labelled_windows(path: str, t: int = 30, hz: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+    """(probabilities, labels) of the judged windows in an eval_gesture_online.py --traces file.
+
+    Labelled as the training windows are (module doc): a gesture when the window ends between 0.2 s
+    before and 0.53 s after its end and holds >= 70 % of it, stand when it holds <= 10 % of any gesture.
+    """
+    with np.load(path) as d:
+        stream, stamp, probs, segs = d["stream"], d["stamp"], d["probs"], d["segments"]
+    keep, labels = [], []
+    for i, (k, st) in enumerate(zip(stream, stamp, strict=True)):
+        e = int(round(st * hz))
+        mine = segs[segs[:, 0] == k]
+        covs = [coverage(int(round(a * hz)), int(round(b * hz)), e, t) for _, a, b, _ in mine]
+        best = int(np.argmax(covs)) if covs else -1
+        if best < 0 or covs[best] <= 0.1:
+            keep.append(i)
+            labels.append(gm.CLASSES.index("stand"))
+        elif covs[best] >= 0.7 and -3 <= e - int(round(mine[best, 2] * hz)) <= 8:
+            keep.append(i)
+            labels.append(int(mine[best, 3]))
+    return probs[keep], np.asarray(labels)
+
+
+def calibrate(args) -> None:
+    """Fit the temperature on --fit traces, report ECE on --test traces, optionally write it into the weights."""
+    from teleopd.gesture.calibration import expected_calibration_error, fit_temperature, scaled
+
+    def load(paths):
+        parts = [labelled_windows(p) for p in paths.split(",")]
+        return np.concatenate([p for p, _ in parts]), np.concatenate([y for _, y in parts])
+
+    p_fit, y_fit = load(args.fit)
+    p_test, y_test = load(args.test)
+    temperature = fit_temperature(p_fit, y_fit)
+
+    def ece(p, y):
+        return expected_calibration_error(p.max(1), p.argmax(1) == y)
+
+    out = {"temperature": temperature, "fit_windows": len(y_fit), "test_windows": len(y_test),
+           "fit_ece_raw": ece(p_fit, y_fit), "fit_ece_calibrated": ece(scaled(p_fit, temperature), y_fit),
+           "test_ece_raw": ece(p_test, y_test), "test_ece_calibrated": ece(scaled(p_test, temperature), y_test),
+           "test_accuracy": float(np.mean(p_test.argmax(1) == y_test)), "command": " ".join(sys.argv)}
+    print(json.dumps(out, indent=1))
+    if args.plot:
+        reliability_plot(p_test, y_test, temperature, args.plot)
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    if args.write:
+        model = gm.load(args.model)
+        model.temperature = temperature
+        gm.save(model, Path(args.model) if args.model else gm.SHIPPED, card=gm.card(args.model))
+        print(f"temperature {temperature:.3f} written into {args.model or gm.SHIPPED}")
+
+
+def reliability_plot(p: np.ndarray, y: np.ndarray, temperature: float, path: str, bins: int = 10) -> None:
+    """Accuracy against confidence of the windows' top class, raw and calibrated, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from teleopd.gesture.calibration import expected_calibration_error, scaled
+
+    fig, ax = plt.subplots(figsize=(4.6, 4.2))
+    ax.plot([0, 1], [0, 1], color="grey", lw=1, ls="--")
+    for q, name in ((p, "raw softmax"), (scaled(p, temperature), f"T = {temperature:.2f}")):
+        conf, ok = q.max(1), q.argmax(1) == y
+        which = np.minimum((conf * bins).astype(int), bins - 1)
+        xs = [conf[which == k].mean() for k in range(bins) if (which == k).any()]
+        ys = [ok[which == k].mean() for k in range(bins) if (which == k).any()]
+        ax.plot(xs, ys, marker="o", label=f"{name} (ECE {100 * expected_calibration_error(conf, ok):.1f} %)")
+    ax.set_xlabel("window confidence (top class)")
+    ax.set_ylabel("accuracy")
+    ax.set_title("Calibration, judged windows of the test people", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def model_memory(path: str) -> int:
@@ -483,8 +562,17 @@ def main() -> None:
     c.add_argument("--model", default="")
     c.add_argument("--threads", type=int, default=1)
     c.add_argument("--json", default="")
+    k = sub.add_parser("calibrate", help="fit the temperature on recognizer traces (eval_gesture_online.py --traces)")
+    k.add_argument("--fit", required=True, help="comma-separated traces (.npz) to fit on")
+    k.add_argument("--test", required=True, help="comma-separated traces (.npz) to report the calibration on")
+    k.add_argument("--model", default="", help="the weights the traces came from (default: shipped)")
+    k.add_argument("--write", action="store_true", help="store the temperature in those weights' metadata")
+    k.add_argument("--json", default="")
+    k.add_argument("--plot", default="", help="reliability diagram (PNG)")
     args = ap.parse_args()
-    if args.cmd == "clips":
+    if args.cmd == "calibrate":
+        calibrate(args)
+    elif args.cmd == "clips":
         eval_clips(args)
     elif args.cmd == "merge":
         torch.set_num_threads(1)

@@ -88,6 +88,9 @@ class MCCNN(nn.Module):
         self.side = self.feature_side(size, kernels, pool)
         self.hidden = nn.Linear(3 * self.filters[1] * self.side**2, hidden)
         self.output = nn.Linear(hidden, len(self.classes))
+        # Calibration: softmax(logits / temperature) are calibrated probabilities (fitted after training
+        # on windows of people it was not trained on; 1.0 = uncalibrated). Not part of the architecture.
+        self.temperature = 1.0
 
     @staticmethod
     def feature_side(size: int, kernels: tuple[int, int], pool: int) -> int:
@@ -149,6 +152,7 @@ def save(model: MCCNN, path: str | Path, card: dict[str, Any] | None = None) -> 
     from safetensors.torch import save_file
 
     meta = model.architecture()
+    meta["temperature"] = repr(float(model.temperature))
     if card:
         meta["card"] = json.dumps(card, sort_keys=True)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -194,6 +198,12 @@ def load(path: str | Path = "") -> MCCNN:
         diff = sorted(set(shapes.items()) ^ set(got.items()))
         raise ArchitectureError(f"{path}: tensors do not match the declared architecture: {diff[:4]}")
     model.load_state_dict(tensors)
+    try:
+        model.temperature = float(meta.get("temperature", "1.0"))
+    except ValueError as e:
+        raise ArchitectureError(f"{path}: temperature {meta['temperature']!r} is not a number") from e
+    if not (np.isfinite(model.temperature) and model.temperature > 0):
+        raise ArchitectureError(f"{path}: temperature must be a positive number, got {model.temperature}")
     model.eval()
     return model
 

@@ -186,8 +186,14 @@ class MotionImager:
         return BodyBox(*(_deadband(o, n, BOX_DEADBAND_M) for o, n in zip(
             (old.x, old.y, old.z, old.side), (seen.x, seen.y, seen.z, seen.side), strict=True)))
 
-    def push(self, depth: np.ndarray, intrinsics: Any, joints: Mapping[str, Sequence[float]] | None) -> bool:
-        """Add one frame; False (and the window restarts) when no body box is known yet."""
+    def push(
+        self, depth: np.ndarray, intrinsics: Any, joints: Mapping[str, Sequence[float]] | None, span: int = 1,
+    ) -> bool:
+        """Add one frame; False (and the window restarts) when no body box is known yet.
+
+        span > 1: the frame comes span samples after the previous one (the frames between were lost);
+        its difference is spread evenly over those samples, as if the lost frames lay in between.
+        """
         box = self._follow(joints)
         if box is None:
             self.reset()
@@ -199,7 +205,10 @@ class MotionImager:
         if self._prev is not None:
             diff = np.abs(self._prev - frame)
             diff[diff < NOISE_FLOOR] = 0.0
-            self.push_difference(diff)
+            if span > 1:
+                diff *= np.float32(1.0 / span)
+            for _ in range(span):
+                self.push_difference(diff)
         self._prev = frame
         return True
 

@@ -1,4 +1,4 @@
-"""Online gesture recognition: sliding motion window, confidence threshold, agreement, settling, refractory period."""
+"""Online gesture recognition: a motion window sampled by time, confidence threshold, agreement, settling, refractory period."""
 
 from __future__ import annotations
 
@@ -11,13 +11,17 @@ import torch
 
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
+from teleopd.gesture.calibration import scaled
 from teleopd.gesture.motion import MotionImager
 
 IDLE = "stand"  # the reference class: confident "stand" is no gesture
 TRACE_LEVELS = 8  # motion levels kept per window: the most settle_frames can use in replays
-# A frame this many representation steps late (sensor frames lost, or a stalled stream) restarts the
-# window: a difference across the gap would show all of the missed motion at once.
-MAX_LATE_STEPS = 3
+# A gap of this many sample periods or more (sensor frames lost, a stalled stream) restarts the window:
+# a difference across it would show seconds of motion at once. Shorter gaps are spread over their slots.
+MAX_GAP_SAMPLES = 3
+# A frame this early for its sample slot (fraction of the period) still fills it: sensor stamps jitter by
+# a few ms, while the next frame of a 30 fps sensor is half a period away (of a 60 fps one, a quarter).
+SLOT_TOLERANCE = 0.2
 
 
 @dataclass(frozen=True)
@@ -28,6 +32,7 @@ class GestureResult:
     confidence: float
     scores: dict[str, float] = field(default_factory=dict)
     stamp_s: float = 0.0
+    probabilities: dict[str, float] = field(default_factory=dict)  # calibrated (the model's temperature)
 
 
 class GestureRecognizer:
@@ -37,8 +42,8 @@ class GestureRecognizer:
         self.model = model if model is not None else gm.load((cfg or GestureConfig()).model)
         self.model.eval()
         self.cfg = cfg or GestureConfig()
-        if self.cfg.frame_step < 1:
-            raise ValueError(f"gesture.frame_step must be >= 1, got {self.cfg.frame_step}")
+        if not self.cfg.sample_hz > 0:
+            raise ValueError(f"gesture.sample_hz must be > 0, got {self.cfg.sample_hz}")
         if not 0 <= self.cfg.settle_frames <= self.cfg.window_frames:
             raise ValueError(f"gesture.settle_frames must be in 0..window_frames, got {self.cfg.settle_frames}")
         if self.model.depth != 1:
@@ -51,12 +56,15 @@ class GestureRecognizer:
         # Set to a list to record (stamp, probs, motion levels newest first) per classified window;
         # None marks a reset, so a replay of the event logic resets where this run did.
         self.trace: list[tuple[float, np.ndarray, np.ndarray] | None] | None = None
-        self._frames = 0  # frames used since the window (re)started
-        self._pushed = 0  # frames pushed since the reset: the frame number when push() is given none
-        self._next_seq: int | None = None  # sensor frame number of the next frame to use
+        self.period_s = 1.0 / self.cfg.sample_hz
+        self._frames = 0  # samples taken since the window (re)started
+        self._origin_s: float | None = None  # stamp of the window's first sample: slot k is at origin + k·period
+        self._slot = 0  # index of the next slot to fill
+        self._last_s = -np.inf  # stamp of the newest frame seen
         self._streak_label: str | None = None
         self._streak = 0
         self._last_event_s = -np.inf
+        self._last_label: str | None = None  # the refractory period holds back only a repeat of this label
         self._armed_for: str | None = None  # label of the last event until a window looks idle again
         self._pending: str | None = None  # a label that passed threshold and agreement, waiting to settle
 
@@ -64,13 +72,15 @@ class GestureRecognizer:
         """Forget the stream (user lost or changed)."""
         self.imager.reset()
         self._frames = 0
-        self._pushed = 0
-        self._next_seq = None
+        self._origin_s = None
+        self._slot = 0
+        self._last_s = -np.inf
         self._streak_label, self._streak = None, 0
         self._armed_for = None
         self._pending = None
-        # The window restarts empty, so no event can come sooner than min_fill frames anyway.
+        # The window restarts empty, so no event can come sooner than min_fill samples anyway.
         self._last_event_s = -np.inf
+        self._last_label = None
         self.scores = {}
         if self.trace and self.trace[-1] is not None:
             self.trace.append(None)
@@ -81,27 +91,17 @@ class GestureRecognizer:
         intrinsics: Any,
         joints: Mapping[str, Sequence[float]] | None,
         stamp_s: float,
-        seq: int | None = None,
     ) -> GestureResult | None:
-        """Add one frame (seq: the sensor's frame number); a GestureResult when a gesture was just recognized.
+        """Add one frame (stamp_s: its capture time); a GestureResult when a gesture was just recognized.
 
-        Frames are chosen by sensor frame number, not by arrival: every frame_step-th frame the sensor
-        took, so frames the sensor or the daemon dropped do not stretch the window's time span.
+        The window samples the stream at sample_hz by the frames' stamps, not by their count: the
+        first frame at or just before each slot fills it, so a lost or late frame is replaced by its
+        neighbour instead of stretching the window, and windows are judged at most sample_hz times a second.
         """
-        step = self.cfg.frame_step
-        seq = self._pushed if seq is None else int(seq)
-        self._pushed += 1
-        if self._next_seq is not None:
-            late = seq - self._next_seq
-            if -step <= late < 0:
-                return None  # the motion representation runs at fps / frame_step
-            if late < -step or late >= MAX_LATE_STEPS * step:
-                self.reset()  # the numbers went back (a restarted sensor, a replay) or frames were lost
-        if self._next_seq is None:
-            self._next_seq = seq + step
-        else:  # on the sensor's frame grid: a late frame fills its slot, the next slot is the usual one
-            self._next_seq += step * ((seq - self._next_seq) // step + 1)
-        if not self.imager.push(depth, intrinsics, joints):
+        span = self._take(stamp_s)
+        if span == 0:
+            return None
+        if not self.imager.push(depth, intrinsics, joints, span):
             self._streak_label, self._streak = None, 0
             return None
         self._frames += 1
@@ -113,6 +113,26 @@ class GestureRecognizer:
         if self.trace is not None:
             self.trace.append((stamp_s, probs, levels))
         return self._decide(probs, stamp_s, levels)
+
+    def _take(self, stamp_s: float) -> int:
+        """Sample slots this frame fills (0: not a sample; >1: it closes a short gap), restarting on long gaps."""
+        if self._origin_s is not None:
+            slot = (stamp_s - self._origin_s) / self.period_s  # fractional slot index of this frame
+            if stamp_s < self._last_s:
+                self.reset()  # the stamps went back (a restarted sensor, a replay)
+            elif slot < self._slot - SLOT_TOLERANCE:
+                self._last_s = stamp_s
+                return 0  # between two samples
+            elif slot >= self._slot - SLOT_TOLERANCE + MAX_GAP_SAMPLES:
+                self.reset()  # frames lost for too long
+        self._last_s = stamp_s
+        if self._origin_s is None:
+            self._origin_s, self._slot = stamp_s, 1
+            return 1
+        filled = int(np.floor(slot + SLOT_TOLERANCE))  # the latest slot this frame stands for
+        span = filled - self._slot + 1
+        self._slot = filled + 1
+        return span
 
     def decide(self, probs: np.ndarray, stamp_s: float, levels: np.ndarray) -> GestureResult | None:
         """The event logic alone, on one window's class probabilities and motion levels (trace replays)."""
@@ -153,19 +173,24 @@ class GestureRecognizer:
                 self._streak += 1
             else:
                 self._streak_label, self._streak = label, 1
-            # A different confident gesture is a new one (the refractory still applies).
+            # A different confident gesture is a new one, at once: users chain commands (stop, then circle).
             if label != self._armed_for and self._streak >= self.cfg.consecutive:
                 self._pending = label
         if self._pending is None or not self._settled(levels):
             return None
-        if stamp_s - self._last_event_s < self.cfg.refractory_s:
-            return None
-        # The same gesture stays in the window for up to t frames after it ends: one event, then
+        if label == self._last_label and stamp_s - self._last_event_s < self.cfg.refractory_s:
+            return None  # a repeat of the same command this soon is the same gesture seen again
+        # The same gesture stays in the window for up to t samples after it ends: one event, then
         # wait for the window to stop showing it.
         self._armed_for = label  # disarmed for this label until the window looks idle
         self._pending = None
-        self._last_event_s = stamp_s
-        return GestureResult(label, conf, dict(self.scores), stamp_s)
+        self._last_event_s, self._last_label = stamp_s, label
+        return GestureResult(label, conf, dict(self.scores), stamp_s, self.calibrated(probs))
+
+    def calibrated(self, probs: np.ndarray) -> dict[str, float]:
+        """Calibrated class probabilities of a window: softmax(logits / T), T the model's temperature."""
+        p = scaled(probs, self.model.temperature)
+        return {c: float(v) for c, v in zip(self.model.classes, p, strict=True)}
 
     def _settled(self, levels: np.ndarray) -> bool:
         """True when the newest settle_frames differences are all still (the user holds or has finished)."""

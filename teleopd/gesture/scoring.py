@@ -87,3 +87,16 @@ def score_stream(
     busy = sum(min(b, duration_s) - a for a, b in owned)
     return StreamScore(len(truth), len(events), edit_distance(truth, predicted),
                        max(0.0, duration_s - busy), false, tuple(delays))
+
+
+def event_outcomes(segments: Sequence[Segment], events: Sequence[tuple[str, float]], tail_s: float) -> list[bool]:
+    """Per event: True when it is the first event of a true gesture (start to tail_s after its end) with its label."""
+    matched: set[int] = set()
+    out = []
+    for label, t in events:
+        hit = next((i for i, s in enumerate(segments) if s.start_s <= t <= s.end_s + tail_s), None)
+        ok = hit is not None and hit not in matched and segments[hit].label == label
+        if ok:
+            matched.add(hit)
+        out.append(ok)
+    return out

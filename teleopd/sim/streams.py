@@ -1,6 +1,6 @@
-"""Continuous simulated gesture streams (teleopd.sim): gestures with idle gaps, with ground truth.
+"""Continuous simulated gesture streams: gestures with idle gaps, with ground truth.
 
-Used by the training and evaluation tools, not by the daemon. One stream = one seeded subject
+Used by the gesture training and evaluation tools, not by the daemon. One stream = one seeded subject
 standing somewhere in view (position, distance, yaw, camera height and pitch, back wall) who
 alternates idle standing with gestures of paper 2 at 0.6–1.6× speed.
 """
@@ -8,14 +8,16 @@ alternates idle standing with gestures of paper 2 at 0.6–1.6× speed.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from teleopd.sim import Person, Pose, Scene, Sensor, SkeletonModel, Subject, render_frame
-from teleopd.sim.gestures import GESTURES, GestureSpec, gesture_pose
-from teleopd.sim.scene import Background
+from .body import Pose, Subject
+from .gestures import GESTURES, GestureSpec, gesture_pose
+from .scene import Background, Person, Scene, render_frame
+from .sensor import Sensor
+from .skeleton import SkeletonModel
 
 FPS = 30.0
 COMMANDS = tuple(g for g in GESTURES if g != "stand")
@@ -109,27 +111,26 @@ def _stand_spec(seed: int) -> GestureSpec:
     return GestureSpec("stand", jitter=(seed * 1e-3 % 0.05, 0.0, 0.0))
 
 
-def body_roi(joints: dict, sensor: Sensor, margin: float = 0.25) -> tuple[int, int, int, int]:
-    """Pixel window holding the recognizer's body box of these (true) joints with a margin."""
-    from teleopd.gesture.motion import body_box
-
-    box = body_box({k: list(map(float, v)) for k, v in joints.items()})
+def body_roi(joints: dict, sensor: Sensor, box_of: Callable, margin: float = 0.25) -> tuple[int, int, int, int]:
+    """Pixel window holding box_of(joints) (a metric box: x, y, z, side) with a margin."""
+    box = box_of({k: list(map(float, v)) for k, v in joints.items()})
     assert box is not None
-    half = 0.5 * box.side * (1 + margin) * sensor.fx / box.z
+    half_u = 0.5 * box.side * (1 + margin) * sensor.fx / box.z
+    half_v = 0.5 * box.side * (1 + margin) * sensor.fy / box.z
     u = sensor.fx * box.x / box.z + sensor.cx
     v = sensor.fy * box.y / box.z + sensor.cy
-    return (max(0, int(u - half)), max(0, int(v - half)),
-            min(sensor.width, int(u + half) + 1), min(sensor.height, int(v + half) + 1))
+    return (max(0, int(u - half_u)), max(0, int(v - half_v)),
+            min(sensor.width, int(u + half_u) + 1), min(sensor.height, int(v + half_v) + 1))
 
 
 def render_stream(
-    plan: StreamPlan, seed: int, sensor: Sensor | None = None, body_only: bool = False, step: int = 1,
+    plan: StreamPlan, seed: int, sensor: Sensor | None = None, box_of: Callable | None = None, step: int = 1,
 ) -> Iterator[StreamFrame]:
     """Render the plan frame by frame (depth with sensor noise, tracker skeleton, truth).
 
-    body_only renders (and adds sensor noise to) only the window around the body that the
-    recognizer cuts, leaving the rest of the frame 0: the same crops at a fraction of the cost.
-    step > 1 renders only every step-th frame (the recognizer with frame_step = step skips the others).
+    box_of (joints -> the recognizer's metric body box) renders and noises only the window around
+    that box at every place the user stands, leaving the rest of the frame 0: the same crops at a
+    fraction of the cost. step > 1 renders only every step-th frame (a 15 Hz recognizer skips the others).
     """
     sensor = sensor or Sensor()
     roi = None
@@ -155,11 +156,11 @@ def render_stream(
         else:
             pose, _ = gesture_pose(plan.subject, base, stand, t)
         scene = replace(plan.scene, people=[Person(plan.subject, pose)])
-        if body_only and roi is None:
+        if box_of is not None and roi is None:
             rois = []
             for b in plan.bases or (plan.base,):
                 joints0 = replace(plan.scene, people=[Person(plan.subject, b)]).people_in_camera(solids=False)[0][0]
-                rois.append(body_roi(joints0, sensor))
+                rois.append(body_roi(joints0, sensor, box_of))
             r = np.array(rois)
             roi = (int(r[:, 0].min()), int(r[:, 1].min()), int(r[:, 2].max()), int(r[:, 3].max()))
         frame = render_frame(scene, sensor, rng, skeleton=tracker, background=background, roi=roi)

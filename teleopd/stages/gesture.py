@@ -37,7 +37,7 @@ class GestureStage:
         if frame.body_id is None or frame.depth is None:
             return
         joints = frame.bodies[frame.body_id]
-        result = self.recognizer.push(frame.depth, frame.intrinsics, joints, frame.stamp_ns / 1e9, frame.seq)
+        result = self.recognizer.push(frame.depth, frame.intrinsics, joints, frame.stamp_ns / 1e9)
         if result is None:
             return
         action = self.cfg.bindings.get(result.label, "none")
@@ -46,7 +46,8 @@ class GestureStage:
         frame.outputs.append(("gesture", messages.make(
             "teleop.GestureEvent", sensor_id=frame.sensor_id, seq=frame.seq, stamp_ns=frame.stamp_ns,
             body_id=frame.body_id, label=result.label, confidence=result.confidence,
-            scores={k: float(v) for k, v in result.scores.items()}, action=action)))
+            scores={k: float(v) for k, v in result.scores.items()}, action=action,
+            probabilities=result.probabilities)))
 
     def status(self) -> dict:
         return {"last_gesture": self.last_label}

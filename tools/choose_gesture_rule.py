@@ -1,0 +1,112 @@
+"""Choose the gesture model and event rule by replaying saved traces (docs/results/gesture.md has the procedure).
+
+    .venv/bin/python tools/choose_gesture_rule.py --models shipped,teleop_candidate \
+        --gestures 'data/gx/runs/tf.{k}.npz,data/gx/runs/tb.{k}.npz,data/gx/runs/ts.{k}.npz' \
+        --teleop 'data/gx/runs/tt.{k}.npz' --max-per-min 0.2 --json data/gx/runs/choice.json
+
+The traces are `tools/eval_gesture_online.py --traces` files; `{k}` is the model's index in that run's
+`--model` list (there the k-th model's file is `name.{k}.npz`). Every rule of the replay grid is replayed
+on every stream of each set: edits and gestures are pooled over the gesture sets, idle events over their
+idle time, events while operating over the teleoperation sets' minutes. `--show` prints named rules
+(MODEL:threshold,consecutive,refractory,settle_frames,settle_motion) on the same sets, e.g. a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from eval_gesture_online import grid_rules, load_traces, replay_rule  # tools/ is on sys.path
+
+from teleopd.config import GestureConfig
+from teleopd.gesture import model as gm
+
+TAIL_S = GestureConfig().window_frames / GestureConfig().sample_hz + 0.5  # as eval_gesture_online.py scores
+
+
+def _rule(c: GestureConfig) -> tuple:
+    return (c.threshold, c.consecutive, c.refractory_s, c.settle_frames, c.settle_motion)
+
+
+def score_rule(model: gm.MCCNN, cfg: GestureConfig, gesture_traces, teleop_traces) -> dict:
+    """One rule's pooled figures: accuracy and idle events on the gesture sets, events while operating."""
+    g, _ = replay_rule(model, cfg, gesture_traces, TAIL_S)
+    t, labels = replay_rule(model, cfg, teleop_traces, TAIL_S) if teleop_traces else (None, {})
+    minutes = sum(d for _, _, d in teleop_traces) / 60
+    return {"rule": _rule(cfg), "accuracy": g.accuracy, "edits": g.edit_distance, "gestures": g.true_gestures,
+            "idle_events": g.false_triggers, "idle_min": g.idle_s / 60,
+            "teleop_events": t.events if t else 0, "teleop_min": minutes,
+            "teleop_per_min": (t.events if t else 0) / max(minutes, 1e-9), "teleop_by_label": dict(labels)}
+
+
+def choose(rows: list[dict], max_per_min: float, min_accuracy: float = 0.95, shipped: str = "shipped") -> dict:
+    """The procedure of docs/results/gesture.md: constrain idle and teleoperation events, maximize accuracy."""
+
+    def ties(r):  # fewer teleoperation events, higher threshold, more windows, shorter refractory, model S
+        th, cons, refr, _, _ = r["rule"]
+        return (r["teleop_events"], -th, -cons, refr, r["model"] != shipped)
+
+    quiet = [r for r in rows if r["idle_events"] == 0]
+    feasible = [r for r in quiet if r["teleop_per_min"] <= max_per_min]
+    if feasible:
+        return min(feasible, key=lambda r: (-r["accuracy"], *ties(r)))
+    accurate = [r for r in quiet if r["accuracy"] >= min_accuracy]
+    if accurate:
+        return min(accurate, key=ties)
+    return min(quiet, key=lambda r: (-r["accuracy"], *ties(r)))
+
+
+def show(r: dict) -> str:
+    """A row in words."""
+    th, cons, refr, sf, sm = r["rule"]
+    return (f"{r['model']}: th {th} cons {cons} refr {refr} settle {sf}<{sm}: accuracy "
+            f"{100 * r['accuracy']:.1f}% ({r['edits']} edits / {r['gestures']}), idle events {r['idle_events']} "
+            f"in {r['idle_min']:.1f} min, operating {r['teleop_events']} in {r['teleop_min']:.1f} min "
+            f"({r['teleop_per_min']:.2f}/min) {r['teleop_by_label']}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", required=True, help="names of the models, in their --model order")
+    ap.add_argument("--gestures", required=True, help="comma-separated traces of sets with gestures ({k}: model)")
+    ap.add_argument("--teleop", default="", help="comma-separated traces of teleoperation sets ({k}: model)")
+    ap.add_argument("--max-per-min", type=float, default=0.2)
+    ap.add_argument("--show", action="append", default=[], help="MODEL:th,cons,refr,settle_frames,settle_motion")
+    ap.add_argument("--no-grid", action="store_true", help="only the --show rules")
+    ap.add_argument("--json", default="", help="write every row here")
+    args = ap.parse_args()
+    model = gm.load()  # the replay needs only the class names
+    base = GestureConfig()
+    rows, shown = [], []
+    for k, name in enumerate(args.models.split(",")):
+        def load(spec):
+            return [s for p in spec.split(",") if p for s in load_traces(p.replace("{k}", str(k)))]
+
+        gestures, teleop = load(args.gestures), load(args.teleop)
+        print(f"{name}: {len(gestures)} gesture streams, {len(teleop)} teleoperation streams", flush=True)
+        for spec in args.show:
+            who, _, rule = spec.rpartition(":")
+            if who == name:
+                th, cons, refr, sf, sm = rule.split(",")
+                c = replace(base, threshold=float(th), consecutive=int(cons), refractory_s=float(refr),
+                            settle_frames=int(sf), settle_motion=float(sm))
+                shown.append({"model": name, **score_rule(model, c, gestures, teleop)})
+        if not args.no_grid:
+            rows += [{"model": name, **score_rule(model, c, gestures, teleop)} for c in grid_rules(base)]
+    out: dict = {"shown": shown}
+    if rows:
+        best = choose(rows, args.max_per_min)
+        feasible = sum(r["idle_events"] == 0 and r["teleop_per_min"] <= args.max_per_min for r in rows)
+        print(f"{len(rows)} (model, rule) pairs, {feasible} within the idle and teleoperation limits")
+        print("chosen:", show(best))
+        out.update(chosen=best, feasible=feasible, rows=rows)
+    for r in shown:
+        print("shown: ", show(r))
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
