@@ -152,3 +152,22 @@ def test_body_crop_is_the_same_at_every_sensor_geometry():
     for name in ("d435", "k4a_nfov"):
         diff = np.abs(crops[name] - crops["kinect_v1"])
         assert diff.mean() < 0.01 and (diff > 0.2).mean() < 0.005, name
+
+
+@pytest.mark.parametrize("box", [
+    BodyBox(1e30, 1e30, 0.2, 1e30),  # hip_center at 1e30 m
+    BodyBox(0.0, 0.0, 2.0, 3e6),  # x and y scaled by 1e6
+    BodyBox(1e6, -1e6, 2.0, 1.5),  # far off the optical axis
+    BodyBox(0.0, 0.0, 0.1000001, 1e300),
+])
+def test_body_crop_of_an_absurd_box_is_empty_not_an_allocation(box):
+    """A box that misses the image or spans many images gives the empty crop instead of sizing a huge array."""
+    crop = body_crop(np.full((480, 640), 2000, np.uint16), {"fx": 580.0, "fy": 580.0, "cx": 319.5, "cy": 239.5}, box)
+    assert crop.shape == (SIZE, SIZE) and not crop.any()
+
+
+def test_body_crop_with_absurd_intrinsics_is_empty():
+    """cx = 1e300 or fx = 1e300: the empty crop, no exception."""
+    box = BodyBox(0.0, 0.0, 2.0, 1.5)
+    for k in ({"fx": 580.0, "fy": 580.0, "cx": 1e300, "cy": 239.5}, {"fx": 1e300, "fy": 1e300, "cx": 319.5, "cy": 239.5}):
+        assert not body_crop(np.full((480, 640), 2000, np.uint16), k, box).any()

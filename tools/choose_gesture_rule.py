@@ -67,6 +67,32 @@ def show(r: dict) -> str:
             f"({r['teleop_per_min']:.2f}/min) {r['teleop_by_label']}")
 
 
+def plot(rows: list[dict], chosen: dict, path: str) -> None:
+    """Every (model, rule): pooled tuning accuracy against events per minute while operating, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for name, color in zip(sorted({r["model"] for r in rows}), ("tab:blue", "tab:orange", "tab:green"), strict=False):
+        mine = [r for r in rows if r["model"] == name]
+        quiet = [r["idle_events"] == 0 for r in mine]
+        ax.scatter([r["teleop_per_min"] for r in mine], [100 * r["accuracy"] for r in mine], s=8, alpha=0.5,
+                   color=color, marker="o", label=f"{name} (hollow: idle events)",
+                   facecolors=[color if q else "none" for q in quiet])
+    ax.scatter([chosen["teleop_per_min"]], [100 * chosen["accuracy"]], s=120, marker="*", color="black",
+               label="chosen", zorder=3)
+    ax.axvline(0.2, color="tab:red", ls="--", lw=1, label="0.2 events/min")
+    ax.axhline(95, color="grey", ls=":", lw=1, label="95 %")
+    ax.set_xlabel("events per minute while operating the arm (tuning)")
+    ax.set_ylabel("Levenshtein accuracy, tuning sets (%)")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", required=True, help="names of the models, in their --model order")
@@ -76,13 +102,18 @@ def main() -> None:
     ap.add_argument("--show", action="append", default=[], help="MODEL:th,cons,refr,settle_frames,settle_motion")
     ap.add_argument("--no-grid", action="store_true", help="only the --show rules")
     ap.add_argument("--json", default="", help="write every row here")
+    ap.add_argument("--plot", default="", help="accuracy against events while operating, every rule (PNG)")
     args = ap.parse_args()
     model = gm.load()  # the replay needs only the class names
     base = GestureConfig()
     rows, shown = [], []
     for k, name in enumerate(args.models.split(",")):
         def load(spec):
-            return [s for p in spec.split(",") if p for s in load_traces(p.replace("{k}", str(k)))]
+            paths = [p.replace("{k}", str(k)) for p in spec.split(",") if p]
+            for p in paths:
+                if not Path(p).exists():
+                    print(f"  {p}: no such file (the run finished no stream of this set)")
+            return [s for p in paths if Path(p).exists() for s in load_traces(p)]
 
         gestures, teleop = load(args.gestures), load(args.teleop)
         print(f"{name}: {len(gestures)} gesture streams, {len(teleop)} teleoperation streams", flush=True)
@@ -102,6 +133,8 @@ def main() -> None:
         print(f"{len(rows)} (model, rule) pairs, {feasible} within the idle and teleoperation limits")
         print("chosen:", show(best))
         out.update(chosen=best, feasible=feasible, rows=rows)
+        if args.plot:
+            plot(rows, best, args.plot)
     for r in shown:
         print("shown: ", show(r))
     if args.json:

@@ -36,6 +36,7 @@ from teleopd.gesture.recognizer import TRACE_LEVELS, GestureRecognizer
 from teleopd.gesture.calibration import expected_calibration_error
 from teleopd.gesture.scoring import Segment, event_outcomes, score_stream
 from teleopd.sim import Sensor
+from teleopd.sim.profiles import profile
 from teleopd.sim.streams import FPS, StreamPlan, plan_stream, render_stream
 
 EVAL_SEED = 777
@@ -228,7 +229,7 @@ def summarize(total, per, events_all, spent, frames, cfg, args, model_path) -> d
     conf = np.array([e[3] for e in events_all]) if events_all else np.zeros(0)
     correct = np.array([e[4] for e in events_all], bool) if events_all else np.zeros(0, bool)
     return {
-        "model": model_path or "shipped", "subjects": args.subjects if not args.scenario else "",
+        "model": model_path or "shipped", "sensor_profile": args.sensor_profile, "subjects": args.subjects if not args.scenario else "",
         "gestures": total.true_gestures, "events": total.events,
         "levenshtein_accuracy": total.accuracy if total.true_gestures else None,  # undefined without gestures
         "edit_distance": total.edit_distance,
@@ -263,6 +264,8 @@ def main() -> None:
                     help="gestures: scenario gestures + idle; teleop: pick_and_place + two_people (no command)")
     ap.add_argument("--seeds", default="0-4", help="scenario seeds (with --scenario)")
     ap.add_argument("--model", default="", help="weights; several, comma-separated, are scored on the same renders")
+    ap.add_argument("--sensor-profile", default="kinect_v1",
+                    help="simulated sensor (teleopd.sim.profiles: resolution, intrinsics, noise)")
     ap.add_argument("--threshold", type=float, default=None)
     ap.add_argument("--consecutive", type=int, default=None)
     ap.add_argument("--refractory", type=float, default=None)
@@ -289,7 +292,7 @@ def main() -> None:
     recs = [GestureRecognizer(gm.load(p), replace(cfg, model=p)) for p in paths]
     for rec in recs:
         rec.trace = []
-    sensor = Sensor()
+    sensor = profile(args.sensor_profile)
     window_s = cfg.window_frames / cfg.sample_hz
     tail = window_s + 0.5  # a gesture stays in the window this long after it ends
     gaps = tuple(float(v) for v in args.gaps.split("-"))

@@ -292,7 +292,7 @@ docs/results/gesture.md.
 **Limits**: synthetic people and sensor only; right-handed performances; users roughly facing the
 sensor (yaw within ±34°) at 1.6–3.5 m; one user in the crop. Real Kinect data, left-handed users or
 other gesture styles are untested. A misrecognition can only pause/resume/toggle mode (never move
-the arm), see the daemon's gesture bindings.
+the arm), see the daemon's gesture actions.
 """
     (gm.SHIPPED.parent / "MODEL_CARD.md").write_text(text)
 
@@ -446,6 +446,8 @@ def labelled_windows(path: str, t: int = 30, hz: float = 15.0) -> tuple[np.ndarr
         stream, stamp, probs, segs = d["stream"], d["stamp"], d["probs"], d["segments"]
     keep, labels = [], []
     for i, (k, st) in enumerate(zip(stream, stamp, strict=True)):
+        if np.isnan(st):
+            continue  # a reset marker, not a window
         e = int(round(st * hz))
         mine = segs[segs[:, 0] == k]
         covs = [coverage(int(round(a * hz)), int(round(b * hz)), e, t) for _, a, b, _ in mine]
