@@ -42,6 +42,7 @@ class Monitor:
             "hand": keys.hand(prefix, sensor_id), "gesture": keys.gesture(prefix, sensor_id),
             "joints": keys.joints(prefix, robot_id), "gripper": keys.gripper(prefix, robot_id),
             "status": keys.status(prefix, daemon_id), "skeleton": keys.skeleton(prefix, sensor_id),
+            "state": keys.robot_state(prefix, robot_id),
         }
         for name, key in watched.items():
             self._subs.append(session.declare_subscriber(key, self._handler(name)))
@@ -124,6 +125,14 @@ def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoi
             lines.append("  joints " + "  ".join(cells[i:i + 4]))
         x, y, z = joints["target"]
         lines.append(f"  target  [{x:+.3f}, {y:+.3f}, {z:+.3f}] m")
+        measured, t_measured = latest.get("state", (None, None))
+        if measured:
+            where = dict(zip(measured["names"], measured["positions"]))
+            cells = [f"{n} {math.degrees(where[n]):7.1f}°" for n in joints["names"] if n in where]
+            lines.append(f"  measured ({measured['driver']}, {measured['state']}{', ' + measured['message'] if measured['message'] else ''}, "
+                         f"{_age(t_measured, now)})" + (f"   hold: {joints['reason']}" if joints.get("reason") else ""))
+            for i in range(0, len(cells), 4):
+                lines.append("  joints " + "  ".join(cells[i:i + 4]))
     else:
         lines.append("arm      - (no JointCommand yet)")
     lines.append(rule)
@@ -147,7 +156,9 @@ def run_demo(args: argparse.Namespace) -> int:
     peer = ["-m", "peer", "-e", endpoint]
     daemon_args = ["run", "-l", endpoint, *(["--config", args.config] if args.config else [])]
     children = [Child("daemon", daemon_args, logdir),
-                Child("sim", ["sim", "--scenario", args.scenario, *peer], logdir)]
+                Child("sim", ["sim", "--scenario", args.scenario, *peer], logdir),
+                # The simulated arm executing the commands (MuJoCo, the daemon's own URDF).
+                Child("robot", ["robot", "--driver", "mujoco", "--robot-id", robot_id, *peer], logdir)]
     dashboard = "off (--no-dashboard)"
     if not args.no_dashboard:
         http = f"127.0.0.1:{args.http_port or loopback.free_port()}"
@@ -209,7 +220,7 @@ def run_demo(args: argparse.Namespace) -> int:
         if session is not None:
             session.close()
         # Sensor first (no new input), then the dashboard, then the daemon: its last commands are seen out.
-        order = {"sim": 0, "dashboard": 1, "daemon": 2}
+        order = {"sim": 0, "dashboard": 1, "daemon": 2, "robot": 3}
         for c in sorted(children, key=lambda c: order[c.name]):
             took = c.stop()
             if code == 0:

@@ -34,9 +34,12 @@ def test_demo_runs_and_stops_cleanly(tmp_path):
     assert frames and int(frames.group(1)) > 0, final
     assert re.search(r"arm\s+state (tracking|no_user|paused|hold)", final), final
     assert "joints" in final and "latency  e2e" in final
+    robot_log = (tmp_path / "robot.log").read_text()
+    if "ready:" in robot_log:  # the simulated arm got the daemon's URDF (a loaded machine may take > 15 s)
+        assert re.search(r"measured \(mujoco, ok", final), final
     if (ROOT / "teleopd" / "dashboard").is_dir():
         assert re.search(r"dashboard http://127\.0\.0\.1:\d+/", final)
-    for name in ("daemon", "sim", "dashboard"):
+    for name in ("daemon", "sim", "dashboard", "robot"):
         if (tmp_path / f"{name}.log").exists():
             assert re.search(rf"stopped {name} in [\d.]+s \(exit 0\)", text), text[-2000:]
     # Children terminated: nothing still runs with the demo's endpoint.
