@@ -137,6 +137,10 @@ class FakeDaemonOutputs:
             "teleop.JointCommand", robot_id="arm0", seq=seq, stamp_ns=now, source=src, names=ARM_JOINTS,
             positions=q, velocities=[0.0] * 6, target=[0.3, 0.1 * math.sin(seq / 10), 0.3], reachable=True,
             ik_error_m=0.0004, mode="mirror", state="tracking"))
+        measured = [x - 0.05 for x in q]  # what a robot host measures: 0.05 rad (2.9°) behind on every joint
+        self.put("teleop/robot/arm0/state", messages.make(
+            "teleop.RobotState", robot_id="arm0", seq=seq, stamp_ns=now, driver="mujoco", names=ARM_JOINTS,
+            positions=measured, velocities=[0.0] * 6, state="ok", message="", gripper={"position": 0.5}))
         self.put("teleop/robot/arm0/gripper", messages.make(
             "teleop.GripperCommand", robot_id="arm0", seq=seq, stamp_ns=now, source=src, command=state, p_closed=p))
         if seq % 15 == 0:
@@ -231,6 +235,8 @@ def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
                                   "status: document.getElementById('status').textContent, "
                                   "arm: document.getElementById('arm-info').textContent, "
                                   "state: document.getElementById('arm-state').textContent, "
+                                  "robot: document.getElementById('robot-state').textContent, "
+                                  "table: document.getElementById('joints-table').textContent, "
                                   "conn: document.getElementById('conn').textContent, "
                                   "info: document.getElementById('depth-info').textContent})")
             # What the operator reads moves on: the depth frame number and the commanded target.
@@ -241,6 +247,9 @@ def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
             assert "frames_processed" in later["status"] and "p50 3.10" in later["status"]
             assert "vp6242_like · 8 movable joints" in later["arm"]  # 6 arm + 2 finger joints
             assert "tracking" in later["state"] and "mirror" in later["state"]
+            # Measured joints beside the commanded ones, with their difference.
+            assert "measured: mujoco · ok" in later["robot"] and "gripper 50% open" in later["robot"]
+            assert "commandedmeasured" in later["table"] and later["table"].count("Δ 2.9°") == 6, later["table"]
 
             # The browser's forward kinematics of the URDF agrees with Pinocchio's.
             import pinocchio as pin

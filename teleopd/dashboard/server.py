@@ -235,6 +235,8 @@ class Dashboard:
             (keys.gesture(p, t.sensor_id), "teleop.GestureEvent", "gesture", views.plain),
             (keys.joints(p, t.robot_id), "teleop.JointCommand", "joints", views.joints),
             (keys.gripper(p, t.robot_id), "teleop.GripperCommand", "gripper", views.plain),
+            # The robot host's measured state (teleopd robot): shown beside the commanded joints.
+            (keys.robot_state(p, t.robot_id), "teleop.RobotState", "robot_state", views.plain),
             (keys.status(p, t.daemon_id), "teleop.Status", "status", views.plain),
             # The simulator's ground truth, when it runs: shown beside what the daemon recognized.
             (keys.truth(p, t.sensor_id), "teleop.GroundTruth", "truth", views.truth),

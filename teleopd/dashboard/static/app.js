@@ -232,6 +232,19 @@ const armView = {
       ctx.beginPath(); ctx.moveTo(...a); ctx.lineTo(...b); ctx.stroke();
       if (j.type !== "fixed") { ctx.fillStyle = "#f0b340"; ctx.beginPath(); ctx.arc(...a, 4, 0, 2 * Math.PI); ctx.fill(); }
     }
+    const meas = teleop.last.robot_state;
+    if (meas) {  // the measured arm, dashed over the commanded one
+      const qm = {};
+      meas.names.forEach((n, i) => (qm[n] = meas.positions[i]));
+      const mp = forwardKinematics(model, qm);
+      ctx.strokeStyle = meas.state === "ok" ? "#3ecf8e" : "#f06060"; ctx.lineWidth = 2; ctx.setLineDash([4, 3]);
+      for (const j of model.joints) {
+        const a = this.project([mp[j.parent][3], mp[j.parent][7], mp[j.parent][11]]);
+        const b = this.project([mp[j.child][3], mp[j.child][7], mp[j.child][11]]);
+        ctx.beginPath(); ctx.moveTo(...a); ctx.lineTo(...b); ctx.stroke();
+      }
+      ctx.setLineDash([]);
+    }
     const tip = poses.tool0 || poses[model.joints[model.joints.length - 1].child];
     const tipPx = this.project([tip[3], tip[7], tip[11]]);
     ctx.fillStyle = "#4e9cff"; ctx.beginPath(); ctx.arc(...tipPx, 4, 0, 2 * Math.PI); ctx.fill();
@@ -252,6 +265,21 @@ armView.canvas.addEventListener("mousemove", (e) => {
   armView.el = Math.max(-1.4, Math.min(1.4, armView.el + e.movementY * 0.01));
   dirty.add(armView);
 });
+
+// Commanded beside measured, per joint, in degrees (the measured arm is also drawn, dashed, in the arm view).
+function jointsTable() {
+  const cmd = teleop.last.joints, meas = teleop.last.robot_state;
+  if (!cmd) return;
+  const measured = {};
+  if (meas) meas.names.forEach((n, i) => (measured[n] = meas.positions[i]));
+  const deg = (v) => (v * 180 / Math.PI).toFixed(1);
+  const rows = cmd.names.map((n, i) => {
+    const c = cmd.positions[i], q = measured[n];
+    return `<tr><th>${n}</th><td>${deg(c)}°</td><td>${q === undefined ? "–" : deg(q) + "°"}</td>` +
+      `<td>${q === undefined ? "" : "Δ " + deg(c - q) + "°"}</td></tr>`;
+  });
+  $("joints-table").innerHTML = "<tr><th></th><th>commanded</th><th>measured</th><th></th></tr>" + rows.join("");
+}
 
 // ---------- plots ----------
 
@@ -314,6 +342,7 @@ const handlers = {
       latencyPlot.push("command age", t, m.age_ms);
       latencyPlot.push("sensor→command", t, m.daemon_ms);
     }
+    jointsTable();
     $("arm-state").innerHTML =
       `state <b>${m.state}</b> · mode ${m.mode} · ${m.reachable ? "reachable" : "<span class=bad>unreachable</span>"}` +
       ` · IK error ${(m.ik_error_m * 1000).toFixed(1)} mm · target [${m.target.map((v) => v.toFixed(3)).join(", ")}] m`;
@@ -321,6 +350,14 @@ const handlers = {
   },
   gripper(m) {
     setState($("gripper"), m.command);
+  },
+  robot_state(m) {
+    const age = ((Date.now() * 1e6 - m.stamp_ns) / 1e6).toFixed(0);
+    $("robot-state").innerHTML = `measured: ${m.driver} · <b class=${m.state === "ok" ? "" : "bad"}>${m.state}</b>` +
+      (m.message ? ` · ${m.message}` : "") + ` · ${age} ms old` +
+      (m.gripper ? ` · gripper ${(m.gripper.position * 100).toFixed(0)}% open` : "");
+    jointsTable();
+    dirty.add(armView);
   },
   status(m) {
     const rows = [["daemon", m.daemon_id], ["uptime", `${m.uptime_s.toFixed(1)} s`]];
