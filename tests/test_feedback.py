@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from teleopd import messages
 from teleopd.config import BindingConfig, RobotConfig
@@ -130,3 +131,38 @@ def test_feedback_missing_a_commanded_joint_is_counted_not_used():
     arm.feedback.offer(msg, int(100.0 * 1e9))
     assert run(arm, 1, 100.01)["reason"] == "no_feedback"
     assert arm.status()["feedback"]["unusable"] == 1
+
+
+def test_ros2_joint_states_feed_the_monitor_over_zenoh():
+    """A CDR sensor_msgs/JointState on the bridge key /teleop/arm0/joint_states reaches the monitor as feedback."""
+    pytest.importorskip("rosbags")
+    from teleopd.bus import DecodeCounters, open_session
+    from teleopd.config import Ros2Config, ZenohConfig
+    from teleopd.feedback import subscribe_joint_states
+    from teleopd.ros2.messages import joint_state, typestore
+
+    from .conftest import client_session, free_port
+    from .deploy_helpers import wait_for
+
+    arm = stage()
+    q = arm.robot.neutral + 0.1
+    cdr = bytes(typestore().serialize_cdr(joint_state(
+        {"stamp_ns": 5, "names": arm.robot.joint_names, "positions": list(q), "velocities": [0.0] * 6}),
+        "sensor_msgs/msg/JointState"))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    daemon_side = open_session(ZenohConfig(listen=[endpoint]))
+    counters = DecodeCounters()
+    sub = subscribe_joint_states(daemon_side, Ros2Config(enabled=True, mode="bridge"), "arm0", arm.feedback, counters)
+    robot_side = client_session(endpoint)
+    try:
+        def delivered():
+            robot_side.put("teleop/arm0/joint_states", cdr)
+            robot_side.put("teleop/arm0/joint_states", b"\x00\x01\x00\x00garbage")
+            return arm.feedback.received and counters.snapshot().get("ros2")
+        wait_for(delivered, 10, "the JointState")
+    finally:
+        sub.undeclare()
+        robot_side.close()
+        daemon_side.close()
+    np.testing.assert_allclose(arm.feedback.measured(), q)
+    assert arm.status()["feedback"]["driver"] == "ros2"
