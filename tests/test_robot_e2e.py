@@ -16,6 +16,7 @@ from teleopd import messages
 
 from .conftest import ROOT, client_session, stop_process
 from .deploy_helpers import wait_for
+from .frames import STANDING, skeleton
 from .test_daemon import RUNTIME_ONLY
 
 pytestmark = pytest.mark.slow
@@ -77,6 +78,29 @@ class Collector:
         self._sub.undeclare()
 
 
+class UserStream:
+    """A standing user moving the right hand slowly, as SkeletonFrames at 30 Hz from a thread."""
+
+    def __init__(self, session):
+        self._session, self._stop = session, threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        seq = 0
+        while not self._stop.wait(1 / 30):
+            seq += 1
+            joints = {k: np.asarray(v, dtype=float) for k, v in STANDING.items()}
+            offset = np.array([0.08 * np.sin(seq / 20), 0.05 * np.cos(seq / 25), 0.0])
+            joints["hand_right"] = joints["hand_right"] + offset
+            joints["wrist_right"] = joints["wrist_right"] + offset
+            self._session.put("teleop/sensor/kinect0/skeleton", messages.encode(skeleton(seq, joints)))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
 def start(args: list[str], log) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "teleopd", *args], stdout=log, stderr=subprocess.STDOUT,
                             cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -129,18 +153,23 @@ def test_measured_joints_follow_the_commands(daemon, tmp_path):
 
 
 def test_killing_the_robot_host_holds_and_its_return_resumes_from_measured(daemon, tmp_path):
-    """No RobotState for longer than the timeout: hold (feedback_timeout); feedback back: resume from the measured joints."""
-    d = daemon(FEEDBACK)
+    """No RobotState for longer than the timeout: hold (feedback_timeout); feedback back: resume from the measured joints.
+
+    The user is this test's own skeleton stream (a standing user moving the right hand, no depth rendering)
+    and hold_after_ms is 1 s, so that on a loaded machine a late frame does not hold the arm for a reason
+    other than the one under test.
+    """
+    d = daemon(FEEDBACK + "tracking_error_limit = 1.0\n[bindings.safety]\nhold_after_ms = 1000.0\n")
     s = client_session(d.endpoint)
     cmds, states = Collector(s, "teleop/robot/arm0/joints"), Collector(s, "teleop/robot/arm0/state")
     status = Collector(s, "teleop/daemon/teleopd0/status")
-    with open(tmp_path / "robot.log", "w") as rlog, open(tmp_path / "sim.log", "w") as slog:
-        robot = sim = None
+    with open(tmp_path / "robot.log", "w") as rlog:
+        robot = user = None
         try:
             d.wait_ready(s)
             robot = robot_host(d.endpoint, rlog)
             wait_for(lambda: states.snapshot(), 60, "the first RobotState")
-            sim = start(["sim", "--scenario", "pick_and_place", "-e", d.endpoint, "--log-level", "warning"], slog)
+            user = UserStream(s)
             wait_for(lambda: any(m["state"] == "tracking" for _, m in cmds.snapshot()), 30, "tracking")
             time.sleep(2.0)
             robot.send_signal(signal.SIGKILL)
@@ -154,11 +183,13 @@ def test_killing_the_robot_host_holds_and_its_return_resumes_from_measured(daemo
             t_back = states.snapshot()[-1][0]
             first_back = next(m for t, m in states.snapshot() if t > t_kill + 1.5)
             wait_for(lambda: any(t > t_back and m["state"] == "tracking" for t, m in cmds.snapshot()), 10, "resume")
-            time.sleep(0.5)
+            time.sleep(1.5)
+            t_end = time.monotonic()
         finally:
-            for p in (sim, robot):
-                if p is not None:
-                    stop_process(p)
+            if user is not None:
+                user.close()
+            if robot is not None:
+                stop_process(robot)
             cmds.close()
             states.close()
             status.close()
@@ -168,8 +199,11 @@ def test_killing_the_robot_host_holds_and_its_return_resumes_from_measured(daemo
     end = next(i for i in range(first, len(after)) if after[i][1]["state"] != "hold")
     holds, resumed = after[first:end], after[end][1]  # the hold, and the first command after it
     assert holds, [m["state"] for _, m in held]
-    # The hold starts within the timeout (+ one 30 Hz frame, + delivery) of the last RobotState.
-    assert holds[0][0] - last_state_t <= TIMEOUT_MS / 1e3 + 1 / 30 + 0.1, holds[0][0] - last_state_t
+    # Every command sent later than the timeout (+ 0.1 s for delivery both ways) after the last RobotState
+    # holds. (The first hold is the first command after that: when it goes out depends on the sensor's
+    # frames, which a loaded machine delivers irregularly.)
+    late = [m for t, m in held if t > last_state_t + TIMEOUT_MS / 1e3 + 0.1]
+    assert late and all(m["state"] == "hold" for m in late), [m["state"] for m in late]
     assert all(m["reason"] == "feedback_timeout" for _, m in holds)
     assert all(m["state"] == "hold" for t, m in held if t >= holds[0][0]), "held until feedback returns"
     assert not any(m["state"] == "hold" for t, m in cmds.snapshot() if t_kill - 1.0 < t < t_kill), "not before"
@@ -183,7 +217,7 @@ def test_killing_the_robot_host_holds_and_its_return_resumes_from_measured(daemo
     # (From rest the limiter moves at most a dt^2 = 10 rad/s^2 * (0.1 s)^2 = 0.1 rad in its first step.)
     assert np.abs(np.array(resumed["positions"]) - measured).max() <= 0.1
     # Status showed the hold with its reason, then fresh feedback with a tracking error per joint.
-    feedback = [m["bindings"][0]["feedback"] for _, m in status.snapshot()]
+    feedback = [m["bindings"][0]["feedback"] for t, m in status.snapshot() if t < t_end]
     assert any(f["hold_reason"] == "feedback_timeout" for f in feedback)
     last = feedback[-1]
     assert last["age_ms"] < 500 and set(last["tracking_error"]) == set(resumed["names"])
