@@ -1,4 +1,7 @@
-"""The closed loop over real Zenoh: teleopd sim → daemon → `teleopd robot --driver mujoco`, all subprocesses."""
+"""The closed loop over real Zenoh: teleopd sim → daemon → `teleopd robot --driver mujoco`, all subprocesses.
+
+(The kill/resume test drives the daemon with its own skeleton stream instead of `teleopd sim`.)
+"""
 
 from __future__ import annotations
 
@@ -112,7 +115,7 @@ def robot_host(endpoint: str, log) -> subprocess.Popen:
 
 
 def test_measured_joints_follow_the_commands(daemon, tmp_path):
-    """After settling, the simulated arm is within SERVO_BOUND_RAD of the command it executed, on every joint."""
+    """After settling, the simulated arm follows the (delayed) commands: median error <= 0.02 rad, max <= 0.1 rad."""
     d = daemon(FEEDBACK)
     s = client_session(d.endpoint)
     cmds, states = Collector(s, "teleop/robot/arm0/joints"), Collector(s, "teleop/robot/arm0/state")

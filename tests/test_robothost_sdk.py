@@ -10,7 +10,6 @@ JointCommand arriving over a real Zenoh session on loopback.
 from __future__ import annotations
 
 import inspect
-import re
 import threading
 import time
 
