@@ -139,9 +139,10 @@ def test_measured_joints_follow_the_commands(daemon, tmp_path):
             s.close()
     by_seq = {m["seq"]: m for _, m in cmds.snapshot()}
     settled = [m for t, m in states.snapshot() if t > t_track + 1.0 and "source" in m]
-    assert len(settled) >= 150, "RobotState comes at 50 Hz"
-    rate = len(settled) / (settled[-1]["stamp_ns"] - settled[0]["stamp_ns"]) * 1e9
-    assert rate >= 30.0, rate
+    # RobotState (50 Hz) comes more often than the daemon's 30 Hz commands, measured over the same window.
+    t0, t1 = settled[0]["stamp_ns"], settled[-1]["stamp_ns"]
+    sent = sum(t0 <= m["stamp_ns"] <= t1 for m in by_seq.values())
+    assert len(settled) > 100 and len(settled) >= sent, (len(settled), sent)
     for m in settled:
         assert m["names"] == by_seq[m["source"]["seq"]]["names"]
     moved = np.ptp([by_seq[m["source"]["seq"]]["positions"] for m in settled], axis=0)

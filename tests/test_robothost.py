@@ -91,15 +91,17 @@ def command(names, q, seq, state="tracking", reason=None) -> bytes:
 
 
 def test_robot_state_comes_at_the_rate_with_the_executed_command(sim_host):
-    """RobotState at >= 30 Hz (50 by default), valid, with `source` the last JointCommand executed."""
+    """RobotState (50 Hz) at least as often as the 30 Hz commands, valid, with `source` the last command executed."""
     host, driver, s, states = sim_host
     q = driver.neutral + 0.1
+    t0 = time.monotonic()
     for seq in range(1, 31):
         s.put(keys.joints("teleop", "arm0"), command(driver.joint_names, q, seq))
         time.sleep(1 / 30)
+    t1 = time.monotonic()
     time.sleep(0.3)
-    recent = [m for t, m in states if t > states[-1][0] - 1.0]
-    assert len(recent) >= 30
+    assert sum(t0 <= t <= t1 for t, _ in states) >= 30, "as many states as the commands sent meanwhile"
+    recent = [m for _, m in states]
     assert recent[-1]["source"]["seq"] == 30 and recent[-1]["source"]["state"] == "tracking"
     np.testing.assert_allclose(recent[-1]["positions"], q, atol=2e-3)
     assert recent[-1]["state"] == "ok" and "gripper" in recent[-1] and len(recent[-1]["efforts"]) == 6
