@@ -70,7 +70,16 @@ joint_commands = st.integers(1, 8).flatmap(lambda n: stamped(
 gripper_commands = stamped("teleop.GripperCommand", robot_id=ident, source=source,
                            command=st.sampled_from(["open", "closed"]), p_closed=prob)
 
-ALL = st.one_of(depth_frames(), skeleton_frames(), hand_states, gesture_events, joint_commands, gripper_commands)
+robot_states = st.integers(1, 8).flatmap(lambda n: stamped(
+    "teleop.RobotState", robot_id=ident, driver=st.sampled_from(["mujoco", "piper", "ur", "xarm"]),
+    names=st.lists(ident, min_size=n, max_size=n), positions=st.lists(finite, min_size=n, max_size=n),
+    velocities=st.lists(finite, min_size=n, max_size=n), efforts=st.lists(finite, min_size=n, max_size=n),
+    gripper=st.fixed_dictionaries({"position": prob}, optional={"command": st.sampled_from(["open", "closed"])}),
+    source=st.fixed_dictionaries({"seq": seq, "stamp_ns": stamp}), state=st.sampled_from(messages.DRIVER_STATES),
+    message=st.text(max_size=40)))
+
+ALL = st.one_of(depth_frames(), skeleton_frames(), hand_states, gesture_events, joint_commands, gripper_commands,
+                robot_states)
 
 
 @settings(max_examples=300, deadline=None)
@@ -134,6 +143,15 @@ def test_depth_dimensions_checked_before_allocation():
     with pytest.raises(messages.MessageError, match="data") as err:
         messages.decode(messages.encode(msg))
     assert err.value.kind == "size"
+
+
+def test_robot_state_lengths_must_match_its_names():
+    """A RobotState with fewer efforts than names is refused, naming the field (kind range)."""
+    msg = messages.make("teleop.RobotState", robot_id="arm0", seq=1, stamp_ns=1, driver="mujoco", names=["a", "b"],
+                        positions=[0.0, 0.0], velocities=[0.0, 0.0], efforts=[0.0], state="ok", message="")
+    with pytest.raises(messages.MessageError, match="efforts") as err:
+        messages.decode(messages.encode(msg))
+    assert err.value.kind == "range"
 
 
 def test_expected_schema_enforced_per_key():
