@@ -158,7 +158,9 @@ def run_demo(args: argparse.Namespace) -> int:
     children = [Child("daemon", daemon_args, logdir),
                 Child("sim", ["sim", "--scenario", args.scenario, *peer], logdir),
                 # The simulated arm executing the commands (MuJoCo, the daemon's own URDF).
-                Child("robot", ["robot", "--driver", "mujoco", "--robot-id", robot_id, *peer], logdir)]
+                # 100 Hz servo updates (physics still in 2 ms steps): the demo shares its machine with everything else.
+                Child("robot", ["robot", "--driver", "mujoco", "--robot-id", robot_id, "--servo-rate", "100", *peer],
+                      logdir)]
     dashboard = "off (--no-dashboard)"
     if not args.no_dashboard:
         http = f"127.0.0.1:{args.http_port or loopback.free_port()}"

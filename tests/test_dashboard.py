@@ -205,6 +205,7 @@ def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
             time.sleep(1 / 30)
 
     errors: list[str] = []
+    streamer = None
     try:
         wait_matching(s, "teleop/robot/arm0/joints")
         streamer = threading.Thread(target=stream, daemon=True)
@@ -281,6 +282,8 @@ def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
         assert not external, f"the page fetched from outside the dashboard: {external}"
     finally:
         stop.set()
+        if streamer is not None:
+            streamer.join()  # no put racing the publishers' undeclare
         fake.close()
         s.close()
     print(f"screenshots in {shots}")

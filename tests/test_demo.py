@@ -34,8 +34,11 @@ def test_demo_runs_and_stops_cleanly(tmp_path):
     assert frames and int(frames.group(1)) > 0, final
     assert re.search(r"arm\s+state (tracking|no_user|paused|hold)", final), final
     assert "joints" in final and "latency  e2e" in final
-    robot_log = (tmp_path / "robot.log").read_text()
-    if "ready:" in robot_log:  # the simulated arm got the daemon's URDF (a loaded machine may take > 15 s)
+    # The simulated arm needs the daemon's URDF first, which a loaded machine may serve late in a 15 s run.
+    # It is stopped last, ~2 s after the final summary: with more than 4 s of RobotStates (50 Hz), the
+    # summary must have shown them.
+    published = re.search(r"(\d+) RobotStates", (tmp_path / "robot.log").read_text())  # logged when it stops
+    if published and int(published.group(1)) > 200:
         assert re.search(r"measured \(mujoco, ok", final), final
     if (ROOT / "teleopd" / "dashboard").is_dir():
         assert re.search(r"dashboard http://127\.0\.0\.1:\d+/", final)

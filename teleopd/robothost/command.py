@@ -26,8 +26,10 @@ log = logging.getLogger("teleopd.robot")
 DRIVERS = ("mujoco", "piper", "ur", "xarm")
 
 
-def fetch_urdf(session: zenoh.Session, prefix: str, robot_id: str, timeout_s: float, stop: threading.Event) -> str:
-    """The URDF the daemon serves for this robot (`<prefix>/robot/<id>/urdf`), waiting up to `timeout_s`."""
+def fetch_urdf(session: zenoh.Session, prefix: str, robot_id: str, timeout_s: float,
+               stop: threading.Event) -> str | None:
+    """The URDF the daemon serves for this robot (`<prefix>/robot/<id>/urdf`), waiting up to `timeout_s`;
+    None when stopped meanwhile."""
     key = keys.urdf(prefix, robot_id)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and not stop.is_set():
@@ -35,6 +37,8 @@ def fetch_urdf(session: zenoh.Session, prefix: str, robot_id: str, timeout_s: fl
             if reply.ok is not None:
                 return reply.ok.payload.to_string()
         stop.wait(0.2)
+    if stop.is_set():
+        return None
     raise DriverError(f"no URDF on {key} within {timeout_s:g} s (is the daemon running? or pass --urdf)")
 
 
@@ -78,6 +82,8 @@ def cmd_robot(args: argparse.Namespace) -> int:
                     urdf_text = f.read()
             else:
                 urdf_text = fetch_urdf(session, zcfg.prefix, args.robot_id, args.urdf_timeout, stop)
+                if urdf_text is None:
+                    return 0  # stopped before the daemon served it
         driver = make_driver(args, urdf_text)
         aliases = [n.strip() for n in args.joints.split(",")] if args.joints else None
         vmax = np.full(len(driver.joint_names), args.max_velocity) if args.max_velocity else None
