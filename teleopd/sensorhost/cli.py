@@ -11,7 +11,7 @@ import threading
 
 from ..bus import add_zenoh_args, apply_zenoh_args
 from ..config import ZenohConfig
-from .capture import DeviceNotFound, RecordingError
+from .capture import DeviceLost, DeviceNotFound, RecordingError
 
 __all__ = ["add_parser", "DEVICES", "open_source", "list_all"]
 
@@ -70,7 +70,7 @@ def cmd_sensor(args: argparse.Namespace) -> int:
     try:
         return run_host(lambda: open_source(args.device, args.serial, args.playback, args.fps), sensor_id,
                         apply_zenoh_args(ZenohConfig(), args), live=not args.playback, fps=args.fps, stop=stop)
-    except DeviceNotFound as e:
+    except (DeviceNotFound, DeviceLost) as e:  # nothing to run: no device at start, or it would not start
         print(f"teleopd sensor: {e}", file=sys.stderr)
         return 3
     except RecordingError as e:
@@ -90,8 +90,10 @@ def add_parser(sub) -> None:
     p.add_argument("--list", action="store_true", help="list attached devices (an empty list when none) and exit")
     p.add_argument("--serial", help="device serial (default: the first one found)")
     p.add_argument("--playback", metavar="FILE",
-                   help="replay a recording of --device through its SDK: realsense .db3, k4a .mkv, freenect fakenect dump")
-    p.add_argument("--fps", type=float, help="frame rate: the live stream's, or the playback rate (default: the recording's own)")
+                   help="replay a recording of --device through its SDK: realsense .db3, k4a .mkv, "
+                        "freenect fakenect dump")
+    p.add_argument("--fps", type=float,
+                   help="frame rate: the live stream's, or the playback rate (default: the recording's own)")
     p.add_argument("--sensor-id", help="sensor id in the key expressions (default: <device>0)")
     add_zenoh_args(p)
     p.set_defaults(func=cmd_sensor)
