@@ -37,10 +37,13 @@ feedback_timeout_ms = {TIMEOUT_MS}
 # over Zenoh on 2 shared cores (load averages of 8-10 while the suite runs), so some arrive a frame late:
 # the setpoint then holds after 50 ms of extrapolation and catches up, at the 3-4 rad/s the simulated
 # user's reaches command, leaving the arm up to 4 rad/s * 25 ms = 0.1 rad off the delayed trajectory
-# for a frame. So: typical (median) error within MEDIAN_BOUND_RAD, every sample within MAX_BOUND_RAD.
+# for a frame one period late, 0.2 rad for one two periods late (seen at load averages above 20).
+# So: typical (median) error within MEDIAN_BOUND_RAD, 99 % of samples within P99_BOUND_RAD (a frame
+# late), every sample within MAX_BOUND_RAD (two frames late).
 MAX_DELAY_S = 0.1
 MEDIAN_BOUND_RAD = 0.02
-MAX_BOUND_RAD = 0.1
+P99_BOUND_RAD = 0.1
+MAX_BOUND_RAD = 0.2
 
 
 def tracking_errors(sent: list[dict], states: list[dict]) -> tuple[np.ndarray, np.ndarray]:
@@ -115,7 +118,7 @@ def robot_host(endpoint: str, log) -> subprocess.Popen:
 
 
 def test_measured_joints_follow_the_commands(daemon, tmp_path):
-    """After settling, the simulated arm follows the (delayed) commands: median error <= 0.02 rad, max <= 0.1 rad."""
+    """After settling, the simulated arm follows the (delayed) commands: median error <= 0.02 rad, p99 <= 0.1, max <= 0.2."""
     d = daemon(FEEDBACK)
     s = client_session(d.endpoint)
     cmds, states = Collector(s, "teleop/robot/arm0/joints"), Collector(s, "teleop/robot/arm0/state")
@@ -130,6 +133,7 @@ def test_measured_joints_follow_the_commands(daemon, tmp_path):
             wait_for(lambda: any(m["state"] == "tracking" for _, m in cmds.snapshot()), 30, "tracking")
             t_track = time.monotonic()
             time.sleep(6.0)
+            t_end = time.monotonic()
         finally:
             for p in (sim, robot):
                 if p is not None:
@@ -148,12 +152,14 @@ def test_measured_joints_follow_the_commands(daemon, tmp_path):
     moved = np.ptp([by_seq[m["source"]["seq"]]["positions"] for m in settled], axis=0)
     assert moved.max() > 0.2, "the user moved the arm during the run"
     errors, lags = tracking_errors(list(by_seq.values()), settled)
-    summary = (np.median(errors), np.percentile(errors, 95), errors.max(), np.median(lags))
-    print("tracking error median %.4f p95 %.4f max %.4f rad, delay median %.3f s" % summary)
+    summary = (np.median(errors), np.percentile(errors, 99), errors.max(), np.median(lags))
+    print("tracking error median %.4f p99 %.4f max %.4f rad, delay median %.3f s" % summary)
     assert np.median(errors) <= MEDIAN_BOUND_RAD, summary
+    assert np.percentile(errors, 99) <= P99_BOUND_RAD, summary
     assert errors.max() <= MAX_BOUND_RAD, summary
-    tracking = [m for _, m in cmds.snapshot() if m["state"] == "tracking"]
-    assert len(tracking) > 100, "no feedback hold while the loop is closed"
+    feedback_holds = [m["reason"] for t, m in cmds.snapshot()
+                      if t_track < t < t_end and m.get("reason", "stale_input") != "stale_input"]
+    assert not feedback_holds, "no feedback hold while the loop is closed"
 
 
 def test_killing_the_robot_host_holds_and_its_return_resumes_from_measured(daemon, tmp_path):
