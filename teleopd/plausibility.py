@@ -36,6 +36,7 @@ _INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
 _PARENT = np.array([_INDEX[p] for p, _, _ in BONES])
 _CHILD = np.array([_INDEX[c] for _, c, _ in BONES])
 _MAX_BONE = np.array([m for _, _, m in BONES])
+_HIP_CENTER, _SHOULDER_CENTER = _INDEX["hip_center"], _INDEX["shoulder_center"]
 
 
 class Implausible(MessageError):
@@ -54,13 +55,13 @@ def check(msg: dict, cfg: PlausibilityConfig) -> None:
 
 def check_skeleton(msg: dict, cfg: PlausibilityConfig) -> None:
     """Every body: joints within the sensor's range, bones of human length, not collapsed."""
+    longest = _MAX_BONE + cfg.bone_margin_m
     for i, body in enumerate(msg["bodies"]):
         where = f"bodies[{i}] (body_id {body['body_id']})"
         p = np.array([body["joints"][name] for name in JOINT_NAMES], dtype=np.float64)  # (20, 3), finite
         _check_range(p, where, cfg)
-        with np.errstate(over="ignore", invalid="ignore"):  # within range, so no overflow; belt and braces
-            bones = np.linalg.norm(p[_CHILD] - p[_PARENT], axis=1)
-        longest = _MAX_BONE + cfg.bone_margin_m
+        d = p[_CHILD] - p[_PARENT]  # joints are within range by now: no overflow
+        bones = np.sqrt(np.einsum("ij,ij->i", d, d))
         j = int(np.argmax(bones - longest))
         if not bones[j] <= longest[j]:
             raise Implausible("bone_length", f"{where}: {_bone(j)} is {bones[j]:.3g} m, longer than a human's "
@@ -69,7 +70,7 @@ def check_skeleton(msg: dict, cfg: PlausibilityConfig) -> None:
         if bones[j] < cfg.min_bone_m:
             raise Implausible("degenerate_body", f"{where}: {_bone(j)} is {bones[j]:.3g} m long "
                                                  f"(< {cfg.min_bone_m} m: coincident joints)")
-        torso = float(np.linalg.norm(p[_INDEX["shoulder_center"]] - p[_INDEX["hip_center"]]))
+        torso = math.dist(p[_SHOULDER_CENTER], p[_HIP_CENTER])
         if torso < cfg.min_torso_m:
             raise Implausible("degenerate_body", f"{where}: hip_center to shoulder_center is {torso:.3g} m "
                                                  f"(< {cfg.min_torso_m} m: not a human torso)")
@@ -77,15 +78,13 @@ def check_skeleton(msg: dict, cfg: PlausibilityConfig) -> None:
 
 def _check_range(p: np.ndarray, where: str, cfg: PlausibilityConfig) -> None:
     z = p[:, 2]
-    bad = np.flatnonzero((z < cfg.min_depth_m) | (z > cfg.max_depth_m))
-    if bad.size:
-        j = int(bad[0])
+    if z.min() < cfg.min_depth_m or z.max() > cfg.max_depth_m:
+        j = int(np.flatnonzero((z < cfg.min_depth_m) | (z > cfg.max_depth_m))[0])
         raise Implausible("joint_range", f"{where}.{JOINT_NAMES[j]}: z = {z[j]:.6g} m outside the sensor's range "
                                          f"[{cfg.min_depth_m}, {cfg.max_depth_m}] m")
     lateral = np.abs(p[:, :2])
-    bad = np.argwhere(lateral > cfg.max_lateral_m)
-    if bad.size:
-        j, axis = (int(v) for v in bad[0])
+    if lateral.max() > cfg.max_lateral_m:
+        j, axis = (int(v) for v in np.argwhere(lateral > cfg.max_lateral_m)[0])
         raise Implausible("joint_range", f"{where}.{JOINT_NAMES[j]}: {'xy'[axis]} = {p[j, axis]:.6g} m beyond "
                                          f"±{cfg.max_lateral_m} m of the optical axis")
 
