@@ -15,6 +15,7 @@ import zenoh
 from . import keys, messages, plausibility
 from .bus import DecodeCounters, LatestSlot, Publisher, open_session, reply_msg, subscribe_decoded
 from .config import BindingConfig, Config, to_dict
+from .feedback import subscribe_joint_states
 from .isolation import StageError, StageFailures
 from .metrics import LatencyWindow
 from .pairing import Pairer
@@ -82,10 +83,11 @@ class BindingRuntime:
             subscribe_decoded(session, keys.depth(prefix, binding.sensor_id), "teleop.DepthFrame", counters,
                               lambda msg, recv_ns: loop.call_soon_threadsafe(self._on_depth, msg), **plausible),
         ]
-        self._queryables: list = []
-        self._declare_queryables()
+        self._counters = counters
+        self._queryables: list = []  # the stages' own queryables and subscriptions, declared again on a restart
+        self._declare_stage_entities()
 
-    def _declare_queryables(self) -> None:
+    def _declare_stage_entities(self) -> None:
         for entity in self._queryables:
             entity.undeclare()
         self._queryables = []
@@ -94,6 +96,9 @@ class BindingRuntime:
                 key = f"{self._prefix}/{key_suffix}"
                 # Replies go out on the concrete key, so a wildcard query can tell the answering binding apart.
                 self._queryables.append(self._session.declare_queryable(key, _replier(key, answer)))
+            for key_suffix, schema, deliver in getattr(stage, "subscriptions", lambda: [])():
+                self._queryables.append(subscribe_decoded(self._session, f"{self._prefix}/{key_suffix}", schema,
+                                                          self._counters, deliver))
 
     def _on_depth(self, msg: dict) -> None:
         if msg["sensor_id"] != self.cfg.sensor_id:
@@ -199,7 +204,7 @@ class BindingRuntime:
             if carry_over is not None and stage.name in old:
                 carry_over(old[stage.name])
         self.pipeline = Pipeline(stages)
-        self._declare_queryables()
+        self._declare_stage_entities()
         self.failures.restarted()
 
     def _publish(self, outputs: list[tuple[str, dict]]) -> None:
@@ -291,6 +296,10 @@ class Daemon:
                 entities.append(ros2)
                 for b in self.bindings:
                     b.ros2 = ros2.topics_for(b.cfg)
+                    for monitor in [s.feedback for s in b.pipeline.stages if hasattr(s, "feedback")]:
+                        # measured state also as ROS 2 JointState on /<namespace>/<robot_id>/joint_states
+                        entities.append(subscribe_joint_states(session, cfg.ros2, b.cfg.robot_id, monitor,
+                                                               self.counters))
             status_key = keys.status(prefix, cfg.daemon_id)
             status_pub = Publisher(session, status_key, "teleop.Status")
             entities.append(status_pub)

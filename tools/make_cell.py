@@ -27,9 +27,10 @@ import os
 import re
 import secrets
 import sys
-import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+
+import tomllib
 
 __all__ = ["Cell", "CellError", "Grant", "grants", "load_cell", "render_client", "render_router", "write_cell"]
 
@@ -53,10 +54,17 @@ class Device:
     id: str
     bindings: tuple[tuple[str, str], ...] = ()
     simulated: bool = False
+    ros2_node: str = "teleopd"  # daemons: [ros2] node_name, the node its ROS 2 topics belong to
+    generation: int = 1  # bumped to revoke its certificates: the CN changes, old certificates match no rule
 
     @property
     def identity(self) -> str:
         return f"{self.role}-{self.id}"
+
+    @property
+    def cn(self) -> str:
+        """Its certificate's common name: the identity, with the generation from the second one on."""
+        return self.identity if self.generation == 1 else f"{self.identity}.g{self.generation}"
 
 
 @dataclass(frozen=True)
@@ -85,10 +93,23 @@ class Cell:
         return [d for d in self.devices if d.role == role]
 
 
-def _ids(raw: dict, role: str, key: str) -> list[dict]:
+ENTRY_KEYS = {"sensors": {"id", "generation", "simulated"}, "robots": {"id", "generation"},
+              "daemons": {"id", "generation", "bindings", "ros2_node"}, "observers": {"id", "generation"}}
+TOP_KEYS = {"prefix", "router", "ros2", *ENTRY_KEYS}
+
+
+def _entries(raw: dict, key: str) -> list[dict]:
+    """The [[key]] entries, each with an id and only keys the generator knows (a typo must not pass silently)."""
     entries = raw.get(key, [])
     if not isinstance(entries, list) or not all(isinstance(e, dict) and "id" in e for e in entries):
         raise CellError(f"[[{key}]]: every entry needs an id")
+    for e in entries:
+        if unknown := set(e) - ENTRY_KEYS[key]:
+            raise CellError(f"[[{key}]] {e['id']!r}: unknown key(s) {', '.join(sorted(unknown))} "
+                            f"(known: {', '.join(sorted(ENTRY_KEYS[key]))})")
+        for b in e.get("bindings", []):
+            if not isinstance(b, dict) or set(b) != {"sensor", "robot"}:
+                raise CellError(f"[[{key}]] {e['id']!r}: a binding is {{ sensor = \"ID\", robot = \"ID\" }}, got {b!r}")
     return entries
 
 
@@ -99,22 +120,33 @@ def load_cell(path: str | os.PathLike) -> Cell:
         raw = tomllib.loads(p.read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise CellError(f"{p}: {e}") from e
+    if unknown := set(raw) - TOP_KEYS:
+        raise CellError(f"unknown key(s) {', '.join(sorted(unknown))} (known: {', '.join(sorted(TOP_KEYS))})")
     prefix = raw.get("prefix", "teleop")
     if not isinstance(prefix, str) or not all(ID.match(c) for c in prefix.split("/")):
         raise CellError(f"prefix {prefix!r}: chunks of letters, digits, '_' or '-' separated by '/'")
     r = raw.get("router", {})
     ros = raw.get("ros2", {})
+    for table, known in ((r, {"endpoint", "listen", "names"}), (ros, {"enabled", "domain_id", "namespace", "mode"})):
+        if unknown := set(table) - known:
+            raise CellError(f"[{'router' if table is r else 'ros2'}]: unknown key(s) {', '.join(sorted(unknown))}")
     ros2 = Ros2(bool(ros.get("enabled", False)), int(ros.get("domain_id", 0)), str(ros.get("namespace", "teleop")),
                 str(ros.get("mode", "rmw_zenoh")))
     if ros2.mode not in ("rmw_zenoh", "bridge"):
         raise CellError(f"[ros2] mode {ros2.mode!r}: rmw_zenoh or bridge")
-    if ros2.enabled and not all(ROS_ID.match(c) for c in ros2.namespace.split("/")):
+    if ros2.enabled and not all(ROS_ID.match(c) for c in ros2.namespace.strip("/").split("/") if c):
         raise CellError(f"[ros2] namespace {ros2.namespace!r} is not a valid ROS 2 namespace")
+    if ros2.enabled and ros2.mode == "bridge" and (ros2.namespace.strip("/") + "/").startswith(prefix + "/"):
+        raise CellError(f"[ros2] namespace {ros2.namespace!r}: bridge-mode keys would fall under prefix {prefix!r}")
     devices: list[Device] = []
     for role, key in (("sensor", "sensors"), ("robot", "robots"), ("daemon", "daemons"), ("observer", "observers")):
-        for e in _ids(raw, role, key):
+        for e in _entries(raw, key):
             bindings = tuple((b["sensor"], b["robot"]) for b in e.get("bindings", []))
-            devices.append(Device(role, str(e["id"]), bindings, bool(e.get("simulated", False))))
+            generation = e.get("generation", 1)
+            if not isinstance(generation, int) or generation < 1:
+                raise CellError(f"{role} {e['id']!r}: generation must be an integer >= 1, got {generation!r}")
+            devices.append(Device(role, str(e["id"]), bindings, bool(e.get("simulated", False)),
+                                  str(e.get("ros2_node", "teleopd")), generation))
     seen: set[str] = set()
     sensors = {d.id for d in devices if d.role == "sensor"}
     robots = {d.id for d in devices if d.role == "robot"}
@@ -124,6 +156,8 @@ def load_cell(path: str | os.PathLike) -> Cell:
             raise CellError(f"{d.role} id {d.id!r}: letters, digits, '_' and '-' only (it is a key chunk)")
         if ros2.enabled and d.role in ("sensor", "robot") and not ROS_ID.match(d.id):
             raise CellError(f"{d.role} id {d.id!r} is not a valid ROS 2 name part (with [ros2] enabled)")
+        if ros2.enabled and d.role == "daemon" and not ROS_ID.match(d.ros2_node):
+            raise CellError(f"daemon {d.id!r}: ros2_node {d.ros2_node!r} is not a valid ROS 2 node name")
         if d.identity in seen:
             raise CellError(f"{d.role} {d.id!r} is listed twice")
         seen.add(d.identity)
@@ -151,12 +185,14 @@ class Grant:
     messages: tuple[str, ...]
     key_exprs: tuple[str, ...]
     why: str = ""
+    permission: str = "allow"
 
 
 IN, OUT = ("ingress",), ("egress",)
 TOPICS_OUT = ("joint_commands", "joint_trajectory", "gripper")  # per robot, from the daemon
 MEASURED_TOPIC = "joint_states"  # per robot, from the robot host
-SHARED = ("learn-subscriptions", "ros2-graph-read", "ros2-graph-tokens")  # grants without ids: one rule for all
+# Grants without ids: one rule shared by every identity that has them.
+SHARED = ("learn-subscriptions", "ros2-graph-read", "ros2-graph-tokens", "ros2-daemon-nodes-reserved")
 
 
 def reads(name: str, keys: tuple[str, ...], why: str) -> list[Grant]:
@@ -164,21 +200,31 @@ def reads(name: str, keys: tuple[str, ...], why: str) -> list[Grant]:
     return [Grant(name, IN, ("declare_subscriber",), keys, why), Grant(f"{name}-data", OUT, ("put",), keys)]
 
 
-def _ros_data(cell: Cell, ident: str, topic: str) -> str:
-    ns = cell.ros2.namespace
+def _topic(cell: Cell, ident: str, leaf: str) -> str:
+    """/<namespace>/<ident>/<leaf> without its leading slash (no namespace: <ident>/<leaf>)."""
+    return "/".join(p for p in (cell.ros2.namespace.strip("/"), ident, leaf) if p)
+
+
+def _ros_data(cell: Cell, ident: str, leaf: str) -> str:
     if cell.ros2.mode == "bridge":
-        return f"{ns}/{ident}/{topic}"
-    return f"{cell.ros2.domain_id}/{ns}/{ident}/{topic}/**"  # /<DDS type name>/<RIHS01 hash>
+        return _topic(cell, ident, leaf)  # zenoh-bridge-ros2dds: the topic name is the key
+    return f"{cell.ros2.domain_id}/{_topic(cell, ident, leaf)}/**"  # /<DDS type name>/<RIHS01 hash>
 
 
-def _ros_token(cell: Cell, kind: str, ident: str, topic: str) -> str:
+def _ros_node(cell: Cell, node: str | None) -> str:
+    """The <namespace>/<node> chunks of a token: pinned for a daemon's own node, any for other ROS 2 programs."""
+    return "*/*" if node is None else f"%{cell.ros2.namespace.strip('/').replace('/', '%')}/{node}"
+
+
+def _ros_token(cell: Cell, kind: str, ident: str, leaf: str, node: str | None) -> str:
     # @ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<namespace>/<node>/<topic, '/' as '%'>/<type>/<hash>/<qos>
-    mangled = "%" + f"{cell.ros2.namespace}/{ident}/{topic}".replace("/", "%")
-    return f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/{kind}/*/*/*/{mangled}/**"
+    mangled = "%" + _topic(cell, ident, leaf).replace("/", "%")
+    return f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/{kind}/*/{_ros_node(cell, node)}/{mangled}/**"
 
 
-def _ros(cell: Cell, publishes: list[tuple[str, str]], subscribes: list[tuple[str, str]]) -> list[Grant]:
-    """ROS 2 rights: data keys and (rmw_zenoh) the publisher/subscriber liveliness tokens naming the same topics."""
+def _ros(cell: Cell, publishes: list[tuple[str, str]], subscribes: list[tuple[str, str]],
+         node: str | None = None) -> list[Grant]:
+    """ROS 2 rights: data keys and (rmw_zenoh) the node and publisher/subscriber liveliness tokens of those topics."""
     if not cell.ros2.enabled:
         return []
     pub = tuple(_ros_data(cell, i, t) for i, t in publishes)
@@ -190,11 +236,24 @@ def _ros(cell: Cell, publishes: list[tuple[str, str]], subscribes: list[tuple[st
         out += reads("ros2-subscribe", sub, "ROS 2 topics it reads")
     if cell.ros2.mode == "rmw_zenoh":
         dom = cell.ros2.domain_id
-        tokens = ((f"@ros2_lv/{dom}/*/*/*/NN/**",) + tuple(_ros_token(cell, "MP", i, t) for i, t in publishes)
-                  + tuple(_ros_token(cell, "MS", i, t) for i, t in subscribes))
+        tokens = ((f"@ros2_lv/{dom}/*/*/*/NN/*/{_ros_node(cell, node)}",)
+                  + tuple(_ros_token(cell, "MP", i, t, node) for i, t in publishes)
+                  + tuple(_ros_token(cell, "MS", i, t, node) for i, t in subscribes))
         out.append(Grant("ros2-graph", IN, ("liveliness_token",), tokens,
                          "its node token and the tokens of its own publishers/subscribers (rmw_zenoh discovery)"))
     return out
+
+
+def daemon_nodes_reserved(cell: Cell) -> list[Grant]:
+    """Other ROS 2 programs may not announce a node under a daemon's node name (deny wins over any allow)."""
+    if not (cell.ros2.enabled and cell.ros2.mode == "rmw_zenoh"):
+        return []
+    nodes = tuple(dict.fromkeys(f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/*/*/{_ros_node(cell, d.ros2_node)}/**"
+                                for d in cell.of("daemon")))
+    nodes += tuple(f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/NN/*/{_ros_node(cell, d.ros2_node)}"
+                   for d in cell.of("daemon"))
+    return [Grant("ros2-daemon-nodes-reserved", IN, ("liveliness_token",), tuple(dict.fromkeys(nodes)),
+                  "a daemon's ROS 2 node name is its own", permission="deny")]
 
 
 def _ros_graph_read(cell: Cell) -> list[Grant]:
@@ -219,17 +278,21 @@ def grants(cell: Cell, device: Device) -> list[Grant]:
     """What one device may do, as Grants (the router's rules for its identity)."""
     p, i = cell.prefix, device.id
     if device.role == "sensor":
-        frames = [f"{p}/sensor/{i}/depth", f"{p}/sensor/{i}/skeleton"] + ([f"{p}/sensor/{i}/truth"] if device.simulated else [])
+        frames = [f"{p}/sensor/{i}/depth", f"{p}/sensor/{i}/skeleton"]
+        if device.simulated:
+            frames.append(f"{p}/sensor/{i}/truth")
         return [Grant("publish", IN, ("put",), tuple(frames), "its own frames only"), learn_subscriptions(cell)]
     if device.role == "robot":
         return [
             Grant("publish", IN, ("put",), (f"{p}/robot/{i}/state",), "its measured state only"),
-            *reads("commands", (f"{p}/robot/{i}/joints", f"{p}/robot/{i}/gripper"), "reads the commands of its own arm"),
+            *reads("commands", (f"{p}/robot/{i}/joints", f"{p}/robot/{i}/gripper"),
+                   "reads the commands of its own arm"),
             Grant("urdf", IN, ("query",), (f"{p}/robot/{i}/urdf",), "asks for its arm's URDF"),
             Grant("urdf-reply", OUT, ("reply",), (f"{p}/robot/{i}/urdf",)),
             learn_subscriptions(cell),
             *_ros(cell, [(i, MEASURED_TOPIC)], [(i, t) for t in TOPICS_OUT]),
             *_ros_graph_read(cell),
+            *daemon_nodes_reserved(cell),
         ]
     if device.role == "daemon":
         sensors = list(dict.fromkeys(s for s, _ in device.bindings))
@@ -247,7 +310,7 @@ def grants(cell: Cell, device: Device) -> list[Grant]:
             Grant("alive", IN, ("liveliness_token",), (f"{p}/daemon/{i}",), "its liveliness token"),
             learn_subscriptions(cell),
             *_ros(cell, [(r, t) for r in robots for t in TOPICS_OUT] + [(s, "gesture") for s in sensors],
-                  [(r, MEASURED_TOPIC) for r in robots]),
+                  [(r, MEASURED_TOPIC) for r in robots], node=device.ros2_node),
         ]
     if device.role == "observer":
         return observer_grants(cell)
@@ -259,8 +322,12 @@ def observer_grants(cell: Cell) -> list[Grant]:
     read = [f"{cell.prefix}/**"]
     tokens: list[str] = []
     if cell.ros2.enabled:
-        ns = cell.ros2.namespace
-        read.append(f"{cell.ros2.domain_id}/{ns}/**" if cell.ros2.mode == "rmw_zenoh" else f"{ns}/**")
+        ns = cell.ros2.namespace.strip("/")
+        if ns:  # everything under the namespace
+            read.append(f"{cell.ros2.domain_id}/{ns}/**" if cell.ros2.mode == "rmw_zenoh" else f"{ns}/**")
+        else:  # no namespace: exactly the cell's topics, not every ROS 2 topic of the domain
+            read += [_ros_data(cell, d.id, t) for d in cell.devices if d.role in ("robot", "sensor")
+                     for t in ((*TOPICS_OUT, MEASURED_TOPIC) if d.role == "robot" else ("gesture",))]
         if cell.ros2.mode == "rmw_zenoh":  # `ros2 topic echo` announces its node and subscription, never a publisher
             tokens = [f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/NN/**", f"@ros2_lv/{cell.ros2.domain_id}/*/*/*/MS/**"]
     read = list(dict.fromkeys(read))
@@ -270,7 +337,7 @@ def observer_grants(cell: Cell) -> list[Grant]:
            Grant("receive", OUT, ("put", "reply", "liveliness_token"), tuple(read)), *_ros_graph_read(cell)]
     if tokens:
         out.append(Grant("ros2-graph", IN, ("liveliness_token",), tuple(tokens), "its ROS 2 node and subscriptions"))
-    return out
+    return out + daemon_nodes_reserved(cell)
 
 
 # --- rendering (JSON5 that zenoh reads; deterministic text) ---
@@ -281,7 +348,7 @@ def _list(items) -> str:
 
 
 def _rule_text(rule_id: str, g: Grant, indent: str) -> str:
-    head = (f'{indent}{{ id: {json.dumps(rule_id)}, permission: "allow", flows: {_list(g.flows)}, '
+    head = (f'{indent}{{ id: {json.dumps(rule_id)}, permission: "{g.permission}", flows: {_list(g.flows)}, '
             f"messages: {_list(g.messages)},")
     keys = _list(g.key_exprs)
     if len(indent) + 13 + len(keys) <= 118:
@@ -310,9 +377,12 @@ def access_control(cell: Cell, by: str) -> str:
                     rid = f"{d.identity}/{g.name}"
                     rules.append(_rule_text(rid, g, ind))
                 ids.append(rid)
-            subjects.append(f"{ind}{{ id: {json.dumps(d.identity)}, {by}: {_list([d.identity])} }},")
+            name = d.cn if by == "cert_common_names" else d.identity
+            subjects.append(f"{ind}{{ id: {json.dumps(d.identity)}, {by}: {_list([name])} }},")
+            listed = _list(ids) if len(ind) + 9 + len(_list(ids)) <= 118 else (
+                "[\n" + "".join(f"{ind}    {json.dumps(r)},\n" for r in ids) + f"{ind}  ]")
             policies.append(f"{ind}{{ id: {json.dumps(d.identity)}, subjects: {_list([d.identity])},\n"
-                            f"{ind}  rules: {_list(ids)} }},")
+                            f"{ind}  rules: {listed} }},")
     return ("  access_control: {\n    enabled: true,\n"
             "    // Anything no rule allows is dropped: a new key or message kind stays closed until a rule opens it.\n"
             '    default_permission: "deny",\n'
@@ -325,7 +395,8 @@ def access_control(cell: Cell, by: str) -> str:
 def _roles_comment(cell: Cell) -> str:
     lines = []
     for d in cell.devices:
-        what = {"sensor": "publishes only its own frames", "robot": "publishes only its measured state, reads its commands",
+        what = {"sensor": "publishes only its own frames",
+                "robot": "publishes only its measured state, reads its commands",
                 "daemon": "publishes only the outputs of " + ", ".join(f"{s}->{r}" for s, r in d.bindings),
                 "observer": "subscribes and queries, never publishes"}[d.role]
         lines.append(f"//   {d.identity:<24} {what}")
@@ -339,7 +410,8 @@ def render_router(cell: Cell, auth: str, install_dir: str = INSTALL_DIR) -> str:
     intro = ("// Zenoh router with mutual TLS: every node proves its identity with a certificate of the cell's CA\n"
              "// (certificate CN = identity); no certificate, or one of another CA, cannot connect.\n" if mtls else
              "// Zenoh router with user/password authentication over TLS (the router proves itself with its\n"
-             "// certificate before a password is sent); user name = identity. For sites without per-host certificates.\n")
+             "// certificate before a password is sent); user name = identity. For sites without per-host\n"
+             "// certificates.\n")
     tls = [f'        root_ca_certificate: "{certs}/ca.pem",',
            f'        listen_certificate: "{certs}/router.pem",', f'        listen_private_key: "{certs}/router.key",']
     if mtls:
@@ -348,8 +420,8 @@ def render_router(cell: Cell, auth: str, install_dir: str = INSTALL_DIR) -> str:
                 f'        connect_private_key: "{certs}/router.key",']
     tls.append("        close_link_on_expiration: true,")
     auth_block = ("" if mtls else
-                  "    auth: {\n      usrpwd: {\n        // user:password lines, one per identity (make_cell.py writes it; "
-                  "mode 0600). Read at start only.\n"
+                  "    auth: {\n      usrpwd: {\n"
+                  "        // user:password, one line per identity (make_cell.py writes it, mode 0600); read at start\n"
                   f'        dictionary_file: "{install_dir}/credentials.txt",\n      }},\n    }},\n')
     return (HEADER.format(source=cell.source) + intro +
             "// Access control, default deny, one identity per device:\n" + _roles_comment(cell) +
@@ -398,7 +470,8 @@ def shipped_files(cell: Cell) -> dict[str, str]:
     return {"router-mtls-acl.json5": render_router(cell, "mtls"),
             "router-usrpwd-acl.json5": render_router(cell, "usrpwd"),
             "client-mtls.json5": render_client(cell, "mtls"),
-            "client-usrpwd.json5": render_client(cell, "usrpwd", user=first_daemon, password=f"change-me-{first_daemon}"),
+            "client-usrpwd.json5": render_client(cell, "usrpwd", user=first_daemon,
+                                                 password=f"change-me-{first_daemon}"),
             "credentials.txt.example": credentials_example(cell)}
 
 
@@ -427,6 +500,13 @@ def _san(name: str):
     raise CellError(f"router name {name!r}: DNS:<host> or IP:<address>")
 
 
+def _key_usage(x509, sign_certificates: bool):
+    """A CA signs certificates (and CRLs); a leaf only signs its TLS handshakes."""
+    return x509.KeyUsage(digital_signature=not sign_certificates, content_commitment=False, key_encipherment=False,
+                         data_encipherment=False, key_agreement=False, key_cert_sign=sign_certificates,
+                         crl_sign=sign_certificates, encipher_only=False, decipher_only=False)
+
+
 class Authority:
     """The cell's CA (made once, then reused) and the certificates it signs."""
 
@@ -448,9 +528,10 @@ class Authority:
         now = datetime.datetime.now(datetime.timezone.utc)
         self.cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject)
                      .public_key(self.key.public_key()).serial_number(x509.random_serial_number())
-                     .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=3650))
+                     .not_valid_before(now - datetime.timedelta(minutes=5))
+                     .not_valid_after(now + datetime.timedelta(days=3650))
                      .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-                     .add_extension(x509.KeyUsage(False, False, False, False, False, True, True, False, False), critical=True)
+                     .add_extension(_key_usage(x509, sign_certificates=True), critical=True)
                      .add_extension(x509.SubjectKeyIdentifier.from_public_key(self.key.public_key()), critical=False)
                      .sign(self.key, hashes.SHA256()))
         _write(key_file, self._key_pem(self.key), secret=True)
@@ -458,6 +539,13 @@ class Authority:
 
     def pem(self) -> bytes:
         return self.cert.public_bytes(self.ser.Encoding.PEM)
+
+    def common_name(self, cert_file: Path) -> str | None:
+        """The CN of an existing certificate file, None if there is none."""
+        if not cert_file.exists():
+            return None
+        cert = self.x509.load_pem_x509_certificate(cert_file.read_bytes())
+        return cert.subject.get_attributes_for_oid(self.oid.COMMON_NAME)[0].value
 
     def _key_pem(self, key) -> bytes:
         return key.private_bytes(self.ser.Encoding.PEM, self.ser.PrivateFormat.PKCS8, self.ser.NoEncryption())
@@ -469,13 +557,15 @@ class Authority:
         now = datetime.datetime.now(datetime.timezone.utc)
         cert = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(self.oid.COMMON_NAME, cn)]))
                 .issuer_name(self.cert.subject).public_key(key.public_key()).serial_number(x509.random_serial_number())
-                .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=self.days))
+                .not_valid_before(now - datetime.timedelta(minutes=5))
+                .not_valid_after(now + datetime.timedelta(days=self.days))
                 .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-                .add_extension(x509.KeyUsage(True, False, False, False, False, False, False, False, False), critical=True)
+                .add_extension(_key_usage(x509, sign_certificates=False), critical=True)
                 .add_extension(x509.ExtendedKeyUsage([oid.ExtendedKeyUsageOID.SERVER_AUTH,
                                                       oid.ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
                 .add_extension(x509.SubjectAlternativeName([_san(s) for s in sans]), critical=False)
-                .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(self.key.public_key()), critical=False)
+                .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(self.key.public_key()),
+                               critical=False)
                 .sign(self.key, self.hashes.SHA256()))
         return cert.public_bytes(self.ser.Encoding.PEM), self._key_pem(key)
 
@@ -495,23 +585,27 @@ def write_cell(cell: Cell, out: Path, rotate: set[str] = frozenset(), days: int 
     known = {d.identity for d in cell.devices} | {"router", "all"}
     unknown = rotate - known
     if unknown:
-        raise CellError(f"--rotate {', '.join(sorted(unknown))}: not an identity of this cell ({', '.join(sorted(known))})")
+        raise CellError(f"--rotate {', '.join(sorted(unknown))}: not an identity of this cell "
+                        f"({', '.join(sorted(known))})")
     ca = Authority(out, cell.source, days)
     old_passwords = _read_credentials(out / "router" / "credentials.txt")
     passwords: dict[str, str] = {}
     issued: list[str] = []
-    for ident, sans, folder, stem in ([("router", list(cell.router_names) or ["DNS:router"], "router", "router")]
-                                      + [(d.identity, [f"DNS:{d.identity}"], d.identity, "node") for d in cell.devices]):
+    for ident, cn, sans, folder, stem in (
+            [("router", "router", list(cell.router_names) or ["DNS:router"], "router", "router")]
+            + [(d.identity, d.cn, [f"DNS:{d.identity}"], d.identity, "node") for d in cell.devices]):
         certs = out / folder / "certs"
-        fresh = "all" in rotate or ident in rotate
+        # A new generation (the CN changed) revokes the old certificate and password: both are replaced.
+        fresh = "all" in rotate or ident in rotate or ca.common_name(certs / f"{stem}.pem") not in (None, cn)
         if fresh or not (certs / f"{stem}.pem").exists():
-            cert, key = ca.issue(ident, sans)
+            cert, key = ca.issue(cn, sans)
             _write(certs / f"{stem}.pem", cert)
             _write(certs / f"{stem}.key", key, secret=True)
             issued.append(ident)
         _write(certs / "ca.pem", ca.pem())
         if ident != "router":
-            passwords[ident] = old_passwords.get(ident) if not fresh and ident in old_passwords else secrets.token_urlsafe(24)
+            keep = not fresh and ident in old_passwords
+            passwords[ident] = old_passwords[ident] if keep else secrets.token_urlsafe(24)
             where = install_dir if install_dir is not None else str((out / folder).resolve())
             _write(out / folder / "client-mtls.json5", render_client(cell, "mtls", where))
             _write(out / folder / "client-usrpwd.json5", render_client(cell, "usrpwd", where, ident, passwords[ident]),
@@ -550,8 +644,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"make_cell: {e}", file=sys.stderr)
         return 2
     print(f"cell in {out}: {len(cell.devices)} identities; new certificates for: {', '.join(issued) or 'none'}\n"
-          f"copy {out}/router/ and each {out}/<identity>/ to {a.install_dir}/ of its host; keep {out}/ca.key off the cell;"
-          " restart the router after any change")
+          f"copy {out}/router/ and each {out}/<identity>/ to {a.install_dir}/ of its host; "
+          f"keep {out}/ca.key off the cell; restart the router after any change")
     return 0
 
 
