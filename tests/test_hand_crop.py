@@ -204,3 +204,10 @@ def test_crop_half_m_equal_to_k_over_580_crops_identically():
     b = crop_hand(depth, intr, (0.1, 0.0, 1.6), replace(SEG, crop_half_m=62.0 / 580.0))
     assert a.box == b.box and np.array_equal(a.image, b.image)
     assert crop_settings(replace(SEG, crop_half_m=62.0 / 580.0))["crop_k"] == pytest.approx(62.0)
+
+
+def test_an_absurd_focal_length_is_bad_intrinsics():
+    """fx = 1e308 with the hand inside the image: reason bad_intrinsics, no window allocated, no exception."""
+    depth = np.full((48, 64), 1500, np.uint16)
+    crop = crop_hand(depth, {"fx": 1e308, "fy": 1e308, "cx": 32.0, "cy": 24.0}, (0.0, 0.0, 1.5))
+    assert not crop.ok and crop.reason == "bad_intrinsics"

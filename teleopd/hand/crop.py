@@ -162,6 +162,11 @@ def represent(window: np.ndarray, threshold_mm: float, representation: str, near
     return cv2.resize(img, (SIDE, SIDE), interpolation=interp)
 
 
+# A crop window wider than this many images, at the nearest depth a hand is read, is no hand crop: the
+# focal length is absurd (a finite 1e308 would otherwise size the window, or overflow converting it).
+MAX_WINDOW_IMAGES = 4
+
+
 def crop_hand(
     depth: np.ndarray,
     intrinsics: Mapping[str, float],
@@ -181,6 +186,8 @@ def crop_hand(
     if not (0 <= u < w and 0 <= v < h):
         return HandCrop(None, "outside_image", None, 0.0, (u, v))
     k = window_k(cfg, float(intrinsics["fx"]))
+    if not k <= MAX_WINDOW_IMAGES * max(w, h) * cfg.min_depth_m:  # an absurd focal length (NaN too)
+        return HandCrop(None, "bad_intrinsics", None, 0.0, (u, v))
     # Search a quarter of the expected half-window for a reading when the hand pixel has none.
     radius = max(2, int(k / max(float(joint[2]), 0.3) / 4))
     d_mm = hand_depth_mm(depth, u, v, radius)
