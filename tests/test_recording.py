@@ -417,7 +417,7 @@ def live_session(tmp_path_factory):
     return path, frames, status
 
 
-LOCKSTEP = ["--lockstep", "teleop/robot/arm0/joints"]
+LOCKSTEP = ["--lockstep", "teleop/robot/arm0/gripper"]  # the last output of a frame: the frame is done
 
 
 def test_lockstep_replays_into_fresh_daemons_give_identical_outputs(live_session, daemon):
@@ -438,6 +438,7 @@ def test_replay_at_recorded_timing_reproduces_the_live_outputs(live_session, dae
     """The issue's requirement: a replay into a fresh daemon reproduces the live session's outputs."""
     path, frames, live_status = live_session
     assert live_status["frames_overwritten"] == 0, "the live daemon skipped frames; nothing to reproduce exactly"
+    assert live_status.get("recognition_overwritten", 0) == 0, "the live recognition worker skipped frames"
     live_outputs = [(m.topic, m.data) for m in recording.iter_messages(path) if m.topic in OUTPUT_KEYS]
     _, outputs = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2, LOCKSTEP)
     assert_same_outputs(comparable(outputs), comparable(live_outputs))

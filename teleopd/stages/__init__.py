@@ -1,4 +1,4 @@
-"""Pipeline stages of one binding: user → arm → hand → gripper → gesture.
+"""Pipeline stages of one binding: user → arm → hand → gesture → gripper.
 
 The arm runs first so its JointCommand goes out before the CNNs run (each stage's messages are
 published as soon as it is done): the command path (user, arm) costs mapping + IK + limits only. The
@@ -6,6 +6,8 @@ recognition stages after it run in the daemon's recognition worker thread (`reco
 so a frame's CNNs never delay the next frame's command. What the arm takes from recognition comes
 from earlier frames: a gesture's action shows in the JointCommands made after its GestureEvent, and
 the GripperCommand follows its own frame's hand state, with that frame's JointCommand seq and source.
+The GripperCommand goes out last: once it is out, the whole frame is done (a lockstep replay waits for
+it, so the next frame's JointCommand deterministically shows the previous frame's gesture action).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ def build_stages(binding: BindingConfig) -> list[Stage]:
     stages: list[Stage] = [UserStage(), arm]
     if binding.hand.enabled:
         stages.append(HandStage(binding))
-    stages.append(GripperStage(arm))
     if binding.gesture.enabled:
         stages.append(GestureStage(binding, arm))
+    stages.append(GripperStage(arm))
     return stages
