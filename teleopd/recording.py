@@ -515,7 +515,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--loop", action="store_true", help="start over at the end, until stopped")
     rep.add_argument("--lockstep", metavar="KEYEXPR",
                      help="send each skeleton only after the previous one was answered on KEYEXPR (e.g. "
-                          "teleop/robot/arm0/joints): a frame-exact replay however slow the daemon is")
+                          "teleop/robot/arm0/gripper, a frame's last output): a frame-exact replay")
     rep.add_argument("--lockstep-timeout", type=float, default=5.0, help="seconds to wait for an answer")
     rep.add_argument("--wait", type=float, default=3.0,
                      help="wait up to this many seconds for every key to have a subscriber first")
