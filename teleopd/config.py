@@ -371,13 +371,21 @@ def from_dict(data: dict[str, Any]) -> Config:
 
 
 def _renamed_keys(data: dict[str, Any]) -> dict[str, Any]:
-    """Older key names still read, with a warning: `gesture.bindings` is now `gesture.actions`."""
+    """Older keys still read, with a warning: `gesture.bindings` is now `gesture.actions`, and
+    `gesture.frame_step` (every N-th frame of a 30 fps sensor) is now `gesture.sample_hz` = 30 / N."""
+    warn = logging.getLogger("teleopd.config").warning
     for i, binding in enumerate(data.get("bindings", []) if isinstance(data.get("bindings"), list) else []):
         gesture = binding.get("gesture") if isinstance(binding, dict) else None
-        if isinstance(gesture, dict) and "bindings" in gesture and "actions" not in gesture:
-            logging.getLogger("teleopd.config").warning(
-                "bindings[%d].gesture.bindings is now called gesture.actions; please rename it", i)
+        if not isinstance(gesture, dict):
+            continue
+        if "bindings" in gesture and "actions" not in gesture:
+            warn("bindings[%d].gesture.bindings is now called gesture.actions; please rename it", i)
             gesture["actions"] = gesture.pop("bindings")
+        step = gesture.get("frame_step")
+        if "sample_hz" not in gesture and isinstance(step, int) and not isinstance(step, bool) and step > 0:
+            warn("bindings[%d].gesture.frame_step is replaced by gesture.sample_hz (frames are sampled by time); "
+                 "read as sample_hz = %g", i, 30.0 / step)
+            gesture["sample_hz"] = 30.0 / gesture.pop("frame_step")
     return data
 
 

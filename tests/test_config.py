@@ -48,3 +48,9 @@ def test_old_gesture_bindings_key_is_read_as_actions():
     """A config written with the old `gesture.bindings` name still loads, as `gesture.actions`."""
     loaded = config.from_dict({"bindings": [{"gesture": {"bindings": {"stop": "toggle_mode"}}}]})
     assert loaded.bindings[0].gesture.actions == {"stop": "toggle_mode"}
+
+
+def test_old_gesture_frame_step_is_read_as_a_sampling_rate():
+    """`gesture.frame_step = 2` (every 2nd frame at 30 fps) loads as `gesture.sample_hz = 15`."""
+    loaded = config.from_dict({"bindings": [{"gesture": {"frame_step": 2}}]})
+    assert loaded.bindings[0].gesture.sample_hz == 15.0
