@@ -95,7 +95,8 @@ def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoi
                      f"overwritten {c['frames_overwritten']:>5}  decode errors {c['decode_errors_total']}")
         lat = b.get("latency_ms", status.get("latency_ms", {}))
         e2e = lat.get("e2e", {})
-        stages = "  ".join(f"{k.removeprefix('stage.')} {v['p50']:.1f}" for k, v in lat.items() if k.startswith("stage."))
+        stages = "  ".join(f"{k.removeprefix('stage.')} {v['p50']:.1f}" for k, v in lat.items()
+                           if k.startswith("stage."))
         lines.append(f"latency  e2e p50 {e2e.get('p50', 0):6.2f} ms  p99 {e2e.get('p99', 0):6.2f} ms   "
                      f"stages p50 [ms]: {stages or '-'}")
     else:
@@ -117,9 +118,9 @@ def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoi
     joints, t_joints = latest.get("joints", (None, None))
     gripper = latest.get("gripper", (None, None))[0]
     if joints:
-        lines.append(f"arm      state {joints['state']:<8} mode {joints['mode']:<6} reachable {str(joints['reachable']):<5} "
-                     f"ik error {joints['ik_error_m'] * 1000:5.1f} mm   gripper {gripper['command'] if gripper else '-'}"
-                     f"   ({_age(t_joints, now)})")
+        lines.append(f"arm      state {joints['state']:<8} mode {joints['mode']:<6} "
+                     f"reachable {str(joints['reachable']):<5} ik error {joints['ik_error_m'] * 1000:5.1f} mm   "
+                     f"gripper {gripper['command'] if gripper else '-'}   ({_age(t_joints, now)})")
         cells = [f"{n} {math.degrees(p):7.1f}°" for n, p in zip(joints["names"], joints["positions"])]
         for i in range(0, len(cells), 4):
             lines.append("  joints " + "  ".join(cells[i:i + 4]))
@@ -129,8 +130,9 @@ def render(latest: dict, counts: dict, *, elapsed: float, seconds: float, endpoi
         if measured:
             where = dict(zip(measured["names"], measured["positions"]))
             cells = [f"{n} {math.degrees(where[n]):7.1f}°" for n in joints["names"] if n in where]
-            lines.append(f"  measured ({measured['driver']}, {measured['state']}{', ' + measured['message'] if measured['message'] else ''}, "
-                         f"{_age(t_measured, now)})" + (f"   hold: {joints['reason']}" if joints.get("reason") else ""))
+            message = f", {measured['message']}" if measured["message"] else ""
+            lines.append(f"  measured ({measured['driver']}, {measured['state']}{message}, {_age(t_measured, now)})"
+                         + (f"   hold: {joints['reason']}" if joints.get("reason") else ""))
             for i in range(0, len(cells), 4):
                 lines.append("  joints " + "  ".join(cells[i:i + 4]))
     else:

@@ -218,7 +218,8 @@ def test_page_shows_live_values_in_headless_chromium(dashboard, tmp_path):
             page.on("pageerror", lambda e: errors.append(f"pageerror: {e}"))
             page.on("requestfailed", lambda r: errors.append(f"request failed: {r.url}"))
             external = []
-            page.on("request", lambda r: external.append(r.url) if not r.url.startswith((dash.url, "data:", "ws://127.0.0.1")) else None)
+            page.on("request", lambda r: external.append(r.url)
+                    if not r.url.startswith((dash.url, "data:", "ws://127.0.0.1")) else None)
             page.goto(dash.url)
             page.wait_for_function("() => window.teleop && window.teleop.model && (teleop.counts.depth || 0) > 3 "
                                    "&& (teleop.counts.joints || 0) > 3 && (teleop.counts.status || 0) > 0 "
@@ -305,8 +306,9 @@ def test_stalled_browser_drops_frames_not_the_bus(dashboard):
     try:
         wait_matching(s, "teleop/sensor/kinect0/skeleton")
         n = 400
-        depth_pub = s.declare_publisher("teleop/sensor/kinect0/depth", congestion_control=zenoh.CongestionControl.BLOCK)
-        skel_pub = s.declare_publisher("teleop/sensor/kinect0/skeleton", congestion_control=zenoh.CongestionControl.BLOCK)
+        block = zenoh.CongestionControl.BLOCK
+        depth_pub = s.declare_publisher("teleop/sensor/kinect0/depth", congestion_control=block)
+        skel_pub = s.declare_publisher("teleop/sensor/kinect0/skeleton", congestion_control=block)
         for seq in range(1, n + 1):
             depth_pub.put(messages.encode(person_depth(seq, time.time_ns())))
             skel_pub.put(messages.encode(skeleton(seq)))
@@ -431,12 +433,12 @@ def test_page_updates_while_the_simulator_runs(dashboard, daemon, tmp_path):
                                    "&& teleop.last.skeleton.bodies.length > 0 && (teleop.counts.joints || 0) > 10",
                                    timeout=120_000)
             first = page.evaluate("() => [teleop.last.depth.seq, teleop.last.skeleton.seq]")
-            page.wait_for_function(f"() => teleop.last.depth.seq > {first[0]} && teleop.last.skeleton.seq > {first[1] + 10}",
-                                   timeout=120_000)
+            page.wait_for_function(f"() => teleop.last.depth.seq > {first[0]} "
+                                   f"&& teleop.last.skeleton.seq > {first[1] + 10}", timeout=120_000)
             page.wait_for_function("() => (teleop.counts.truth || 0) > 0", timeout=60_000)
             assert "pick_and_place" in page.evaluate("() => document.getElementById('scenario').textContent")
-            assert page.evaluate("() => document.getElementById('hand-truth').textContent") in ("open", "closed", "unknown") \
-                or "(" in page.evaluate("() => document.getElementById('hand-truth').textContent")
+            hand_truth = page.evaluate("() => document.getElementById('hand-truth').textContent")
+            assert hand_truth in ("open", "closed", "unknown") or "(" in hand_truth
             png = page.locator("#depth").screenshot(path=str(tmp_path / "sim_depth.png"))
             page.screenshot(path=str(Path(os.environ.get("TELEOPD_SCREENSHOTS", tmp_path)) / "sim_dashboard.png"),
                             full_page=True)

@@ -90,7 +90,7 @@ def test_feedback_older_than_the_timeout_holds():
 
 
 def test_a_driver_fault_holds_at_once_and_recovers_from_measured():
-    """RobotState `fault`: the very next command holds (driver_fault); `ok` again: tracking resumes from the measurement."""
+    """RobotState `fault`: the next command holds (driver_fault); `ok` again: tracking resumes from the measurement."""
     arm = stage()
     cmd, t = follow(arm, 100.0, 30)
     arm.feedback.offer(state(arm, cmd["positions"], "fault"), int((t + 0.01) * 1e9))

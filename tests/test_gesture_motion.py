@@ -4,7 +4,15 @@ import numpy as np
 import pytest
 
 from teleopd.gesture.motion import (
-    SIZE, BodyBox, Intrinsics, MotionImager, body_box, body_crop, clip_motion_image, motion_image, shadow_weights,
+    SIZE,
+    BodyBox,
+    Intrinsics,
+    MotionImager,
+    body_box,
+    body_crop,
+    clip_motion_image,
+    motion_image,
+    shadow_weights,
 )
 
 K = Intrinsics(580.0, 580.0, 320.0, 240.0)
@@ -169,5 +177,6 @@ def test_body_crop_of_an_absurd_box_is_empty_not_an_allocation(box):
 def test_body_crop_with_absurd_intrinsics_is_empty():
     """cx = 1e300 or fx = 1e300: the empty crop, no exception."""
     box = BodyBox(0.0, 0.0, 2.0, 1.5)
-    for k in ({"fx": 580.0, "fy": 580.0, "cx": 1e300, "cy": 239.5}, {"fx": 1e300, "fy": 1e300, "cx": 319.5, "cy": 239.5}):
+    for k in ({"fx": 580.0, "fy": 580.0, "cx": 1e300, "cy": 239.5},
+              {"fx": 1e300, "fy": 1e300, "cx": 319.5, "cy": 239.5}):
         assert not body_crop(np.full((480, 640), 2000, np.uint16), k, box).any()

@@ -7,8 +7,8 @@ import pytest
 
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
-from teleopd.gesture.recognizer import GestureRecognizer
 from teleopd.gesture.motion import MotionImager
+from teleopd.gesture.recognizer import GestureRecognizer
 from teleopd.gesture.training import coverage
 from teleopd.sim import Sensor
 from teleopd.sim.streams import FPS, plan_stream, render_stream

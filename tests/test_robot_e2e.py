@@ -118,7 +118,7 @@ def robot_host(endpoint: str, log) -> subprocess.Popen:
 
 
 def test_measured_joints_follow_the_commands(daemon, tmp_path):
-    """After settling, the simulated arm follows the (delayed) commands: median error <= 0.02 rad, p99 <= 0.1, max <= 0.2."""
+    """After settling, the simulated arm follows the (delayed) commands: median error <= 0.02 rad, p99 0.1, max 0.2."""
     d = daemon(FEEDBACK)
     s = client_session(d.endpoint)
     cmds, states = Collector(s, "teleop/robot/arm0/joints"), Collector(s, "teleop/robot/arm0/state")
@@ -163,7 +163,7 @@ def test_measured_joints_follow_the_commands(daemon, tmp_path):
 
 
 def test_killing_the_robot_host_holds_and_its_return_resumes_from_measured(daemon, tmp_path):
-    """No RobotState for longer than the timeout: hold (feedback_timeout); feedback back: resume from the measured joints.
+    """No RobotState for longer than the timeout: hold (feedback_timeout); feedback back: resume from the measured.
 
     The user is this test's own skeleton stream (a standing user moving the right hand, no depth rendering)
     and hold_after_ms is 1 s, so that on a loaded machine a late frame does not hold the arm for a reason

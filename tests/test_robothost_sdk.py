@@ -74,7 +74,8 @@ def ur_interfaces(q0: list[float]):
     made = {}
 
     def control(host, frequency):
-        c = Recorder({m: pybind_arity(rtde_control.RTDEControlInterface, m) for m in control_methods}, {"getJointTorques": [0.1] * 6, "servoJ": True})
+        c = Recorder({m: pybind_arity(rtde_control.RTDEControlInterface, m) for m in control_methods},
+                     {"getJointTorques": [0.1] * 6, "servoJ": True})
         made["control"] = (host, frequency, c)
         return c
 
@@ -136,7 +137,7 @@ def test_ur_streams_servoj_at_the_servo_rate_with_lookahead_and_gain():
     print(f"servoJ: {len(window)} calls in the last second at --servo-rate 250; {host.late_cycles} of "
           f"{host.cycles} cycles late")
     assert len(calls) == host.cycles
-    for _, (q, speed, acceleration, t, lookahead, gain) in calls:
+    for _, (q, _speed, _acceleration, t, lookahead, gain) in calls:
         assert len(q) == 6 and all(isinstance(x, float) for x in q)
         assert (t, lookahead, gain) == (pytest.approx(1 / 250), 0.05, 500.0)
     np.testing.assert_allclose(calls[-1][1][0], target, atol=1e-9)  # ramped to the command, then held there

@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> dict:
         timed(fn, 30)
     samples = {name: [] for name in stages}
     per_round = max(args.frames // 2, 20)
-    for r in range(args.rounds):
+    for _ in range(args.rounds):
         for name, fn in stages.items():
             samples[name].append(timed(fn, per_round))
     sub.undeclare()

@@ -19,7 +19,6 @@ from dataclasses import replace
 from pathlib import Path
 
 from eval_gesture_online import grid_rules, load_traces, replay_rule  # tools/ is on sys.path
-
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
 
@@ -108,7 +107,7 @@ def main() -> None:
     base = GestureConfig()
     rows, shown = [], []
     for k, name in enumerate(args.models.split(",")):
-        def load(spec):
+        def load(spec, k=k):
             paths = [p.replace("{k}", str(k)) for p in spec.split(",") if p]
             for p in paths:
                 if not Path(p).exists():

@@ -12,9 +12,9 @@ only those frames are rendered; each goes through the GestureRecognizer exactly 
 
 --scenario gestures plays the simulator's own `gestures` scenario instead (teleopd.sim.scenarios: the
 six gestures in random order with only 0.5–1.0 s of standing between them, a random subject), every
-frame at 30 fps through the recognizer, followed by the `idle` scenario's standing (at most its 10 s). --scenario teleop plays `pick_and_place` and `two_people`, where the user
-operates the arm (reaches, grasps, carries; a second person walks by) and performs no command: every
-event is a false trigger.
+frame at 30 fps through the recognizer, followed by the `idle` scenario's standing (at most its 10 s).
+--scenario teleop plays `pick_and_place` and `two_people`, where the user operates the arm (reaches,
+grasps, carries; a second person walks by) and performs no command: every event is a false trigger.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ import torch
 
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
-from teleopd.gesture.recognizer import TRACE_LEVELS, GestureRecognizer
 from teleopd.gesture.calibration import expected_calibration_error
+from teleopd.gesture.recognizer import TRACE_LEVELS, GestureRecognizer
 from teleopd.gesture.scoring import Segment, event_outcomes, score_stream
 from teleopd.sim import Sensor
 from teleopd.sim.profiles import profile
@@ -98,8 +98,8 @@ def run_scenario(recs: list[GestureRecognizer], scenario: str, seed: int, idle_s
     spent = [0.0] * len(recs)
     segs: list = []
     n, cur = 0, None
-    streams = [islice(play(name, seed, sensor), int(min(idle_s, 10.0) * FPS)) if name == "idle" else play(name, seed, sensor)
-               for name in SCENARIO_STREAMS[scenario]]
+    streams = [islice(play(name, seed, sensor), int(min(idle_s, 10.0) * FPS)) if name == "idle"
+               else play(name, seed, sensor) for name in SCENARIO_STREAMS[scenario]]
     lost = np.random.default_rng([seed, 31337]).random(10**6) < drop
     for stream in streams:
         engaged = None
@@ -229,7 +229,8 @@ def summarize(total, per, events_all, spent, frames, cfg, args, model_path) -> d
     conf = np.array([e[3] for e in events_all]) if events_all else np.zeros(0)
     correct = np.array([e[4] for e in events_all], bool) if events_all else np.zeros(0, bool)
     return {
-        "model": model_path or "shipped", "sensor_profile": args.sensor_profile, "subjects": args.subjects if not args.scenario else "",
+        "model": model_path or "shipped", "sensor_profile": args.sensor_profile,
+        "subjects": args.subjects if not args.scenario else "",
         "gestures": total.true_gestures, "events": total.events,
         "levenshtein_accuracy": total.accuracy if total.true_gestures else None,  # undefined without gestures
         "edit_distance": total.edit_distance,
@@ -312,7 +313,8 @@ def main() -> None:
         for rec in recs:
             rec.trace.clear()
         if plan is None:
-            events, dt, segs, dur, n = run_scenario(recs, args.scenario, ident, args.idle_seconds, log, args.drop, sensor)
+            events, dt, segs, dur, n = run_scenario(recs, args.scenario, ident, args.idle_seconds, log, args.drop,
+                                                    sensor)
             frames += n // step
         else:
             segs = [Segment(lab, s, e) for lab, s, e in plan.segments()]

@@ -49,7 +49,18 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from teleopd.sim import JOINT_NAMES, Background, Person, Pose, Scene, Sensor, SkeletonModel, SkeletonParams, Subject, render_frame  # noqa: E501
+from teleopd.sim import (
+    JOINT_NAMES,
+    Background,
+    Person,
+    Pose,
+    Scene,
+    Sensor,
+    SkeletonModel,
+    SkeletonParams,
+    Subject,
+    render_frame,
+)
 from teleopd.sim.alloc import tune_allocator
 from teleopd.sim.gestures import GESTURES, GestureSpec, gesture_pose
 from teleopd.sim.sampling import random_pose, random_yaw
@@ -90,15 +101,15 @@ def gesture_clip(rng: np.random.Generator, subject: Subject, label: str, sensor:
                   back_wall_z=(z + float(rng.uniform(0.5, 2.5))) if rng.random() < 0.85 else None)
     if rng.random() < 0.3:  # clutter away from the user
         hb = rng.uniform(0.1, 0.4, 3)
-        scene.boxes.append((np.array([x + math.copysign(rng.uniform(0.9, 1.6), rng.normal()), -hb[1], z + rng.uniform(-0.5, 0.8)]),
-                            random_yaw(rng), hb))
+        centre = np.array([x + math.copysign(rng.uniform(0.9, 1.6), rng.normal()), -hb[1], z + rng.uniform(-0.5, 0.8)])
+        scene.boxes.append((centre, random_yaw(rng), hb))
     static = scene.with_people([])
     bg = Background.of(static, sensor)
     if rng.random() < 0.1:  # a bystander standing aside (rendered on top, not tracked as the user)
         other = Subject.sample(rng, subject_id=-1)
         ox = x + math.copysign(float(rng.uniform(1.0, 1.8)), rng.normal())
-        scene.people.append(Person(other, random_pose(rng, other, ox, float(np.clip(z + rng.uniform(-0.5, 1.0), 1.5, 4.2)),
-                                                      float(rng.uniform(-1, 1)))))
+        oz = float(np.clip(z + rng.uniform(-0.5, 1.0), 1.5, 4.2))
+        scene.people.append(Person(other, random_pose(rng, other, ox, oz, float(rng.uniform(-1, 1)))))
     pre, post = float(rng.uniform(0.1, 0.4)), float(rng.uniform(0.1, 0.4))
     n = int(round((pre + spec.duration + post) * FPS))
     J0 = scene.people_in_camera(solids=False)[0][0]
@@ -110,7 +121,8 @@ def gesture_clip(rng: np.random.Generator, subject: Subject, label: str, sensor:
     u0, v0 = int(math.floor(cu - side_px / 2)), int(math.floor(cv - side_px / 2))
     sp = int(math.ceil(side_px))
     scale = size / sp
-    intr = (sensor.fx * scale, sensor.fy * scale, (sensor.cx - u0 + 0.5) * scale - 0.5, (sensor.cy - v0 + 0.5) * scale - 0.5)
+    intr = (sensor.fx * scale, sensor.fy * scale,
+            (sensor.cx - u0 + 0.5) * scale - 0.5, (sensor.cy - v0 + 0.5) * scale - 0.5)
     z_ref = float(J0["hip_center"][2])
     skel = SkeletonModel(rng, SkeletonParams(loss_rate=0.0))
     frames = np.zeros((n, size, size), np.uint8)
@@ -142,7 +154,7 @@ def generate(subjects: int, per_gesture: int, seed: int, size: int = 120, test_s
     for i in range(subjects):
         subject = subject_of(seed, i)
         rng = np.random.default_rng([seed, i, 2])
-        for k in range(per_gesture):
+        for _ in range(per_gesture):
             for g, label in enumerate(GESTURES):
                 c = gesture_clip(rng, subject, label, sensor, size)
                 clips.append((g, i, int(i >= subjects - test_subjects), c))

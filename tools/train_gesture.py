@@ -9,9 +9,11 @@
     .venv/bin/python tools/train_gesture.py merge --runs 0,1      # add --ship only after the tests and online eval
     # choices are made on --val-subjects (training subjects held out, scored every epoch), never the test ones
 
-Frames are used at 15 fps (every 2nd of 30). Windows are taken every 2 used frames along each continuous stream, exactly as the online recognizer
-sees them. A window is a gesture example when it ends between 0.2 s before and 0.53 s after
-its gesture's end (-3..+8 used frames at 15 fps) and holds ≥ 70% of it (or is ≥ 70% filled with it, for gestures longer than the window), a "stand" example when it holds ≤ 10% of any gesture; windows in between are left out.
+Frames are used at 15 fps (every 2nd of 30). Windows are taken every 2 used frames along each
+continuous stream, exactly as the online recognizer sees them. A window is a gesture example when it
+ends between 0.2 s before and 0.53 s after its gesture's end (-3..+8 used frames at 15 fps) and holds
+≥ 70% of it (or is ≥ 70% filled with it, for gestures longer than the window), a "stand" example when
+it holds ≤ 10% of any gesture; windows in between are left out.
 """
 
 from __future__ import annotations
@@ -63,7 +65,8 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
     ends: list[int] = []
     n = int(np.ceil(plan.duration_s * FPS))
     frames = render_stream(plan, seed, sensor, box_of=body_box, step=STEP)
-    for k, f in enumerate(tqdm(frames, total=len(range(0, n, STEP)), desc=f"subject {subject}", unit="fr", mininterval=10)):
+    bar = tqdm(frames, total=len(range(0, n, STEP)), desc=f"subject {subject}", unit="fr", mininterval=10)
+    for k, f in enumerate(bar):
         ok = imager.push(f.depth, sensor.intrinsics, f.joints)
         if ok and k % STRIDE == 0 and imager.filled >= min(MEMORIES):
             for t in MEMORIES:
@@ -293,7 +296,7 @@ docs/results/gesture.md.
 sensor (yaw within ±34°) at 1.6–3.5 m; one user in the crop. Real Kinect data, left-handed users or
 other gesture styles are untested. A misrecognition can only pause/resume/toggle mode (never move
 the arm), see the daemon's gesture actions.
-"""
+"""  # noqa: E501 (a line here is a line of the model card)
     (gm.SHIPPED.parent / "MODEL_CARD.md").write_text(text)
 
 
@@ -321,7 +324,8 @@ def fit(args) -> None:
         y_all = np.concatenate([y_all, np.full(len(x_tel), gm.CLASSES.index("stand"))])
         s_all = np.concatenate([s_all, np.full(len(x_tel), -1)])
         early_all = np.arange(len(y_all)) >= len(y_all) - len(x_tel)
-    print(flush=True); print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
+    print(flush=True)
+    print(f"train subjects {train_ids}: {np.bincount(y_all, minlength=6)}; "
           f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
     jitter = Jitter(args.scale, args.rotate, args.gain) if (args.scale or args.rotate or args.gain) else None
     if val_ids:
@@ -333,7 +337,8 @@ def fit(args) -> None:
         x, y = balance_stand(x_all, y_all, rng, early=early_all, early_share=args.early_stand or args.teleop_share)
         val_f: list[list[float]] = []
 
-        def score_val(epoch, model):  # validation subjects only: the test subjects stay unseen until the end
+        # validation subjects only: the test subjects stay unseen until the end
+        def score_val(epoch, model, val_f=val_f):
             fv = f_scores(confusion(model, xva, yva))
             val_f.append(fv.tolist())
             print(f"  epoch {epoch + 1}: validation macro F {100 * fv.mean():.2f}%  "
@@ -406,7 +411,6 @@ def eval_clips(args) -> None:
     from tqdm import tqdm
 
     from make_gesture_dataset import decode  # tools/ is on sys.path when this script runs
-
     from teleopd.gesture.motion import MotionImager
 
     torch.set_num_threads(args.threads)

@@ -1,4 +1,4 @@
-"""Online gesture recognition: a motion window sampled by time, confidence threshold, agreement, settling, refractory period."""
+"""Online gesture recognition: a time-sampled motion window, threshold, agreement, settling, refractory period."""
 
 from __future__ import annotations
 
