@@ -9,9 +9,9 @@ from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
 from teleopd.gesture.motion import MotionImager
 from teleopd.gesture.recognizer import GestureRecognizer
-from teleopd.gesture.training import coverage
 from teleopd.sim import Sensor
 from teleopd.sim.streams import FPS, plan_stream, render_stream
+from teleopd_train.gesture.training import coverage
 
 HELD_OUT = 9  # a subject the shipped model was not trained on (see MODEL_CARD.md)
 SEED = 4242  # not a training seed: fresh performances

@@ -1,6 +1,6 @@
 """Online scoring: Levenshtein accuracy, idle false triggers, delay."""
 
-from teleopd.gesture.scoring import Segment, edit_distance, event_outcomes, levenshtein_accuracy, score_stream
+from teleopd_train.gesture.scoring import Segment, edit_distance, event_outcomes, levenshtein_accuracy, score_stream
 
 
 def test_edit_distance():

@@ -34,10 +34,10 @@ from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
 from teleopd.gesture.calibration import expected_calibration_error
 from teleopd.gesture.recognizer import TRACE_LEVELS, GestureRecognizer
-from teleopd.gesture.scoring import Segment, event_outcomes, score_stream
 from teleopd.sim import Sensor
 from teleopd.sim.profiles import profile
 from teleopd.sim.streams import FPS, StreamPlan, plan_stream, render_stream
+from teleopd_train.gesture.scoring import Segment, event_outcomes, score_stream
 
 EVAL_SEED = 777
 

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from teleopd.gesture import model as gm
-from teleopd.gesture.training import Jitter, confusion, coverage, f_scores, train
+from teleopd_train.gesture.training import Jitter, confusion, coverage, f_scores, train
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "data" / "gesture"
