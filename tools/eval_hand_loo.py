@@ -105,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uncertain-below", type=float, default=HandConfig().uncertain_below)
     ap.add_argument("--compare", default="", help="also score this .safetensors (default: the shipped model)")
     ap.add_argument("--out", default="", help="write the trained model (with its temperature) here")
+    ap.add_argument("--model", default="", help="score this .safetensors (trained by an earlier --out run with the same "
+                                               "--data/--hold-* and training files) instead of training")
     ap.add_argument("--json", default="")
     ap.add_argument("--png", default="", help="reliability plot of the held-out sets")
     args = ap.parse_args(argv)
@@ -128,12 +130,16 @@ def main(argv: list[str] | None = None) -> int:
         "held_out_profile": gather(files, lambda d: d["renderer"] != hr and d["profile"] == hp, None),
         "held_out_both": gather(files, lambda d: d["renderer"] == hr and d["profile"] == hp, None),
     }
-    arch = parse_arch(args.arch)
-    budget = TrainBudget(epochs=args.epochs, lr=args.lr, seed=args.seed)
-    model = train_model(arch, x, y, budget, desc=arch.label())
-    fg = calibration.foreground_range(x)
-    p_cal = predict(model, sets["test_subjects"][0])
-    temperature = calibration.fit_temperature(p_cal, sets["test_subjects"][1])
+    if args.model:
+        loaded = HandClassifier.load(args.model)
+        model, arch, temperature, fg = loaded.model, loaded.config, loaded.temperature, loaded.fg_range
+    else:
+        arch = parse_arch(args.arch)
+        budget = TrainBudget(epochs=args.epochs, lr=args.lr, seed=args.seed)
+        model = train_model(arch, x, y, budget, desc=arch.label())
+        fg = calibration.foreground_range(x)
+        p_cal = predict(model, sets["test_subjects"][0])
+        temperature = calibration.fit_temperature(p_cal, sets["test_subjects"][1])
     compare = HandClassifier.load(args.compare or None)
     if compare.representation != args.representation:
         raise SystemExit(f"--compare is {compare.representation}, this run {args.representation}")
@@ -141,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
               "hold_renderer": hr, "hold_profile": hp, "train_crops": int(len(y)), "epochs": args.epochs,
               "temperature": temperature, "fg_range": fg, "uncertain_below": args.uncertain_below,
               "data": args.data, "trained_on": [d["path"] for d in files if trained_on(d)] + args.extra,
-              "compare": compare.path, "sets": {}}
+              "compare": compare.path, "model": args.model, "sets": {}}
     for name, (xs, ys) in sets.items():
         if not len(ys):
             continue
@@ -169,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.json).write_text(text)
     if args.png:
         plot(result, args.png)
-    if args.out:
+    if args.out and not args.model:
         save_weights(model, args.out, args.representation, crop_settings(cfg),
                      {"temperature": repr(temperature), "fg_range": json.dumps(list(fg)),
                       "metrics": {k: v for k, v in result.items() if k != "sets"}})
