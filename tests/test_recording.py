@@ -142,7 +142,8 @@ def publish_frames(session: zenoh.Session, frames: list[tuple[str, dict]], perio
 def test_record_stores_schemas_channels_and_timestamps(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "session.mcap"
-    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1")
+    # The teleop channels alone (the Foxglove ones beside them: tests/test_foxglove_record.py).
+    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1", "--no-foxglove")
     s = client_session(endpoint)
     try:
         frames = sensor_frames(20)
@@ -202,7 +203,7 @@ def test_record_stores_schemas_channels_and_timestamps(tmp_path):
 def test_killed_recorder_leaves_a_readable_file(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "killed.mcap"
-    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1", "--flush-s", "0.2")
+    rec = ToolProcess("record", str(out), "-l", endpoint, "--progress-s", "0.1", "--flush-s", "0.2", "--no-foxglove")
     s = client_session(endpoint)
     try:
         frames = sensor_frames(30)
@@ -410,12 +411,13 @@ def live_session(tmp_path_factory):
         s.close()
         if d.proc.poll() is None:
             d.stop()
-    live_inputs = [(m.topic, m.data) for m in recording.iter_messages(path) if m.topic.endswith(("/depth", "/skeleton"))]
+    live_inputs = [(m.topic, m.data) for m in recording.iter_messages(path)
+                   if not m.derived and m.topic.endswith(("/depth", "/skeleton"))]
     assert sorted(live_inputs) == sorted((k, messages.encode(m)) for k, m in frames)
     return path, frames, status
 
 
-LOCKSTEP = ["--lockstep", "teleop/robot/arm0/joints"]
+LOCKSTEP = ["--lockstep", "teleop/robot/arm0/gripper"]  # the last output of a frame: the frame is done
 
 
 def test_lockstep_replays_into_fresh_daemons_give_identical_outputs(live_session, daemon):
@@ -436,6 +438,7 @@ def test_replay_at_recorded_timing_reproduces_the_live_outputs(live_session, dae
     """The issue's requirement: a replay into a fresh daemon reproduces the live session's outputs."""
     path, frames, live_status = live_session
     assert live_status["frames_overwritten"] == 0, "the live daemon skipped frames; nothing to reproduce exactly"
+    assert live_status.get("recognition_overwritten", 0) == 0, "the live recognition worker skipped frames"
     live_outputs = [(m.topic, m.data) for m in recording.iter_messages(path) if m.topic in OUTPUT_KEYS]
     _, outputs = run_replay_into_fresh_daemon(daemon, path, len(frames) // 2, LOCKSTEP)
     assert_same_outputs(comparable(outputs), comparable(live_outputs))

@@ -235,6 +235,8 @@ class Dashboard:
             (keys.gesture(p, t.sensor_id), "teleop.GestureEvent", "gesture", views.plain),
             (keys.joints(p, t.robot_id), "teleop.JointCommand", "joints", views.joints),
             (keys.gripper(p, t.robot_id), "teleop.GripperCommand", "gripper", views.plain),
+            # The robot host's measured state (teleopd robot): shown beside the commanded joints.
+            (keys.robot_state(p, t.robot_id), "teleop.RobotState", "robot_state", views.plain),
             (keys.status(p, t.daemon_id), "teleop.Status", "status", views.plain),
             # The simulator's ground truth, when it runs: shown beside what the daemon recognized.
             (keys.truth(p, t.sensor_id), "teleop.GroundTruth", "truth", views.truth),
@@ -312,8 +314,8 @@ class Dashboard:
 
     # --- web side ---
 
-    def app(self, auth: WebAuth = WebAuth()) -> web.Application:
-        app = web.Application(middlewares=[auth.middleware()])
+    def app(self, auth: WebAuth | None = None) -> web.Application:
+        app = web.Application(middlewares=[(auth or WebAuth()).middleware()])
         app.router.add_get("/", self._index)
         app.router.add_get("/ws", self._websocket)
         app.router.add_get("/api/stats", self._stats)
@@ -326,7 +328,8 @@ class Dashboard:
         if not token:
             return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
         # Opened with ?token=: the page's own assets need it too (a browser sends no header for them).
-        html = re.sub(r'"(/static/[^"?]+)"', lambda m: f'"{m[1]}?token={quote(token)}"', (STATIC / "index.html").read_text())
+        html = re.sub(r'"(/static/[^"?]+)"', lambda m: f'"{m[1]}?token={quote(token)}"',
+                      (STATIC / "index.html").read_text())
         return web.Response(text=html, content_type="text/html", headers={"Cache-Control": "no-store"})
 
     async def _config(self, request: web.Request) -> web.Response:
@@ -371,8 +374,9 @@ def parse_http(text: str) -> tuple[str, int]:
     return host.strip("[]"), int(port)
 
 
-async def serve(session_factory, target: Target, http: str, auth: WebAuth = WebAuth()) -> None:
+async def serve(session_factory, target: Target, http: str, auth: WebAuth | None = None) -> None:
     """Run until SIGINT/SIGTERM; the Zenoh session is always closed."""
+    auth = auth or WebAuth()
     loop = asyncio.get_running_loop()
     host, port = parse_http(http)
     stop = asyncio.Event()

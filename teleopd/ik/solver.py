@@ -37,8 +37,8 @@ LIBRARY_SIZE = 8000  # random poses kept for seeding cold starts (~50 ms to buil
 NEAREST_SEEDS = 8  # library poses tried first on a cold start
 SEED_POOL = 4  # ...chosen among the NEAREST_SEEDS * SEED_POOL nearest,
 SEED_SPREAD = 1.0  # ...each differing from the others by more than this on some joint (rad)
-# The posture moves a joint by at most this fraction of its velocity limit per 30 Hz frame: away from the
-# limits, never the motion the user sees.
+# The posture moves a joint by at most this fraction of its velocity limit per 30 Hz frame, and only on
+# frames whose goal moved: toward mid-range, never the motion the user sees.
 POSTURE_SPEED = 0.1
 
 
@@ -88,6 +88,11 @@ class Solver:
         self._posture_cap = POSTURE_SPEED * robot.velocity / 30.0
         self._posture_cap_neg = -self._posture_cap
         self._velocity = robot.velocity.copy()
+        self._nq = robot.nq
+        self._reach_dt: float | None = None  # the last dt given, and velocity x dt
+        self._reach = self._velocity
+        self._tol_m2, self._tol_rad2 = self.cfg.tolerance_m**2, self.cfg.tolerance_rad**2
+        self._position_only = robot.position_only
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
@@ -118,11 +123,11 @@ class Solver:
         target_pos = np.asarray(target_pos, dtype=float)
         if target_rot is None:
             target_rot = self.default_rot
-        if self.robot.position_only:
+        if self._position_only:
             target_rot = None
-        # (x @ x is finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
+        # (x @ x and a sum are finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
         if not math.isfinite(target_pos @ target_pos) or (
-            target_rot is not None and not math.isfinite(target_rot.reshape(9) @ target_rot.reshape(9))
+            target_rot is not None and not math.isfinite(target_rot.sum())
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
@@ -139,10 +144,12 @@ class Solver:
         if dt is None:
             lower, upper = self.lower, self.upper
         else:
-            reach = self._velocity * max(float(dt), 0.0)
+            if dt != self._reach_dt:
+                self._reach_dt, self._reach = dt, self._velocity * max(float(dt), 0.0)
+            reach = self._reach
             lower = np.maximum(self.lower, q0 - reach)
             upper = np.minimum(self.upper, q0 + reach)
-        redundant = self.robot.nq > (3 if target_rot is None else 6)
+        redundant = self._nq > (3 if target_rot is None else 6)
         # Continuing from the last solution, its motion carries on (predictor-corrector): through a
         # singularity, where the task says nothing about one direction, an elbow passing straight keeps
         # bending the same way instead of stalling and bouncing back onto the mirrored branch. Not on a
@@ -241,10 +248,10 @@ class Solver:
         if lower is None:
             lower, upper = self.lower, self.upper
         cfg = self.cfg
-        tol_m2, tol_rad2 = cfg.tolerance_m**2, cfg.tolerance_rad**2
+        tol_m2, tol_rad2 = self._tol_m2, self._tol_rad2
         w_rot = cfg.orientation_weight
         six_d = r_goal is not None
-        redundant = self.robot.nq > (6 if six_d else 3)
+        redundant = self._nq > (6 if six_d else 3)
         scale = null_step = None
         if redundant:
             # Joints near a limit are made expensive to move (weighted least norm), so the others take the
@@ -328,9 +335,9 @@ class Solver:
         """Per-joint step scale and null-space posture step of a redundant arm, from where q is in its range.
 
         scale = 1/sqrt(1 + |dH/dq|), H the joint-limit barrier of Chan and Dubey (1995): 1 mid-range, -> 0 at a
-        limit, so the other joints take the motion over (weighted least norm). posture = -(q - mid)^3 in units
-        of the half range, times posture_gain: negligible mid-range, firm near a limit, and never faster than
-        POSTURE_SPEED of the velocity limit.
+        limit, so the other joints take the motion over (weighted least norm). posture = -posture_gain u^3 half
+        range, u = (q - mid) / half range: a pull toward mid-range that grows with the cube of the distance,
+        never faster than POSTURE_SPEED of the velocity limit.
         """
         to_lower = q - self.lower
         to_upper = self.upper - q
