@@ -115,3 +115,14 @@ def test_fast_single_image_path_equals_the_model():
         imgs = np.random.default_rng(2).random((8, 50, 50), dtype=np.float32)
         single = [clf.predict(im) for im in imgs]
         assert single == pytest.approx(list(clf.predict_batch(imgs)), abs=1e-5)
+
+
+def test_shipped_model_carries_its_calibration():
+    """The shipped weights hold a fitted temperature and training foreground range; scaling keeps the class."""
+    clf = HandClassifier.load()
+    assert clf.temperature != 1.0 and 0.25 <= clf.temperature <= 8.0
+    lo, hi = clf.fg_range
+    assert 0.0 < lo < hi < 1.0
+    for p in (0.05, 0.3, 0.7, 0.95):
+        q = clf.calibrated(p)
+        assert (q >= 0.5) == (p >= 0.5) and abs(q - 0.5) < abs(p - 0.5)  # T > 1 softens, never flips
