@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from teleopd.hand.calibration import ece, fit_temperature, foreground_range, reliability, scale
+from teleopd_train.hand.calibration import ece, fit_temperature, foreground_range, reliability, scale
 
 
 def _overconfident(n=20000, t=2.5, seed=0):

@@ -89,12 +89,8 @@ def test_shipped_model_loads_and_matches_its_card():
 
 
 def test_shipped_model_accuracy_on_fresh_subjects(tmp_path):
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-    from make_hand_dataset import generate
-    from teleopd.hand import dataset
+    from teleopd_train.hand import dataset
+    from teleopd_train.hand.synthetic import generate
 
     # Seed 12345: subjects never used in training (the shipped model saw dataset seed 0 and scenario seeds).
     data = generate(subjects=5, per_subject=40, seed=12345, progress=False)

@@ -82,7 +82,7 @@ def test_make_filter_rejects_unknown():
 
 
 def test_scoring_ignores_transitions_and_counts_delay_and_spurious():
-    from teleopd.hand.scoring import score_sequence
+    from teleopd_train.hand.scoring import score_sequence
 
     truth = np.array(stream((OPEN, 30), (CLOSED, 60), (OPEN, 30)))
     transition = np.zeros(truth.size, bool)

@@ -1,25 +1,21 @@
 """Hand training smoke runs on fresh synthetic crops: cross-subject learning and distillation."""
 
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from teleopd.config import HandConfig
-from teleopd.hand import dataset
 from teleopd.hand.classifier import HandClassifier
 from teleopd.hand.model import HandNetConfig
-from teleopd.hand.train import TrainBudget, accuracy, predict, train_model
+from teleopd_train.hand import dataset
+from teleopd_train.hand.synthetic import generate
+from teleopd_train.hand.train import TrainBudget, accuracy, predict, train_model
 
 SMALL = HandNetConfig(c=1, f=(5,), s=8, u=1, n=(80,))
 
 
 @pytest.fixture(scope="module")
 def crops(tmp_path_factory):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-    from make_hand_dataset import generate
-
     path = tmp_path_factory.mktemp("hand") / "smoke.npz"
     np.savez(path, **generate(subjects=8, per_subject=60, seed=54321, progress=False))  # 6 train, 2 test people
     d = dataset.load(path, HandConfig(representation="segmented"))

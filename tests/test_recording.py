@@ -133,7 +133,7 @@ def publish_frames(session: zenoh.Session, frames: list[tuple[str, dict]], perio
             for key, msg in frames}
     for pub in pubs.values():
         wait_matching(pub)
-    for i, (key, msg) in enumerate(frames):
+    for key, msg in frames:
         pubs[key].put(messages.encode(msg))
         if key.endswith("skeleton"):
             time.sleep(period_s)
@@ -179,7 +179,7 @@ def test_record_stores_schemas_channels_and_timestamps(tmp_path):
         assert {ci.compression for ci in summary.chunk_indexes} == {"zstd"}
         sent = {(key, msg["seq"]): messages.encode(msg) for key, msg in frames}
         seen = 0
-        for schema, channel, message in reader.iter_messages():
+        for _, channel, message in reader.iter_messages():
             if channel.topic not in ("teleop/sensor/kinect0/depth", "teleop/sensor/kinect0/skeleton"):
                 continue
             decoded = messages.decode(message.data)

@@ -9,19 +9,15 @@ validation + put), which always goes first; the ratio is what [ros2] enabled add
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import zenoh
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd import messages  # noqa: E402
-from teleopd.bus import Publisher  # noqa: E402
-from teleopd.config import BindingConfig, Config, Ros2Config  # noqa: E402
-from teleopd.ros2 import Ros2Node  # noqa: E402
+from teleopd import messages
+from teleopd.bus import Publisher
+from teleopd.config import BindingConfig, Config, Ros2Config
+from teleopd.ros2 import Ros2Node
 
 
 def measure(fn, repeats: int) -> np.ndarray:

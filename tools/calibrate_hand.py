@@ -21,8 +21,8 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from teleopd.config import HandConfig
-from teleopd.hand import calibration, dataset
 from teleopd.hand.classifier import HandClassifier
+from teleopd_train.hand import calibration, dataset
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,10 +80,12 @@ def main(argv: list[str] | None = None) -> int:
         ax.plot([0.5, 1], [0.5, 1], "k:", lw=1, label="perfect calibration")
         for name, r in result["eval"].items():
             mm, aa, _ = zip(*r["reliability_calibrated"])
-            ax.plot(mm, aa, "o-", ms=3, label=f"{name.removeprefix('var_').removesuffix('.npz')} (ECE {r['ece_calibrated']:.3f})")
+            label = f"{name.removeprefix('var_').removesuffix('.npz')} (ECE {r['ece_calibrated']:.3f})"
+            ax.plot(mm, aa, "o-", ms=3, label=label)
         ax.set_xlabel("calibrated confidence (p_closed_calibrated of the likelier state)")
         ax.set_ylabel("accuracy")
-        ax.set_title(f"shipped model, T = {temperature:.2f} (fitted on {', '.join(Path(p).stem for p in args.data)} test people)", fontsize=8)
+        fitted_on = ", ".join(Path(p).stem for p in args.data)
+        ax.set_title(f"shipped model, T = {temperature:.2f} (fitted on {fitted_on} test people)", fontsize=8)
         ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(args.png, dpi=110)

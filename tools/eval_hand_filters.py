@@ -24,13 +24,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.config import HandConfig  # noqa: E402
-from teleopd.hand.classifier import HandClassifier  # noqa: E402
-from teleopd.hand.crop import SIDE, crop_hand, crop_settings  # noqa: E402
-from teleopd.hand.filters import ConsecutiveFilter, LlrFilter, PerFrameFilter, run  # noqa: E402
-from teleopd.hand.scoring import score_sequence  # noqa: E402
+from teleopd.config import HandConfig
+from teleopd.hand.classifier import HandClassifier
+from teleopd.hand.crop import SIDE, crop_hand, crop_settings
+from teleopd.hand.filters import ConsecutiveFilter, LlrFilter, PerFrameFilter, run
+from teleopd_train.hand.scoring import score_sequence
 
 FPS = 30.0
 

@@ -30,11 +30,11 @@ import numpy as np
 import torch
 
 from teleopd.config import HandConfig
-from teleopd.hand import calibration, dataset
 from teleopd.hand.classifier import HandClassifier, save_weights
 from teleopd.hand.crop import crop_settings
 from teleopd.hand.model import count_weights
-from teleopd.hand.train import TrainBudget, accuracy, predict, train_model
+from teleopd_train.hand import calibration, dataset
+from teleopd_train.hand.train import TrainBudget, accuracy, predict, train_model
 
 ARCH_DEFAULT = "2/(3,5)/16/2/(160,80)"
 
@@ -105,8 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uncertain-below", type=float, default=HandConfig().uncertain_below)
     ap.add_argument("--compare", default="", help="also score this .safetensors (default: the shipped model)")
     ap.add_argument("--out", default="", help="write the trained model (with its temperature) here")
-    ap.add_argument("--model", default="", help="score this .safetensors (trained by an earlier --out run with the same "
-                                               "--data/--hold-* and training files) instead of training")
+    ap.add_argument("--model", default="", help="score this .safetensors (trained by an earlier --out run with the "
+                                               "same --data/--hold-* and training files) instead of training")
     ap.add_argument("--json", default="")
     ap.add_argument("--png", default="", help="reliability plot of the held-out sets")
     args = ap.parse_args(argv)
@@ -159,8 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     per_file = {}
     for d in files:
         m = d["ok"] & ((d["split"] == 1) if trained_on(d) else True)
-        per_file[Path(d["path"]).name] = {"crops": int(m.sum()), "model": accuracy(predict(model, d["image"][m]), d["label"][m]),
-                                         "compare": accuracy(compare.predict_batch(d["image"][m]), d["label"][m]),
+        images, labels = d["image"][m], d["label"][m]
+        per_file[Path(d["path"]).name] = {"crops": int(m.sum()), "model": accuracy(predict(model, images), labels),
+                                         "compare": accuracy(compare.predict_batch(images), labels),
                                          "held_out": not trained_on(d)}
     result["per_file"] = per_file
     result["seconds"] = round(time.perf_counter() - t0, 1)
@@ -199,7 +200,8 @@ def plot(result: dict, path: str) -> None:
             ax.plot(m, a, "o-", label=f"{name} (ECE {r['model']['ece_calibrated']:.3f})")
     ax.set_xlabel("calibrated confidence")
     ax.set_ylabel("accuracy")
-    ax.set_title(f"held out: renderer {result['hold_renderer'] or '-'}, profile {result['hold_profile'] or '-'}", fontsize=9)
+    held = f"renderer {result['hold_renderer'] or '-'}, profile {result['hold_profile'] or '-'}"
+    ax.set_title(f"held out: {held}", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

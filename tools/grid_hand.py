@@ -25,9 +25,9 @@ import torch
 from tqdm import tqdm
 
 from teleopd.config import HandConfig
-from teleopd.hand import dataset
 from teleopd.hand.model import count_weights, grid
-from teleopd.hand.train import TrainBudget, accuracy, predict, train_model
+from teleopd_train.hand import dataset
+from teleopd_train.hand.train import TrainBudget, accuracy, predict, train_model
 
 REPS = ("binarized", "segmented")
 

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from teleopd.config import HandConfig
-from teleopd.hand import dataset
 from teleopd.hand.classifier import HandClassifier
+from teleopd_train.hand import dataset
 
 FACTORS = {  # name -> (dataset field, bin edges)
     "hand depth (m)": ("hand_depth_m", [1.5, 2.0, 2.5, 3.0, 3.5]),

@@ -20,14 +20,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from teleopd.config import HandConfig  # noqa: E402
-from teleopd.hand import dataset  # noqa: E402
-from teleopd.hand.classifier import HandClassifier, save_weights  # noqa: E402
-from teleopd.hand.crop import PREPROCESSING, crop_settings  # noqa: E402
-from teleopd.hand.model import HandNetConfig, count_weights  # noqa: E402
-from teleopd.hand.train import TrainBudget, accuracy, predict, train_model  # noqa: E402
+from teleopd.config import HandConfig
+from teleopd.hand.classifier import HandClassifier, save_weights
+from teleopd.hand.crop import PREPROCESSING, crop_settings
+from teleopd.hand.model import HandNetConfig, count_weights
+from teleopd_train.hand import dataset
+from teleopd_train.hand.train import TrainBudget, accuracy, predict, train_model
 
 
 def parse_arch(text: str) -> HandNetConfig:
