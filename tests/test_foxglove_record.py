@@ -42,9 +42,9 @@ def test_recording_has_foxglove_schemas_and_replay_leaves_them_alone(daemon, tmp
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        channels = {c.topic: (summary.schemas[c.schema_id], c) for c in summary.channels.values()}
-        fox = {t: (schema.name, schema.encoding, c.message_encoding) for t, (schema, c) in channels.items()
-               if c.metadata.get("derived") == "foxglove"}
+        # Every Foxglove channel carries its schema (teleop channels of raw payloads may have none: schema 0).
+        fox = {c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].encoding, c.message_encoding)
+               for c in summary.channels.values() if c.metadata.get("derived") == "foxglove"}
         assert fox["/kinect0/depth"] == ("foxglove.RawImage", "protobuf", "protobuf")
         assert fox["/kinect0/camera_info"] == ("foxglove.CameraCalibration", "protobuf", "protobuf")
         assert fox["/kinect0/skeleton"] == ("foxglove.SceneUpdate", "protobuf", "protobuf")
