@@ -1,23 +1,11 @@
 """Same seed, same frames and datasets; the dataset split is disjoint by subject."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 
+import make_gesture_dataset  # tools/, on pytest's pythonpath
 from teleopd.sim import Sensor, SkeletonModel, Subject, render_frame
 from teleopd.sim.sampling import sample_hand_scene
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _tool(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+from teleopd_train.hand import synthetic
 
 
 def _frame(seed):
@@ -34,7 +22,7 @@ def test_render_is_deterministic_by_seed():
 
 
 def test_hand_dataset_deterministic_balanced_and_split_by_subject():
-    tool = _tool("make_hand_dataset")
+    tool = synthetic
     d1 = tool.generate(3, 8, seed=5, progress=False)
     d2 = tool.generate(3, 8, seed=5, progress=False)
     assert np.array_equal(d1["crops"], d2["crops"])
@@ -53,7 +41,7 @@ def test_hand_dataset_deterministic_balanced_and_split_by_subject():
 
 
 def test_gesture_dataset_clip_layout_and_codec():
-    tool = _tool("make_gesture_dataset")
+    tool = make_gesture_dataset
     d = tool.generate(2, 1, seed=3, size=64, progress=False)
     assert len(d["label"]) == 12 and sorted(set(d["label"].tolist())) == list(range(6))
     assert d["clip_start"][-1] + d["clip_len"][-1] == len(d["frames"]) == len(d["skeleton"]) == len(d["phase"])
