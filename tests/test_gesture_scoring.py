@@ -4,6 +4,7 @@ from teleopd_train.gesture.scoring import Segment, edit_distance, event_outcomes
 
 
 def test_edit_distance():
+    """Edit distance is Levenshtein's; accuracy is 1 - distance / number of true gestures."""
     assert edit_distance("kitten", "sitting") == 3
     assert edit_distance([], ["stop"]) == 1
     assert levenshtein_accuracy(["stop", "circle"], ["stop", "circle"]) == 1.0
@@ -11,6 +12,7 @@ def test_edit_distance():
 
 
 def test_score_stream_counts_idle_triggers_and_delays():
+    """An event outside every gesture is a false trigger; delays run from each gesture's end."""
     segs = [Segment("stop", 2.0, 3.0), Segment("circle", 10.0, 12.0)]
     events = [("stop", 3.2), ("point_left", 6.0), ("circle", 12.5)]
     s = score_stream(segs, events, duration_s=20.0, tail_s=1.0)

@@ -24,12 +24,14 @@ def crops(tmp_path_factory):
 
 
 def test_a_small_run_learns_people_it_never_saw(crops):
+    """A small CNN trained on 6 people classifies 2 others well above chance."""
     x, y, x_test, y_test = crops
     model = train_model(SMALL, x, y, TrainBudget(epochs=6, lr=2e-3), progress=False)
     assert accuracy(predict(model, x_test), y_test) >= 0.65  # measured 0.79 on these 120 crops; chance 0.5
 
 
 def test_distillation_learns_from_the_teacher_not_the_labels(crops):
+    """With every label \"open\", a distilled student follows the shipped teacher; labels alone learn nothing."""
     x, _, x_test, y_test = crops
     teacher = HandClassifier.load().model
     wrong = np.zeros(len(x), np.int64)  # every label "open": only the teacher knows better

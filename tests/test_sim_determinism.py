@@ -15,6 +15,7 @@ def _frame(seed):
 
 
 def test_render_is_deterministic_by_seed():
+    """The same seed renders the same frame and skeleton; another seed does not."""
     a, b, c = _frame(7), _frame(7), _frame(8)
     assert np.array_equal(a.depth, b.depth)
     assert a.bodies == b.bodies
@@ -22,6 +23,7 @@ def test_render_is_deterministic_by_seed():
 
 
 def test_hand_dataset_deterministic_balanced_and_split_by_subject():
+    """Hand crops: the same seed gives the same data, balanced per subject, split by subject, centred on the joint."""
     tool = synthetic
     d1 = tool.generate(3, 8, seed=5, progress=False)
     d2 = tool.generate(3, 8, seed=5, progress=False)
@@ -41,6 +43,7 @@ def test_hand_dataset_deterministic_balanced_and_split_by_subject():
 
 
 def test_gesture_dataset_clip_layout_and_codec():
+    """Gesture clips: one per gesture and subject, lengths that follow the speed, a depth codec within 4 mm."""
     tool = make_gesture_dataset
     d = tool.generate(2, 1, seed=3, size=64, progress=False)
     assert len(d["label"]) == 12 and sorted(set(d["label"].tolist())) == list(range(6))
