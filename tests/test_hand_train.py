@@ -31,7 +31,7 @@ def test_a_small_run_learns_people_it_never_saw(crops):
 
 
 def test_distillation_learns_from_the_teacher_not_the_labels(crops):
-    """With every label \"open\", a distilled student follows the shipped teacher; labels alone learn nothing."""
+    """With every label open, a distilled student follows the shipped teacher; labels alone learn nothing."""
     x, _, x_test, y_test = crops
     teacher = HandClassifier.load().model
     wrong = np.zeros(len(x), np.int64)  # every label "open": only the teacher knows better
