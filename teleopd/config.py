@@ -210,6 +210,9 @@ class Config:
     # The recognition stages (hand, gripper, gesture) of every binding run in one worker thread, so the
     # command path (user, arm) never waits for a CNN and torch, which releases the GIL, uses a second core.
     recognition_thread: bool = True
+    # READY once the command path (user, arm) is built; the hand and gesture models load after it in a thread
+    # (HandState reason "loading", no gesture events until then). Their weights' headers are checked first.
+    lazy_recognition: bool = True
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     pairing: PairingConfig = field(default_factory=PairingConfig)
     plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)

@@ -7,14 +7,16 @@ import json
 import logging
 import signal
 import sys
+import threading
 import time
 from collections import Counter
-from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from concurrent.futures import Executor, Future
 from typing import Callable
 
 import zenoh
 
 from . import keys, messages, plausibility
+from .batching import RecognitionWorker
 from .bus import DecodeCounters, LatestSlot, Publisher, open_session, reply_msg, subscribe_decoded
 from .config import BindingConfig, Config, to_dict
 from .feedback import subscribe_joint_states
@@ -22,7 +24,7 @@ from .isolation import StageError, StageFailures
 from .metrics import LatencyWindow
 from .pairing import Pairer
 from .pipeline import Frame, Pipeline, Stage, bodies_from_skeleton
-from .stages import build_stages
+from .stages import build_recognition, build_stages
 
 log = logging.getLogger("teleopd")
 
@@ -205,9 +207,10 @@ class BindingRuntime:
         self._in_flight = future
         future.add_done_callback(lambda f: self._loop.call_soon_threadsafe(self._recognized, f, pipeline, frame))
 
-    def _recognition_stages(self, pipeline: Pipeline, frame: Frame) -> None:
-        """In the worker thread: the stages after the command path; what they publish goes out from here."""
-        pipeline.run(frame, self._publish, start=pipeline.command_path)
+    def _recognition_stages(self, pipeline: Pipeline, frame: Frame):
+        """In the worker thread: the stages after the command path, as steps the worker batches with other
+        bindings' (teleopd.batching); what they publish goes out from here."""
+        return pipeline.steps(frame, self._publish, start=pipeline.command_path)
 
     def _recognized(self, future: Future, pipeline: Pipeline, frame: Frame) -> None:
         """Back on the loop: count the outcome, then start the waiting frame."""
@@ -265,6 +268,18 @@ class BindingRuntime:
         self._declare_stage_entities()
         self.failures.restarted()
 
+    @property
+    def loading(self) -> bool:
+        """Whether a recognition stage is still a stand-in whose model loads in the background."""
+        return any(getattr(stage, "loading", False) for stage in self.pipeline.stages)
+
+    def install(self, built: dict[str, Stage]) -> None:
+        """Put the recognition stages built in the background in place of their stand-ins."""
+        stages = self.pipeline.stages
+        for i, stage in enumerate(stages):
+            if getattr(stage, "loading", False) and stage.name in built:
+                stages[i] = built[stage.name]  # one list item: a frame in the worker sees the old or the new
+
     def _publish(self, outputs: list[tuple[str, dict]]) -> None:
         for name, msg in outputs:
             pub = self.publishers[name]
@@ -289,7 +304,7 @@ class BindingRuntime:
             "depth_unpaired": self.pairer.unpaired_depth, "frames_rejected": dict(self.rejected),
             "last_seq": self.last_seq, "input_age_ms": age_ms,
             "stage_errors": dict(self.failures.by_kind), "degraded": self.failures.degraded,
-            "restarts": self.failures.restarts,
+            "restarts": self.failures.restarts, "recognition_models": "loading" if self.loading else "loaded",
             **({"recognition_overwritten": self.recognition_overwritten,
                 "recognition_pending": (self._in_flight is not None) + (self._waiting is not None)}
                if self._recognition is not None else {}),
@@ -317,6 +332,7 @@ class Daemon:
         self.implausible = DecodeCounters(what="implausible message")
         self.started = time.monotonic()
         self.stop_event = asyncio.Event()
+        self._worker: RecognitionWorker | None = None
 
     def status(self) -> dict:
         bindings = [b.status() for b in self.bindings]
@@ -334,6 +350,8 @@ class Daemon:
             "stage_errors_total": sum(sum(b["stage_errors"].values()) for b in bindings),
             "binding_restarts": sum(b["restarts"] for b in bindings),
         }
+        if self._worker is not None:  # frames / batches: how many bindings one batched pass served on average
+            counters.update(recognition_batches=self._worker.batches, recognition_frames=self._worker.jobs)
         latency = {"e2e": bindings[0]["latency_ms"]["e2e"]} if len(bindings) == 1 else {}
         return messages.make("teleop.Status", daemon_id=self.config.daemon_id, stamp_ns=time.time_ns(),
                              uptime_s=round(time.monotonic() - self.started, 3), counters=counters,
@@ -346,12 +364,14 @@ class Daemon:
         session = open_session(cfg.zenoh)
         entities: list = []
         self.bindings: list[BindingRuntime] = []
-        recognition: ThreadPoolExecutor | None = None
+        recognition: RecognitionWorker | None = None
         try:
-            stages = self._stages or [None] * len(cfg.bindings)
+            lazy = self._stages is None and cfg.lazy_recognition
+            stages = self._stages or ([build_stages(b, lazy=True) for b in cfg.bindings] if lazy
+                                      else [None] * len(cfg.bindings))
             self._stages = None  # used once: stages hold per-run state
             if cfg.recognition_thread:
-                recognition = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recognition")
+                recognition = self._worker = RecognitionWorker()
                 # The loop takes the GIL back within 1 ms of the worker's Python code, not 5 ms: the command
                 # path stays first while the worker mostly runs torch and OpenCV, which release the GIL.
                 sys.setswitchinterval(0.001)
@@ -389,6 +409,8 @@ class Daemon:
                      ",".join(f"{b.sensor_id}->{b.robot_id}" for b in cfg.bindings), prefix, cfg.zenoh.mode)
             if on_ready:
                 on_ready()
+            if lazy:
+                tasks.append(asyncio.create_task(self._load_recognition(), name="recognition-loading"))
             stop = asyncio.create_task(self.stop_event.wait())
             done, _ = await asyncio.wait([stop, *tasks], return_when=asyncio.FIRST_COMPLETED)
             for task in tasks:
@@ -405,6 +427,31 @@ class Daemon:
             for entity in reversed(entities):
                 entity.undeclare()
             session.close()
+
+    async def _load_recognition(self) -> None:
+        """After READY: build the recognition stages in a thread, then swap them in; a failure ends the daemon."""
+        t0 = time.monotonic()
+        done: Future = Future()
+
+        def load() -> None:
+            if not done.set_running_or_notify_cancel():  # the daemon stopped before the thread ran
+                return
+            try:
+                done.set_result([build_recognition(b.cfg, next(s for s in b.pipeline.stages if s.name == "arm"))
+                                 for b in self.bindings])
+            except BaseException as e:
+                done.set_exception(e)
+
+        # A daemon thread, not the loop's executor: a stop while the models load does not wait for them.
+        threading.Thread(target=load, name="recognition-loading", daemon=True).start()
+        try:
+            built = await asyncio.wrap_future(done)
+        except Exception as e:
+            raise RuntimeError(f"recognition models failed to load: {type(e).__name__}: {e}") from e
+        for binding, stages in zip(self.bindings, built, strict=True):
+            binding.install(stages)
+        log.info("recognition models loaded %.2f s after READY", time.monotonic() - t0)
+        await self.stop_event.wait()
 
     async def _guard(self, binding: BindingRuntime, idle_period: float) -> None:
         """Last resort: whatever escapes a binding's loop restarts that binding with fresh stage state."""

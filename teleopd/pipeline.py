@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Generator, Protocol
 
 import numpy as np
 
+from .batching import Infer
 from .isolation import StageError
 from .metrics import LatencyWindow
 
@@ -54,6 +55,27 @@ class Pipeline:
             t0 = time.perf_counter()
             try:
                 stage.run(frame)
+            except Exception as e:
+                frame.outputs = []
+                raise StageError(stage.name, e) from e
+            self.latency[stage.name].add((time.perf_counter() - t0) * 1e3)
+            if frame.outputs:
+                publish(frame.outputs)
+                frame.outputs = []
+        return frame
+
+    def steps(self, frame: Frame, publish: Callable[[list[tuple[str, dict]]], None],
+              start: int = 0, stop: int | None = None) -> Generator[Infer, Any, Frame]:
+        """`run` as a generator: a stage with `steps(frame)` yields its model inputs (teleopd.batching) to be
+        batched with other bindings'; its time then includes the batched passes it waited for."""
+        for stage in self.stages[start:stop]:
+            t0 = time.perf_counter()
+            try:
+                steps = getattr(stage, "steps", None)
+                if steps is None:
+                    stage.run(frame)
+                else:
+                    yield from steps(frame)
             except Exception as e:
                 frame.outputs = []
                 raise StageError(stage.name, e) from e

@@ -34,6 +34,7 @@ TOOLS = [
     ("capacity", "Capacity", "bench_capacity.py", ["--seconds", "4", "--max-streams", "4", "--repeat", "1"]),
     ("stages", "Stages", "bench_stages.py", ["--frames", "100"]),
     ("ros2", "ROS 2 publish", "bench_ros2.py", ["--repeats", "1000"]),
+    ("start", "Start-up and memory", "bench_start.py", ["--starts", "2", "--bindings", "1"]),
 ]
 HEADER = """# Benchmarks
 

@@ -16,8 +16,11 @@ A Solver keeps Pinocchio data and tracking state and is not thread-safe: one per
 
 from __future__ import annotations
 
+import importlib.machinery
+import importlib.util
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -25,10 +28,30 @@ import pinocchio as pin
 from teleopd.config import IKConfig
 from teleopd.ik.model import Robot
 
-try:  # LAPACK's SPD solver without numpy.linalg's per-call overhead (~1 us instead of ~4 us)
-    from scipy.linalg.lapack import dposv as _dposv
-except ImportError:  # pragma: no cover - scipy is optional
-    _dposv = None
+
+
+def _lapack_dposv():
+    """LAPACK's SPD solver from scipy's f2py module, loaded alone: ~3 us a call where numpy.linalg.solve takes
+    ~30 us, without `import scipy.linalg` (~1.4 s and ~30 MiB of start-up for this one function)."""
+    try:
+        spec = importlib.util.find_spec("scipy")  # finds the package without running its __init__
+        library = next((Path(spec.origin).parent / "linalg").glob("_flapack.*")) if spec and spec.origin else None
+    except StopIteration:
+        library = None
+    if library is not None:
+        name = "scipy.linalg._flapack"
+        loader = importlib.machinery.ExtensionFileLoader(name, str(library))
+        module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(name, library, loader=loader))
+        loader.exec_module(module)
+        return module.dposv
+    try:  # pragma: no cover - another scipy layout
+        from scipy.linalg.lapack import dposv
+    except ImportError:  # pragma: no cover - scipy is optional
+        return None
+    return dposv
+
+
+_dposv = _lapack_dposv()
 
 # "down": tool z axis along -Z of the base (the gripper points at the table), tool x along +X. This assumes
 # the end-effector frame's z axis is the approach direction (tool0 / ROS-Industrial convention).
@@ -73,7 +96,7 @@ class Solver:
         self.default_rot = orientation_goal(self.cfg)
         self._rng = np.random.default_rng(seed)
         # Seeds for cold starts: built once here so that no solve pays for it.
-        self._library = _pose_library(robot, np.random.default_rng(seed + 1), LIBRARY_SIZE)
+        self._library = _pose_library(robot, seed + 1, LIBRARY_SIZE)
         self._query = np.zeros(12)
         self._far2 = (1.1**2) * float(self._library[2].max())  # squared distance from the base origin
         self._eye3 = np.eye(3)
@@ -388,8 +411,23 @@ class Solver:
         return dq
 
 
-def _pose_library(robot: Robot, rng: np.random.Generator, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+# Pose libraries by robot and seed: bindings driving the same arm share one (read-only) instead of each
+# building its own at start.
+_LIBRARIES: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _pose_library(robot: Robot, seed: int, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random configurations, their end-effector features (12, N): position, flattened rotation; |position|^2."""
+    key = (robot.urdf_text, robot.frame_id, robot.lower.tobytes(), robot.upper.tobytes(), seed, size)
+    if key not in _LIBRARIES:
+        library = _build_library(robot, np.random.default_rng(seed), size)
+        for array in library:
+            array.flags.writeable = False
+        _LIBRARIES[key] = library
+    return _LIBRARIES[key]
+
+
+def _build_library(robot: Robot, rng: np.random.Generator, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     qs = rng.uniform(robot.lower, robot.upper, size=(size, robot.nq))
     model, data, fid = robot.model, robot.model.createData(), robot.frame_id
     features = np.empty((size, 12))

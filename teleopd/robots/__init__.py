@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 from pathlib import Path
 
 DEFAULT_URDF = Path(__file__).with_name("vp6242.urdf")
@@ -24,6 +23,8 @@ def default_urdf_path() -> str:
 
 def example_robot(name: str) -> tuple[str, str]:
     """(URDF path, end-effector frame) of an arm from the installed example-robot-data package."""
+    import importlib.metadata  # only for third-party arms: ~20 ms of every start otherwise
+
     relative, ee_frame = EXAMPLE_ROBOTS[name]
     try:
         dist = importlib.metadata.distribution("example-robot-data")

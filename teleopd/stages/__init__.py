@@ -10,27 +10,49 @@ the GripperCommand follows its own frame's hand state, with that frame's JointCo
 
 from __future__ import annotations
 
-import torch
-
 from ..config import BindingConfig
 from ..pipeline import Stage
 
 
-def build_stages(binding: BindingConfig) -> list[Stage]:
-    """The stages of one binding; models and the URDF load here, so a bad one fails at start."""
+def build_stages(binding: BindingConfig, lazy: bool = False) -> list[Stage]:
+    """The stages of one binding; models and the URDF load here, so a bad one fails at start.
+
+    lazy: the hand and gesture stages are stand-ins (stages.loading) whose weights' headers are checked
+    now; `build_recognition` builds the real ones later.
+    """
     from .arm import ArmStage, GripperStage
+    from .user import UserStage
+
+    arm = ArmStage(binding)
+    if lazy:
+        from .loading import LoadingGesture, LoadingHand, check_headers
+
+        check_headers(binding)
+        recognition: dict[str, Stage] = {"hand": LoadingHand(binding), "gesture": LoadingGesture()}
+    else:
+        recognition = build_recognition(binding, arm)
+    stages: list[Stage] = [UserStage(), arm]
+    if binding.hand.enabled:
+        stages.append(recognition["hand"])
+    stages.append(GripperStage(arm))
+    if binding.gesture.enabled:
+        stages.append(recognition["gesture"])
+    return stages
+
+
+def build_recognition(binding: BindingConfig, arm: Stage) -> dict[str, Stage]:
+    """The binding's enabled hand and gesture stages, by name (this loads torch and their models)."""
+    import torch
+
     from .gesture import GestureStage
     from .hand import HandStage
-    from .user import UserStage
 
     # Batch-1 inference per frame: extra intra-op threads only add overhead, and on a busy host their
     # spin-waits turn a 1 ms CNN call into hundreds of milliseconds (measured on the gesture stage).
     torch.set_num_threads(1)
-    arm = ArmStage(binding)
-    stages: list[Stage] = [UserStage(), arm]
+    stages: dict[str, Stage] = {}
     if binding.hand.enabled:
-        stages.append(HandStage(binding))
-    stages.append(GripperStage(arm))
+        stages["hand"] = HandStage(binding)
     if binding.gesture.enabled:
-        stages.append(GestureStage(binding, arm))
+        stages["gesture"] = GestureStage(binding, arm)
     return stages

@@ -1,0 +1,206 @@
+"""Benchmark: start-up to READY and resident memory of `teleopd run`, against baselines in the same run.
+
+Each start spawns `python -m teleopd run` with $NOTIFY_SOCKET set and times, from the spawn:
+- READY: the sd_notify READY=1 datagram (the daemon declares its liveliness token just before it);
+- token: the liveliness token seen by a session of this process (connected to the daemon's endpoint);
+- models: the log line saying the recognition models are loaded (lazy_recognition), or READY when they
+  load before it (lazy_recognition = false, the eager path);
+- RSS once the models are loaded (after `--settle` s) and the peak (VmHWM).
+Variants, interleaved start by start: the lazy path (the default), the eager path, and `python -c "import
+torch"` (spawn to exit) as the baseline every ratio is against. Then, in one process, where RSS goes:
+the interpreter, numpy, a Zenoh session, Pinocchio + the shipped URDF (the arm stage), torch, the models.
+
+    .venv/bin/python tools/bench_start.py [--starts 5] [--bindings 1,8] [--markdown FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from teleopd import loopback
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGE = os.sysconf("SC_PAGE_SIZE")
+
+# Cumulative steps measured in one interpreter: (label, code). RSS is read after each.
+MEMORY_STEPS = [
+    ("Python interpreter", "pass"),
+    ("+ numpy, msgpack", "import numpy, msgpack"),
+    ("+ a Zenoh session (shared memory on)", "from teleopd import loopback; s = loopback.open_session()"),
+    ("+ Pinocchio, the shipped URDF, IK (one arm stage)",
+     "from teleopd.config import BindingConfig; from teleopd.stages.arm import ArmStage; a = ArmStage(BindingConfig())"),
+    ("+ torch", "import torch; torch.set_num_threads(1)"),
+    ("+ OpenCV", "import cv2"),
+    ("+ hand and gesture models (one binding's recognition stages)",
+     "from teleopd.stages import build_recognition; r = build_recognition(BindingConfig(), a)"),
+    ("+ 7 more bindings' stages",
+     "from teleopd.stages import build_stages; more = [build_stages(BindingConfig(sensor_id=f'k{i}', robot_id=f'a{i}'))"
+     " for i in range(7)]"),
+]
+
+
+def rss_mib(pid: int) -> float:
+    return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * PAGE / 2**20
+
+
+def hwm_mib(pid: int) -> float:
+    m = re.search(r"VmHWM:\s+(\d+) kB", Path(f"/proc/{pid}/status").read_text())
+    return int(m.group(1)) / 1024 if m else float("nan")
+
+
+def config_text(bindings: int, lazy: bool) -> str:
+    text = f"lazy_recognition = {str(lazy).lower()}\n"
+    for i in range(bindings):
+        text += f'[[bindings]]\nsensor_id = "kinect{i}"\nrobot_id = "arm{i}"\n'
+    return text
+
+
+def start_once(workdir: Path, bindings: int, lazy: bool, settle_s: float) -> dict:
+    """One `teleopd run`: seconds from spawn to READY, token, models loaded; RSS; then SIGTERM."""
+    cfg = workdir / f"start-{bindings}-{int(lazy)}.toml"
+    cfg.write_text(config_text(bindings, lazy))
+    notify_path = workdir / f"notify-{time.monotonic_ns()}"
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(notify_path))
+    endpoint = loopback.loopback_endpoint()
+    session = loopback.open_session(connect=endpoint)
+    token_at: list[float] = []
+    sub = session.liveliness().declare_subscriber("teleop/daemon/teleopd0",
+                                                  lambda s: token_at.append(time.monotonic()))
+    env = {**os.environ, "NOTIFY_SOCKET": str(notify_path), "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
+    t0 = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "teleopd", "run", "--config", str(cfg), "-l", endpoint],
+                            env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    loaded_at: list[float] = []
+    lines: list[str] = []
+
+    def read_log() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            if "recognition models loaded" in line:
+                loaded_at.append(time.monotonic())
+
+    reader = threading.Thread(target=read_log, daemon=True)
+    reader.start()
+    ready = None
+    notify.settimeout(120)
+    try:
+        while ready is None:
+            data = notify.recv(4096).decode()
+            if "READY=1" in data.split("\n"):
+                ready = time.monotonic()
+        deadline = time.monotonic() + 120
+        while lazy and not loaded_at and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.01)
+        deadline = time.monotonic() + 5
+        while not token_at and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(settle_s)
+        rss, hwm = rss_mib(proc.pid), hwm_mib(proc.pid)
+    except (OSError, socket.timeout) as e:
+        raise RuntimeError(f"daemon did not start ({e}):\n{''.join(lines)}") from None
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+        reader.join(timeout=5)
+        sub.undeclare()
+        session.close()
+        notify.close()
+        notify_path.unlink(missing_ok=True)
+    models = (loaded_at[0] if lazy else ready) if (loaded_at or not lazy) else float("nan")
+    return {"ready_s": ready - t0, "token_s": (token_at[0] - t0) if token_at else float("nan"),
+            "models_s": models - t0, "rss_mib": rss, "hwm_mib": hwm}
+
+
+def import_torch_once() -> float:
+    """Baseline: seconds from spawn to the exit of `python -c "import torch"`."""
+    t0 = time.monotonic()
+    subprocess.run([sys.executable, "-c", "import torch"], check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    return time.monotonic() - t0
+
+
+def memory_steps() -> list[tuple[str, float]]:
+    """RSS after each of MEMORY_STEPS, all in one fresh interpreter."""
+    code = ["import os, sys", f"PAGE = {PAGE}",
+            "def rss():\n    return int(open('/proc/self/statm').read().split()[1]) * PAGE / 2**20"]
+    for i, (_, step) in enumerate(MEMORY_STEPS):
+        code += [step, f"print('STEP', {i}, rss(), flush=True)"]
+    out = subprocess.run([sys.executable, "-c", "\n".join(code)], capture_output=True, text=True, cwd=ROOT,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    if out.returncode:
+        raise RuntimeError(out.stderr[-2000:])
+    values = {int(m.group(1)): float(m.group(2)) for m in re.finditer(r"STEP (\d+) ([\d.]+)", out.stdout)}
+    return [(label, values[i]) for i, (label, _) in enumerate(MEMORY_STEPS)]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--starts", type=int, default=5, help="starts per variant (medians are over these)")
+    parser.add_argument("--bindings", default="1,8", help="comma-separated binding counts to start with")
+    parser.add_argument("--settle", type=float, default=1.0, help="seconds after the models are loaded before RSS")
+    parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
+    args = parser.parse_args(argv)
+    counts = [int(n) for n in args.bindings.split(",")]
+    load0 = os.getloadavg()
+    runs: dict[tuple[int, bool], list[dict]] = {(n, lazy): [] for n in counts for lazy in (True, False)}
+    torch_s: list[float] = []
+    with tempfile.TemporaryDirectory(prefix="bench-start-") as tmp:
+        for k in range(args.starts):
+            torch_s.append(import_torch_once())
+            for n in counts:
+                order = (True, False) if k % 2 == 0 else (False, True)
+                for lazy in order:
+                    r = start_once(Path(tmp), n, lazy, args.settle)
+                    runs[(n, lazy)].append(r)
+                    print(f"start {k} bindings={n} lazy={lazy}: READY {r['ready_s']:.3f} s, token {r['token_s']:.3f} s, "
+                          f"models {r['models_s']:.3f} s, RSS {r['rss_mib']:.0f} MiB", flush=True)
+    steps = memory_steps()
+    load1 = os.getloadavg()
+    base = float(np.median(torch_s))
+    shown = "python tools/bench_start.py" + (f" --starts {args.starts}" if args.starts != 5 else "") \
+        + (f" --bindings {args.bindings}" if args.bindings != "1,8" else "")
+    torch_list = ", ".join(f"{t:.2f}" for t in torch_s)
+    md = [f"Command: `.venv/bin/python {shown.removeprefix('python ')}` — {args.starts} starts per variant, "
+          f"interleaved; medians. Load average {load0[0]:.1f} at start, {load1[0]:.1f} at the end. Baseline: "
+          f"`python -c \"import torch\"`, spawn to exit, **{base:.2f} s** median ({torch_list}).",
+          "",
+          "| bindings | models load | READY s | token seen s | ratio READY / import torch | models loaded s "
+          "| RSS MiB (models loaded) | peak RSS MiB | READY per start s |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for n in counts:
+        for lazy in (True, False):
+            rs = runs[(n, lazy)]
+
+            def med(key: str) -> float:
+                return float(np.median([r[key] for r in rs]))
+
+            per_start = ", ".join(f"{r['ready_s']:.2f}" for r in rs)
+            md.append(f"| {n} | {'after READY (lazy_recognition, default)' if lazy else 'before READY'} | "
+                      f"**{med('ready_s'):.2f}** | {med('token_s'):.2f} | {med('ready_s') / base:.2f} | "
+                      f"{med('models_s'):.2f} | **{med('rss_mib'):.0f}** | {med('hwm_mib'):.0f} | "
+                      f"{per_start} |")
+    md += ["", "Where resident memory goes (one interpreter, steps cumulative, `/proc/self/statm`):", "",
+           "| step | RSS MiB | + MiB |", "|---|---|---|"]
+    prev = 0.0
+    for label, rss in steps:
+        md.append(f"| {label} | {rss:.0f} | {rss - prev:+.0f} |")
+        prev = rss
+    text = "\n".join(md) + "\n"
+    print(text)
+    if args.markdown:
+        Path(args.markdown).write_text(text)
+
+
+if __name__ == "__main__":
+    main()
