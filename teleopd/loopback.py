@@ -111,13 +111,26 @@ class DaemonProcess(Child):
         super().__init__(args, workdir / f"{name}.log", netns=netns, cwd=cwd, env=env)
 
     def wait_ready(self, session: zenoh.Session, daemon_id: str = "teleopd0", timeout: float = 60.0,
-                   prefix: str = "teleop") -> None:
-        """Until the daemon's liveliness token is visible (its models and URDFs are loaded by then)."""
+                   prefix: str = "teleop", models: bool = True) -> None:
+        """Until the daemon's liveliness token is visible and, with `models`, its Status says every binding's
+        recognition models are loaded (lazy_recognition loads them after READY): frames sent from then on
+        meet the same stages whatever the start-up took."""
+        from . import messages
+
         deadline = time.monotonic() + timeout
+        token = False
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise AssertionError(f"daemon exited with {self.proc.returncode}:\n{self.log.read_text()}")
-            if any(r.ok is not None for r in session.liveliness().get(f"{prefix}/daemon/{daemon_id}", timeout=1.0)):
+            if not token:
+                token = any(r.ok is not None
+                            for r in session.liveliness().get(f"{prefix}/daemon/{daemon_id}", timeout=1.0))
+            if token and not models:
                 return
+            if token:
+                for reply in session.get(f"{prefix}/daemon/{daemon_id}/status", timeout=2.0):
+                    if reply.ok is not None and all(b.get("recognition_models", "loaded") == "loaded" for b in
+                                                    messages.decode(reply.ok.payload.to_bytes())["bindings"]):
+                        return
             time.sleep(0.1)
         raise AssertionError(f"daemon not ready after {timeout}s:\n{self.log.read_text()}")
