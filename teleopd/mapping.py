@@ -62,7 +62,7 @@ def torso_basis(joints: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, 
     sp, sc, ls, rs = (_joint(joints, name) for name in TORSO_JOINTS)
     v = _unit(sc - sp, "spine and shoulder_center coincide")
     h = _unit(ls - rs, "shoulder_left and shoulder_right coincide")
-    normal = np.cross(h, v)
+    normal = _cross(h, v)
     norm = math.sqrt(normal @ normal)
     if not norm >= MIN_SINE:
         raise DegenerateSkeleton("shoulders are aligned with the spine: no torso plane")
@@ -85,8 +85,12 @@ def _hand_coordinates(joints: dict[str, np.ndarray], side: str) -> np.ndarray:
         raise DegenerateSkeleton(f"{side} shoulder, elbow and hand coincide")
     u = (hand - shoulder) / arm
     medial = h if side == "right" else -h
-    coords = np.linalg.solve(np.column_stack((n, medial, v)), u)
-    if not np.all(np.isfinite(coords)):
+    # u = [n medial v] coords, by Cramer's rule: the basis is near orthonormal, and this costs ~5 us where
+    # numpy.linalg.solve's per-call overhead is ~30 us on the command path.
+    mv = _cross(medial, v)
+    det = n @ mv
+    coords = np.array([u @ mv, n @ _cross(u, v), n @ _cross(medial, u)]) / det
+    if not np.isfinite(coords).all():
         raise DegenerateSkeleton("joint coordinates are too large")  # overflow of absurd inputs
     return coords
 
@@ -110,9 +114,16 @@ def _joint(joints: dict[str, np.ndarray], name: str) -> np.ndarray:
         x = np.asarray(joints[name], dtype=float)
     except KeyError:
         raise DegenerateSkeleton(f"joint {name} is missing") from None
-    if x.shape != (3,) or not np.all(np.isfinite(x)):
+    if x.shape != (3,) or not np.isfinite(x).all():
         raise DegenerateSkeleton(f"joint {name} is not a finite 3-vector")
     return x
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors (numpy.cross's formula, without its axis handling: ~10x faster on one pair)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _unit(x: np.ndarray, reason: str) -> np.ndarray:

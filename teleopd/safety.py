@@ -146,12 +146,12 @@ class MotionLimiter:
         return min(max(now_s - last, 0.0), MAX_DT_S)
 
     def _accept(self, q_goal: np.ndarray, hand: np.ndarray | None) -> bool:
-        if not np.all(np.isfinite(q_goal)):
+        if not np.isfinite(q_goal).all():
             return False
         if hand is None:
             return True
         hand = np.asarray(hand, dtype=float)
-        if not np.all(np.isfinite(hand)):
+        if not np.isfinite(hand).all():
             return False
         if self._hand is None or np.linalg.norm(hand - self._hand) <= self.cfg.max_hand_jump_m:
             self._hand, self._jumped, self._jumped_frames = hand, None, 0
@@ -187,17 +187,17 @@ class MotionLimiter:
         # no lag at constant goal speed, no overshoot when the goal stops.
         error = self.goal - self.q - self._goal_velocity * dt
         closing = np.sign(error) * np.minimum(np.abs(error) / dt, _stoppable(np.abs(error), a, dt))
-        v = np.clip(self._goal_velocity + closing, -vmax, vmax)
-        v = np.clip(v, self.qd - a * dt, self.qd + a * dt)
+        v = np.minimum(np.maximum(self._goal_velocity + closing, -vmax), vmax)
+        v = np.minimum(np.maximum(v, self.qd - a * dt), self.qd + a * dt)
         # Never faster towards a joint limit than lets the joint stop before it (a goal moving into
         # the limit would otherwise be followed into it, and the clamp would brake beyond `a`).
-        v = np.clip(v, -_stoppable(self.q - self.lower, a, dt), _stoppable(self.upper - self.q, a, dt))
+        v = np.minimum(np.maximum(v, -_stoppable(self.q - self.lower, a, dt)), _stoppable(self.upper - self.q, a, dt))
         q = self._clamp(self.q + v * dt)
-        qd = np.clip((q - self.q) / dt, -vmax, vmax)  # (the clip only removes float roundoff)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):  # pragma: no cover - defensive
+        qd = np.minimum(np.maximum((q - self.q) / dt, -vmax), vmax)  # (the clip only removes float roundoff)
+        if not (np.isfinite(q).all() and np.isfinite(qd).all()):  # pragma: no cover - defensive
             q, qd = self.q, np.zeros_like(self.q)
         self.q, self.qd = q, qd
-        if self.state != "tracking" and np.all(np.abs(self.q - self.goal) < 1e-9) and np.all(np.abs(qd) < 1e-9):
+        if self.state != "tracking" and (np.abs(self.q - self.goal) < 1e-9).all() and (np.abs(qd) < 1e-9).all():
             self.qd = np.zeros_like(qd)
 
     def _clamp(self, q: np.ndarray) -> np.ndarray:
