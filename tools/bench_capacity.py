@@ -73,6 +73,13 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
         daemon.stop()
     sent = len(sensor.sent)
     overwritten = sum(b["frames_overwritten"] for b in status["bindings"])
+    processed = sum(b["frames_processed"] for b in status["bindings"])
+    # The recognition worker may fall behind without delaying a JointCommand: the frames whose recognition a
+    # newer frame replaced are reported beside the criterion, with the recognition latency and batch size.
+    rec_skipped = sum(b.get("recognition_overwritten", 0) for b in status["bindings"])
+    rec_p99 = max((b["latency_ms"].get("recognition", {}).get("p99") or 0.0) for b in status["bindings"])
+    counters = status["counters"]
+    batch = counters.get("recognition_frames", 0) / max(counters.get("recognition_batches", 0), 1)
     return {
         "streams": n_streams, "fps": fps, "seconds": round(wall, 2), "frames_sent": sent,
         "latency_ms": harness.summary(ms), "delivered": (sent - missing) / sent if sent else 0.0,
@@ -82,6 +89,8 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
         "bench_cpu_pct": 100 * (self1 - self0) / wall, "sensor_late_frames": sensor.late,
         "rss_mb_idle": round(rss_idle, 1), "rss_mb": round(rss, 1),
         "decode_errors": status["counters"]["decode_errors_total"], "load1": round(os.getloadavg()[0], 2),
+        "recognition_skipped": rec_skipped / processed if processed else 0.0, "recognition_p99_ms": rec_p99,
+        "recognition_batch": batch,
     }
 
 
@@ -94,6 +103,8 @@ def aggregate(runs: list[dict]) -> dict:
         **runs[0], "latency_ms": lat, "delivered": med("delivered"), "daemon_cpu_pct": med("daemon_cpu_pct"),
         "daemon_cpu_pct_per_stream": med("daemon_cpu_pct_per_stream"), "bench_cpu_pct": med("bench_cpu_pct"),
         "rss_mb": max(r["rss_mb"] for r in runs), "load1": med("load1"), "passes": len(runs),
+        "recognition_skipped": med("recognition_skipped"), "recognition_p99_ms": med("recognition_p99_ms"),
+        "recognition_batch": med("recognition_batch"),
         "p99_passes": [round(r["latency_ms"]["p99"], 2) for r in runs],
         "delivered_passes": [round(100 * r["delivered"], 1) for r in runs],
         "sensor_late_frames": int(sum(r["sensor_late_frames"] for r in runs)),
@@ -109,7 +120,8 @@ def line(r: dict) -> str:
     return (f"{r['streams']:2d} stream(s) @ {r['fps']:.0f} fps: p50 {lat['p50']:6.2f} ms  p99 {lat['p99']:6.2f} ms  "
             f"max {lat['max']:7.2f} ms  delivered {100 * r['delivered']:5.1f}%  daemon CPU {r['daemon_cpu_pct']:5.1f}% "
             f"({r['daemon_cpu_pct_per_stream']:.1f}%/stream)  bench CPU {r['bench_cpu_pct']:.0f}%  RSS {r['rss_mb']:.0f} MiB"
-            f"  sensor late {r['sensor_late_frames']}  load {r['load1']}")
+            f"  sensor late {r['sensor_late_frames']}  load {r['load1']}  recognition: skipped "
+            f"{100 * r['recognition_skipped']:.1f}% p99 {r['recognition_p99_ms']:.1f} ms batch {r['recognition_batch']:.2f}")
 
 
 def plot(streams: list[dict], rates: list[dict], path: Path) -> None:
@@ -205,7 +217,7 @@ def main(argv: list[str] | None = None) -> dict:
     result = {"sweep_streams": streams, "sweep_fps": rates, "max_streams_sustained": best,
               "max_fps_sustained": best_fps, "sustained_streams": ok_streams, "sustained_fps": ok_rates,
               "notes": notes, "criterion": f"p99 <= {FRAME_MS:.1f} ms and >= {100 * args.min_delivered:.0f}% of frames answered"}
-    print(f"capacity: {best} stream(s) at 30 fps sustained (goal >= 4); single stream up to {best_fps:.0f} fps "
+    print(f"capacity: {best} stream(s) at 30 fps sustained (goal >= 8, 16 with gestures off); single stream up to {best_fps:.0f} fps "
           f"({result['criterion']})")
     if args.plot:
         plot(streams, rates, Path(args.plot))
@@ -224,11 +236,13 @@ def markdown(r: dict, command: str, plot_path: str) -> str:
             f"| {p['streams']} | {p['fps']:.0f} | {p['latency_ms']['p50']:.2f} | {p['latency_ms']['p99']:.2f} | "
             f"{p['latency_ms']['max']:.2f} | {100 * p['delivered']:.1f} | {p['daemon_cpu_pct']:.0f} | "
             f"{p['daemon_cpu_pct_per_stream']:.1f} | {p['bench_cpu_pct']:.0f} | {p['rss_mb']:.0f} | {p['load1']} | "
+            f"{100 * p['recognition_skipped']:.1f} | {p['recognition_p99_ms']:.1f} | {p['recognition_batch']:.2f} | "
             f"{p.get('p99_passes', '')} / {p.get('delivered_passes', '')} |" for p in points)
 
     head = ("| streams | fps | p50 ms | p99 ms | max ms | answered % | daemon CPU % | CPU %/stream | sensor+consumer "
-            "CPU % | daemon RSS MiB | load avg (1 min) | per pass: p99 ms / answered % |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "CPU % | daemon RSS MiB | load avg (1 min) | recognition skipped % | recognition p99 ms | frames per "
+            "batched pass | per pass: p99 ms / answered % |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     rel = Path(plot_path).resolve()
     try:
         rel = rel.relative_to(harness.ROOT / "docs")
@@ -240,9 +254,12 @@ def markdown(r: dict, command: str, plot_path: str) -> str:
                 " when nothing else competes for it." if per_stream else "")
     return f"""Command: `.venv/bin/python {command}` (a fresh daemon per point; sensor and consumer in the bench
 process; CPU % is of one core, from /proc; every figure is the median over {r['sweep_streams'][0].get('passes', 1)}
-passes over the same points; criterion: {r['criterion']}).{cpu_note}
+passes over the same points; criterion: {r['criterion']}).{cpu_note} "recognition skipped" is the share of
+processed frames whose hand/gesture recognition a newer frame of the same binding replaced while the worker was
+busy (their JointCommand went out all the same); "recognition p99" is the skeleton's arrival to its recognition
+done, the worst binding's (Status `latency_ms.recognition`).
 
-**{r['max_streams_sustained']} stream(s) at 30 fps sustained** (goal ≥ 4); a single stream sustained up to
+**{r['max_streams_sustained']} stream(s) at 30 fps sustained** (goal ≥ 8; 16 with gestures off); a single stream sustained up to
 **{r['max_fps_sustained']:.0f} fps**.
 
 {head}{rows(r['sweep_streams'])}
