@@ -74,12 +74,12 @@ class GestureConfig:
 
     enabled: bool = True
     model: str = ""  # path to .safetensors; "" = the shipped model
-    frame_step: int = 2  # use every this many frames: the motion representation runs at 15 fps of 30
-    window_frames: int = 30  # sliding window (memory size t) in used frames: 2 s at 15 fps
-    stride_frames: int = 1  # classify every this many used frames
+    sample_hz: float = 15.0  # the motion representation samples the stream at this rate, by frame stamps
+    window_frames: int = 30  # sliding window (memory size t) in samples: 2 s at 15 Hz
+    stride_frames: int = 1  # classify every this many samples
     threshold: float = 0.98  # minimum class probability to emit a GestureEvent
     consecutive: int = 2  # agreeing windows (at 15 Hz) needed before emitting
-    refractory_s: float = 1.5  # no new event for this long after one
+    refractory_s: float = 1.5  # no repeat of the same label for this long after its event (others may follow at once)
     # An event waits until the user holds still or has finished: a window holding the first half of a
     # gesture can look like another one, and the window's label is final only once the motion settles.
     settle_frames: int = 1  # newest frame differences that must all be still (0 = emit at once)
@@ -301,7 +301,7 @@ def _check(config: Config) -> Config:
             "hand.threshold_mm": b.hand.threshold_mm,
             "hand.consecutive_q": b.hand.consecutive_q,
             "hand.llr_threshold": b.hand.llr_threshold,
-            "gesture.frame_step": b.gesture.frame_step,
+            "gesture.sample_hz": b.gesture.sample_hz,
             "gesture.window_frames": b.gesture.window_frames,
             "gesture.stride_frames": b.gesture.stride_frames,
             "safety.velocity_scale": b.safety.velocity_scale,
@@ -374,13 +374,21 @@ def from_dict(data: dict[str, Any]) -> Config:
 
 
 def _renamed_keys(data: dict[str, Any]) -> dict[str, Any]:
-    """Older key names still read, with a warning: `gesture.bindings` is now `gesture.actions`."""
+    """Older keys still read, with a warning: `gesture.bindings` is now `gesture.actions`, and
+    `gesture.frame_step` (every N-th frame of a 30 fps sensor) is now `gesture.sample_hz` = 30 / N."""
+    warn = logging.getLogger("teleopd.config").warning
     for i, binding in enumerate(data.get("bindings", []) if isinstance(data.get("bindings"), list) else []):
         gesture = binding.get("gesture") if isinstance(binding, dict) else None
-        if isinstance(gesture, dict) and "bindings" in gesture and "actions" not in gesture:
-            logging.getLogger("teleopd.config").warning(
-                "bindings[%d].gesture.bindings is now called gesture.actions; please rename it", i)
+        if not isinstance(gesture, dict):
+            continue
+        if "bindings" in gesture and "actions" not in gesture:
+            warn("bindings[%d].gesture.bindings is now called gesture.actions; please rename it", i)
             gesture["actions"] = gesture.pop("bindings")
+        step = gesture.get("frame_step")
+        if "sample_hz" not in gesture and isinstance(step, int) and not isinstance(step, bool) and step > 0:
+            warn("bindings[%d].gesture.frame_step is replaced by gesture.sample_hz (frames are sampled by time); "
+                 "read as sample_hz = %g", i, 30.0 / step)
+            gesture["sample_hz"] = 30.0 / gesture.pop("frame_step")
     return data
 
 
