@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 
+import numpy as np
 import pytest
 
 from teleopd.batching import Infer, RecognitionWorker, drive, run_lockstep
@@ -110,3 +111,69 @@ def test_worker_shutdown_refuses_new_work():
     worker.shutdown()
     with pytest.raises(RuntimeError):
         worker.submit(print)
+
+
+def test_batched_hand_inference_equals_per_binding_inference():
+    """The hand CNN on several crops in one pass gives each crop's p_closed as classified alone (one crop: exactly)."""
+    from teleopd.stages.hand import load_classifier
+
+    classifier = load_classifier("")
+    rng = np.random.default_rng(0)
+    crops = [(rng.random((50, 50)) > t).astype(np.float32) for t in (0.3, 0.5, 0.7, 0.9)]
+    alone = [classifier.predict(c) for c in crops]
+    assert classifier.predict_many(crops[:1]) == alone[:1]
+    assert np.allclose(classifier.predict_many(crops), alone, rtol=0, atol=1e-5)
+
+
+def test_batched_gesture_inference_equals_per_binding_inference():
+    """The MCCNN on several recognizers' windows in one pass gives each window's class probabilities as alone."""
+    from teleopd.gesture.recognizer import GestureRecognizer, batch_classifier
+    from teleopd.stages.gesture import load_model
+
+    model = load_model("")
+    rng = np.random.default_rng(1)
+    windows = [rng.integers(0, 256, (model.size, model.size), dtype=np.uint8) for _ in range(3)]
+    alone = []
+    for w in windows:
+        r = GestureRecognizer(model)
+        r.imager.image = lambda w=w: w  # the window this recognizer would classify
+        alone.append(r.classify())
+    batched = batch_classifier(model)(windows)
+    assert np.array_equal(batch_classifier(model)(windows[:1])[0], alone[0])
+    assert np.allclose(np.stack(batched), np.stack(alone), rtol=0, atol=1e-5)
+
+
+def test_hand_stages_of_several_bindings_in_lockstep_publish_what_each_publishes_alone():
+    """Two bindings' hand stages run in lockstep (one batched CNN pass per step) publish the HandStates each
+    publishes when run on its own."""
+    import dataclasses
+
+    from teleopd.config import BindingConfig
+    from teleopd.pipeline import Frame
+    from teleopd.stages.hand import HandStage
+
+    from .frames import INTRINSICS, STANDING
+
+    def frame(seq: int, wall_mm: int) -> Frame:
+        depth = np.full((480, 640), wall_mm, dtype=np.uint16)
+        depth[175:195, 228:240] = wall_mm - 150  # a blob at the right hand's pixel
+        joints = {k: np.asarray(v, dtype=float) for k, v in STANDING.items()}
+        return Frame("kinect0", seq, 0, 0, 0.0, {1: joints}, depth, INTRINSICS, body_id=1)
+
+    frames = [frame(1, 3000), frame(1, 2500)]
+    alone = []
+    for f in frames:
+        stage = HandStage(BindingConfig())
+        g = dataclasses.replace(f, outputs=[], results={})
+        stage.run(g)
+        alone.append(g.outputs)
+    stages = [HandStage(BindingConfig()) for _ in frames]
+    copies = [dataclasses.replace(f, outputs=[], results={}) for f in frames]
+    results = run_lockstep([s.steps(f) for s, f in zip(stages, copies)])
+    assert all(error is None for _, error in results)
+    # each crop went through the CNN (a calibrated probability only comes with a classified crop)
+    assert all("p_closed_calibrated" in m for f in copies for n, m in f.outputs if n == "hand")
+    for got, want in zip(copies, alone):
+        (g,), (w,) = [m for n, m in got.outputs if n == "hand"], [m for n, m in want if n == "hand"]
+        assert {k: v for k, v in g.items() if "p_closed" not in k} == {k: v for k, v in w.items() if "p_closed" not in k}
+        assert abs(g["p_closed"] - w["p_closed"]) < 1e-5

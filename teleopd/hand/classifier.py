@@ -131,6 +131,20 @@ class HandClassifier:
         e = [math.exp(v - m) for v in logits]
         return e[1] / sum(e)
 
+    @torch.inference_mode()
+    def predict_many(self, images: list[np.ndarray]) -> list[float]:
+        """p_closed of several (50, 50) crops in one pass of the single-image network (teleopd.batching);
+        one crop gives exactly predict()."""
+        if len(images) == 1:
+            return [self.predict(images[0])]
+        x = torch.from_numpy(np.stack([np.asarray(i, dtype=np.float32) for i in images])).view(-1, 1, SIDE, SIDE)
+        out = []
+        for logits in self._single(x).tolist():
+            m = max(logits)
+            e = [math.exp(v - m) for v in logits]
+            out.append(e[1] / sum(e))
+        return out
+
     def calibrated(self, p_closed: float) -> float:
         """Temperature-scaled p_closed: sigmoid(logit(p) / T)."""
         p = min(max(p_closed, 1e-7), 1.0 - 1e-7)

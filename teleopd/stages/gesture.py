@@ -5,6 +5,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 from .. import messages
+from ..batching import drive
 from ..config import BindingConfig
 from ..gesture import model as gesture_model
 from ..gesture.recognizer import GestureRecognizer
@@ -31,13 +32,17 @@ class GestureStage:
         self.last_label: str | None = None
 
     def run(self, frame: Frame) -> None:
+        drive(self.steps(frame))
+
+    def steps(self, frame: Frame):
+        """run() as teleopd.batching steps: a due window's CNN pass is batched with other bindings'."""
         if frame.body_id != self._body_id:
             self.recognizer.reset()  # a motion window never mixes two users
             self._body_id = frame.body_id
         if frame.body_id is None or frame.depth is None:
             return
         joints = frame.bodies[frame.body_id]
-        result = self.recognizer.push(frame.depth, frame.intrinsics, joints, frame.stamp_ns / 1e9)
+        result = yield from self.recognizer.steps(frame.depth, frame.intrinsics, joints, frame.stamp_ns / 1e9)
         if result is None:
             return
         action = self.cfg.actions.get(result.label, "none")

@@ -7,7 +7,9 @@ from functools import lru_cache
 
 from .. import messages
 from ..config import BindingConfig
-from ..hand.classifier import HandClassifier, classify_hand
+from ..batching import Infer, drive
+from ..hand.classifier import HandClassifier
+from ..hand.crop import crop_hand
 from ..hand.filters import CLOSED, make_filter
 from ..pipeline import Frame
 
@@ -45,6 +47,10 @@ class HandStage:
         self._last_p = 0.0
 
     def run(self, frame: Frame) -> None:
+        drive(self.steps(frame))
+
+    def steps(self, frame: Frame):
+        """run() as teleopd.batching steps: the crop goes to the CNN with every other binding's due crop."""
         if frame.body_id is None:
             return
         if frame.body_id != self._body_id:
@@ -54,7 +60,8 @@ class HandStage:
         if frame.depth is None:
             crop, p = None, None
         else:
-            crop, p = classify_hand(self.classifier, frame.depth, frame.intrinsics, joint, self.cfg)
+            crop = crop_hand(frame.depth, frame.intrinsics, joint, self.cfg)
+            p = (yield Infer(self.classifier.predict_many, crop.image)) if crop.ok else None
         calibrated = None if p is None else self.classifier.calibrated(p)
         uncertain = calibrated is not None and (
             max(calibrated, 1.0 - calibrated) < self.cfg.uncertain_below or not self.classifier.in_distribution(crop.image))
