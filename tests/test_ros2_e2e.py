@@ -87,13 +87,15 @@ def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
         seqs = []
         for _, payload, attachment in states:
             js = decode_joint_state(payload)
+            if not lo <= js["stamp_ns"] <= hi:
+                continue  # the teleop subscriber was not live yet (or any more) for this one
             cmd = by_stamp[js["stamp_ns"]]
             assert js["names"] == cmd["names"] and js["positions"] == cmd["positions"]
             att = Attachment.from_bytes(attachment)
             assert att.gid == gid
             assert abs(att.source_timestamp_ns - time.time_ns()) < 30e9
             seqs.append(att.sequence_number)
-        assert seqs == list(range(seqs[0], seqs[0] + len(states)))  # +1 per sample, from 1 at the first put
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # +1 per sample, from 1 at the first put
         traj_seqs = [Attachment.from_bytes(a).sequence_number for _, _, a in traj.snapshot()]
         assert traj_seqs == list(range(traj_seqs[0], traj_seqs[-1] + 1))
         assert len(grip.snapshot()) > 0
