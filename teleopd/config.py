@@ -210,6 +210,9 @@ class Config:
     # The recognition stages (hand, gripper, gesture) of every binding run in one worker thread, so the
     # command path (user, arm) never waits for a CNN and torch, which releases the GIL, uses a second core.
     recognition_thread: bool = True
+    # Frames of one binding that may wait for the worker; beyond, the oldest waiting one is skipped
+    # (Status recognition_overwritten). 3 frames = 100 ms of lag at 30 fps before any is lost.
+    recognition_queue_frames: int = 3
     # READY once the command path (user, arm) is built; the hand and gesture models load after it in a thread
     # (HandState reason "loading", no gesture events until then). Their weights' headers are checked first.
     lazy_recognition: bool = True
@@ -332,6 +335,8 @@ def _check(config: Config) -> Config:
     for key in ("degraded_failures", "degraded_window_s", "restart_after_failures"):
         if getattr(config.guard, key) <= 0:
             raise ConfigError(f"guard.{key}: must be > 0, got {getattr(config.guard, key)}")
+    if config.recognition_queue_frames < 1:
+        raise ConfigError(f"recognition_queue_frames: must be >= 1, got {config.recognition_queue_frames}")
     if config.status_period_s <= 0:
         raise ConfigError(f"status_period_s: must be > 0, got {config.status_period_s}")
     if not config.zenoh.prefix or "*" in config.zenoh.prefix:

@@ -9,7 +9,7 @@ import signal
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from concurrent.futures import Executor, Future
 from typing import Callable
 
@@ -60,7 +60,9 @@ class BindingRuntime:
         # Recognition off the loop: at most one frame in the worker per binding, the newest one waiting.
         self._recognition = recognition
         self._in_flight: Future | None = None
-        self._waiting: Frame | None = None
+        # A short queue rides out a slow frame (the first CNN calls, a busy moment) without losing any;
+        # under a sustained overload the oldest waiting frame gives way to the newest.
+        self._waiting: deque[Frame] = deque(maxlen=config.recognition_queue_frames)
         self._fatal: BaseException | None = None  # a recognition failure that asks for a restart
         self.recognition_overwritten = 0  # frames whose recognition a newer frame replaced while the worker was busy
         self.recognition_latency = LatencyWindow()
@@ -198,9 +200,9 @@ class BindingRuntime:
     def _recognize(self, frame: Frame) -> None:
         """Hand the frame's recognition stages to the worker; while it is busy with ours, the newest frame waits."""
         if self._in_flight is not None:
-            if self._waiting is not None:
+            if len(self._waiting) == self._waiting.maxlen:
                 self.recognition_overwritten += 1
-            self._waiting = frame
+            self._waiting.append(frame)
             return
         pipeline = self.pipeline
         future = self._recognition.submit(self._recognition_stages, pipeline, frame)
@@ -227,7 +229,7 @@ class BindingRuntime:
             except RuntimeError as e:  # too many failures in a row: the binding's task restarts it
                 self._fatal = e
                 return
-        waiting, self._waiting = self._waiting, None
+        waiting = self._waiting.popleft() if self._waiting else None
         if waiting is not None:
             self._recognize(waiting)
 
@@ -306,7 +308,7 @@ class BindingRuntime:
             "stage_errors": dict(self.failures.by_kind), "degraded": self.failures.degraded,
             "restarts": self.failures.restarts, "recognition_models": "loading" if self.loading else "loaded",
             **({"recognition_overwritten": self.recognition_overwritten,
-                "recognition_pending": (self._in_flight is not None) + (self._waiting is not None)}
+                "recognition_pending": (self._in_flight is not None) + len(self._waiting)}
                if self._recognition is not None else {}),
             **({"ros2": self.ros2.status()} if self.ros2 is not None else {}),
             "latency_ms": {"e2e": self.e2e.summary(),
