@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 from pathlib import Path
 
 __all__ = ["DEFAULT_URDF", "EXAMPLE_ROBOTS", "default_urdf_path", "example_robot"]
@@ -26,6 +25,8 @@ def default_urdf_path() -> str:
 
 def example_robot(name: str) -> tuple[str, str]:
     """(URDF path, end-effector frame) of an arm from the installed example-robot-data package."""
+    import importlib.metadata  # only for third-party arms: ~20 ms of every start otherwise
+
     relative, ee_frame = EXAMPLE_ROBOTS[name]
     try:
         dist = importlib.metadata.distribution("example-robot-data")
