@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import signal
@@ -19,6 +18,7 @@ import zenoh
 from mcap.reader import make_reader
 
 from teleopd import messages, recording
+from teleopd.loopback import open_session
 from teleopd.sim.stick import INTRINSICS, STANDING, skeleton
 
 from .conftest import ROOT, DaemonProcess, client_session, free_port, query_one
@@ -28,11 +28,7 @@ pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the
 
 def listening_session(endpoint: str) -> zenoh.Session:
     """A test peer others connect to."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
+    return open_session(listen=endpoint)
 
 
 class ToolProcess:

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import zenoh
-
 from teleopd.config import BindingConfig, Config, Ros2Config
+from teleopd.loopback import open_session
 from teleopd.ros2 import Ros2Node
 
 from .test_ros2_messages import joint_command
@@ -12,9 +11,7 @@ from .test_ros2_messages import joint_command
 
 def test_failed_publish_is_counted_not_raised():
     """An undeclared Zenoh publisher under one topic: that topic counts failures, the others still publish."""
-    conf = zenoh.Config()
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_session()
     try:
         node = Ros2Node(session, Config(ros2=Ros2Config(enabled=True)))
         topics = node.topics_for(BindingConfig())

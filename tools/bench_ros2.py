@@ -12,11 +12,11 @@ import argparse
 import time
 
 import numpy as np
-import zenoh
 
 from teleopd import messages
 from teleopd.bus import Publisher
 from teleopd.config import BindingConfig, Config, Ros2Config
+from teleopd.loopback import open_session
 from teleopd.ros2 import Ros2Node
 
 
@@ -33,9 +33,7 @@ def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3000)
     args = parser.parse_args()
-    conf = zenoh.Config()
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_session()
     source = {"sensor_id": "kinect0", "seq": 1, "stamp_ns": time.time_ns()}
     names = [f"joint_{i}" for i in range(1, 7)]
     joints = messages.make("teleop.JointCommand", robot_id="arm0", seq=1, stamp_ns=time.time_ns(), source=source,

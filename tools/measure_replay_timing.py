@@ -8,7 +8,6 @@ aligned on the median offset, so one slow first message does not shift every oth
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
@@ -17,10 +16,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import zenoh
 
 from teleopd import messages, recording
-from teleopd.loopback import free_port
+from teleopd.loopback import free_port, open_session
 from teleopd.sim.stick import depth, skeleton
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,11 +41,7 @@ def main() -> int:
                               messages.encode(msg), messages.encoding(msg["schema"]), t0 + seq * period_ns)
             rec.close()
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        session = zenoh.open(conf)
+        session = open_session(listen=endpoint)
         arrivals: list[float] = []
         lock = threading.Lock()
 
