@@ -202,7 +202,7 @@ class BindingRuntime:
         return True
 
     def _recognize(self, frame: Frame) -> None:
-        """Hand the frame's recognition stages to the worker; while it is busy with ours, the newest frame waits."""
+        """Hand the frame's recognition stages to the worker; while it is busy with ours, frames queue (bounded)."""
         if self._in_flight is not None:
             if len(self._waiting) == self._waiting.maxlen:
                 self.recognition_overwritten += 1
@@ -221,6 +221,8 @@ class BindingRuntime:
     def _recognized(self, future: Future, pipeline: Pipeline, frame: Frame) -> None:
         """Back on the loop: count the outcome, then start the waiting frame."""
         self._in_flight = None
+        if future.cancelled():  # the worker shut down with the daemon
+            return
         error = future.exception()
         if pipeline is not self.pipeline:
             pass  # the binding restarted meanwhile: that frame belonged to the old stages
