@@ -125,12 +125,16 @@ def test_fast_motion_never_exceeds_velocity_limits(daemon):
         msgs = [m for _, m in cmds.snapshot()]
         assert len(msgs) >= 40
         check_limits(robot, msgs)
-        stamps = np.array([m["stamp_ns"] for m in msgs]) / 1e9
-        q = np.array([m["positions"] for m in msgs])
+        # The limiter works in sensor time: measure it there, between consecutive commands of tracked
+        # frames (publish times jitter with scheduling; the frames' own stamps do not).
+        tracked = [m for m in msgs if m["state"] == "tracking"]
+        assert len(tracked) >= 40
+        stamps = np.array([m["source"]["stamp_ns"] for m in tracked]) / 1e9
+        q = np.array([m["positions"] for m in tracked])
         dt = np.diff(stamps)
         rate = np.abs(np.diff(q, axis=0)) / np.maximum(dt, 1e-3)[:, None]
         # Between consecutive commands the position change never implies more than the limit
-        # (publish-time jitter widens dt both ways, so allow the slack of one stamp jitter).
+        # (the sensor's stamps carry its own send jitter, so allow 5 %).
         assert np.percentile(rate / robot.velocity, 99) <= 1.05, rate.max(axis=0)
     finally:
         cmds.close()
