@@ -53,6 +53,9 @@ def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
     """JointState on rmw_zenoh's key for every JointCommand, with the attachment; node and publisher tokens."""
     d = daemon(RUNTIME_ONLY + "\n[ros2]\nenabled = true\n")
     s = client_session(d.endpoint)
+    events: list[tuple[str, str]] = []  # (kind, token) as a liveliness subscriber sees them
+    watcher = s.liveliness().declare_subscriber(
+        "@ros2_lv/0/**", lambda sample: events.append((str(sample.kind), str(sample.key_expr))), history=True)
     try:
         d.wait_ready(s)
         ros = Samples(s, JOINTS_KEY)
@@ -107,8 +110,15 @@ def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
     finally:
         d.stop()
         gone = tokens(s)
+        time.sleep(0.5)
+        watcher.undeclare()
         s.close()
     assert not gone  # the tokens go with the daemon: `ros2 node list` forgets it
+    # A liveliness subscriber saw the node and its four publishers appear, then disappear with the daemon.
+    appeared = {k for kind, k in events if kind.endswith("PUT")}
+    removed = {k for kind, k in events if kind.endswith("DELETE")}
+    assert node in appeared and set(pubs.values()) <= appeared
+    assert appeared == removed
 
 
 @pytest.mark.slow
