@@ -90,8 +90,9 @@ def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
         seqs = []
         for _, payload, attachment in states:
             js = decode_joint_state(payload)
-            cmd = by_stamp[js["stamp_ns"]]
-            assert js["names"] == cmd["names"] and js["positions"] == cmd["positions"]
+            if lo <= js["stamp_ns"] <= hi:  # its JointCommand was seen too
+                cmd = by_stamp[js["stamp_ns"]]
+                assert js["names"] == cmd["names"] and js["positions"] == cmd["positions"]
             att = Attachment.from_bytes(attachment)
             assert att.gid == gid
             assert abs(att.source_timestamp_ns - time.time_ns()) < 30e9
