@@ -110,3 +110,15 @@ def test_joint_states_keyexpr():
     assert joint_states_keyexpr(0, "teleop", "arm0", "rmw_zenoh") == (
         "0/teleop/arm0/joint_states/sensor_msgs::msg::dds_::JointState_/*")
     assert joint_states_keyexpr(0, "teleop", "arm0", "bridge") == "teleop/arm0/joint_states"
+
+
+def test_joint_states_keyexpr_matches_jazzy_and_humble_publishers():
+    """The wildcard hash chunk matches a Jazzy key (RIHS01) and a Humble one (TypeHashNotSupported), nothing else."""
+    import zenoh
+
+    sub = zenoh.KeyExpr(joint_states_keyexpr(0, "teleop", "arm0", "rmw_zenoh"))
+    jazzy = Topic("/teleop/arm0/joint_states", ROS_TYPES["joint_commands"]).rmw_key(0)
+    humble = "0/teleop/arm0/joint_states/sensor_msgs::msg::dds_::JointState_/TypeHashNotSupported"
+    assert sub.intersects(zenoh.KeyExpr(jazzy)) and sub.intersects(zenoh.KeyExpr(humble))
+    assert not sub.intersects(zenoh.KeyExpr(Topic("/teleop/arm1/joint_states", ROS_TYPES["joint_commands"]).rmw_key(0)))
+    assert not sub.intersects(zenoh.KeyExpr(Topic("/teleop/arm0/joint_states", STRING).rmw_key(0)))
