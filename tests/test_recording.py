@@ -398,7 +398,9 @@ def live_session(tmp_path_factory):
     path = tmp / "live.mcap"
     try:
         d.wait_ready(s)
-        rec = ToolProcess("record", str(path), "-e", d.endpoint, "--progress-s", "0.1")
+        # Teleop channels only: the Foxglove ones cost the recorder ~1.6 ms CPU per frame, which a loaded
+        # 2-core machine takes from the live daemon (tests/test_foxglove_record.py replays a file with them).
+        rec = ToolProcess("record", str(path), "-e", d.endpoint, "--progress-s", "0.1", "--no-foxglove")
         wait_recorder_hears(rec, s)
         frames = sensor_frames(45)
         publish_frames(s, frames)
