@@ -183,7 +183,7 @@ class Ros2Config:
     # rmw_zenoh: keys <domain>/<topic>/<type>/<hash>, attachment, liveliness tokens (ROS 2 nodes with
     # RMW_IMPLEMENTATION=rmw_zenoh_cpp see the topics); bridge: keys <topic>, CDR only (zenoh-bridge-ros2dds).
     mode: Literal["rmw_zenoh", "bridge"] = "rmw_zenoh"
-    node_name: str = ""  # the ROS 2 node the topics belong to (rmw_zenoh mode); "" = daemon_id
+    node_name: str = "teleopd"  # the ROS 2 node the topics belong to (rmw_zenoh mode)
 
 
 @dataclass(frozen=True)
@@ -347,11 +347,8 @@ def _check_ros2(config: Config) -> None:
     if ns and not all(_ros_token(t) for t in ns.split("/")):
         raise ConfigError(f"ros2.namespace: {ros2.namespace!r} must be ROS name tokens ([A-Za-z0-9_], "
                           "not starting with a digit) separated by '/'")
-    if ros2.node_name and not _ros_token(ros2.node_name):
+    if not _ros_token(ros2.node_name):
         raise ConfigError(f"ros2.node_name: {ros2.node_name!r} must be [A-Za-z0-9_], not starting with a digit")
-    if ros2.enabled and not ros2.node_name and not _ros_token(config.daemon_id):
-        raise ConfigError(f"daemon_id: {config.daemon_id!r} is the ROS 2 node name while ros2.node_name is empty, and "
-                          "must then be [A-Za-z0-9_], not starting with a digit (or set ros2.node_name)")
     if ros2.enabled:
         for i, b in enumerate(config.bindings):
             for name, value in (("sensor_id", b.sensor_id), ("robot_id", b.robot_id)):

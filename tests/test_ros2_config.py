@@ -13,7 +13,7 @@ from teleopd.config import ConfigError, Ros2Config, from_dict
 def test_defaults():
     """Off, domain 0, namespace teleop, rmw_zenoh's wire format."""
     assert from_dict({}).ros2 == Ros2Config(enabled=False, domain_id=0, namespace="teleop", mode="rmw_zenoh",
-                                            node_name="")
+                                            node_name="teleopd")
 
 
 @pytest.mark.parametrize(("ros2", "bindings", "message"), [
@@ -22,7 +22,6 @@ def test_defaults():
     ({"namespace": "cell/x3"}, None, None),
     ({"namespace": "cell/3x"}, None, "ros2.namespace"),
     ({"node_name": "9d"}, None, "ros2.node_name"),
-    ({"enabled": True}, None, None),
     ({"mode": "dds"}, None, "ros2.mode: 'dds' is not one of"),
     ({"enabled": True}, [{"robot_id": "arm-0"}], r"bindings\[0\].robot_id: 'arm-0' is not a ROS name token"),
     ({"enabled": True, "mode": "bridge"}, None, "under zenoh.prefix 'teleop'"),
@@ -33,18 +32,10 @@ def test_checks_name_the_bad_key(ros2, bindings, message):
     """A bad value is a ConfigError naming its key; good ones load."""
     data = {"ros2": ros2, **({"bindings": bindings} if bindings else {})}
     if message is None:
-        assert from_dict(data).ros2.namespace == ros2.get("namespace", "teleop")
+        assert from_dict(data).ros2.namespace == ros2["namespace"]
     else:
         with pytest.raises(ConfigError, match=message):
             from_dict(data)
-
-
-def test_node_name_defaults_to_a_valid_daemon_id():
-    """With node_name empty the daemon_id names the node, so it must then be a ROS name."""
-    with pytest.raises(ConfigError, match="daemon_id: 'cell-3' is the ROS 2 node name"):
-        from_dict({"daemon_id": "cell-3", "ros2": {"enabled": True}})
-    named = from_dict({"daemon_id": "cell-3", "ros2": {"enabled": True, "node_name": "cell_3"}})
-    assert named.ros2.node_name == "cell_3"
 
 
 def test_check_config_accepts_the_section(tmp_path):

@@ -67,13 +67,13 @@ def test_rmw_zenoh_topics_attachment_and_liveliness(daemon):
         time.sleep(0.5)
         daemon_zid = str(s.info.peers_zid()[0])
 
-        node = f"@ros2_lv/0/{daemon_zid}/0/0/NN/%/%teleop/teleopd0"  # the node is named after daemon_id
+        node = f"@ros2_lv/0/{daemon_zid}/0/0/NN/%/%teleop/teleopd"
         assert node in live
         pubs = {t.split("/")[9]: t for t in live if "/MP/" in t}  # chunk 9: the mangled topic
         assert set(pubs) == {"%teleop%arm0%joint_commands", "%teleop%arm0%joint_trajectory", "%teleop%arm0%gripper",
                              "%teleop%kinect0%gesture"}
         assert pubs["%teleop%arm0%joint_commands"] == (
-            f"@ros2_lv/0/{daemon_zid}/0/1/MP/%/%teleop/teleopd0/%teleop%arm0%joint_commands/{JS.dds_name}/{JS.hash}"
+            f"@ros2_lv/0/{daemon_zid}/0/1/MP/%/%teleop/teleopd/%teleop%arm0%joint_commands/{JS.dds_name}/{JS.hash}"
             "/::,1:,:,:,,")
 
         commands = [messages.decode(p) for _, p, _ in teleop.snapshot()]

@@ -24,11 +24,6 @@ FEEDS = {
 }
 
 
-def node_name(config: Config) -> str:
-    """The daemon's ROS 2 node name: [ros2] node_name, else its daemon_id (one node per daemon)."""
-    return config.ros2.node_name or config.daemon_id
-
-
 class RosPublisher:
     """One ROS 2 publisher: its Zenoh publisher, liveliness token (rmw_zenoh mode) and sequence numbers."""
 
@@ -46,7 +41,7 @@ class RosPublisher:
         self.gid = b""
         if self.rmw:
             self.token_key = liveliness_publisher(ros2.domain_id, zid, node_id, entity_id, ros2.namespace,
-                                                  node_name(config), topic)
+                                                  ros2.node_name, topic)
             self.gid = entity_gid(self.token_key)
             self._token = session.liveliness().declare_token(self.token_key)
         self._seq = 1  # PublisherData starts its sequence numbers at 1
@@ -115,7 +110,7 @@ class Ros2Node:
         self._token = None
         self.token_key = ""
         if ros2.mode == "rmw_zenoh":
-            self.token_key = liveliness_node(ros2.domain_id, self.zid, self.NODE_ID, ros2.namespace, node_name(config))
+            self.token_key = liveliness_node(ros2.domain_id, self.zid, self.NODE_ID, ros2.namespace, ros2.node_name)
             self._token = session.liveliness().declare_token(self.token_key)
         self._next_id = self.NODE_ID + 1
         self.bindings: list[BindingTopics] = []
