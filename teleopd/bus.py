@@ -10,7 +10,7 @@ import logging
 import threading
 import time
 from collections import Counter
-from typing import Any, Callable
+from typing import Any, Callable, Iterable
 
 import zenoh
 
@@ -125,12 +125,14 @@ class LatestSlot:
 
 
 def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: DecodeCounters,
-                      deliver: Callable[[dict, int], None], check: Callable[[dict], None] | None = None,
+                      deliver: Callable[[dict, int], None],
+                      check: Callable[[dict], Iterable[messages.MessageError]] | None = None,
                       rejected: DecodeCounters | None = None) -> zenoh.Subscriber:
     """Subscribe to `key`; every payload is validated in Zenoh's thread, bad ones counted, good ones delivered.
 
     `check` may refuse a decoded message by raising MessageError; it is then counted in `rejected` (by default
-    `counters`) instead of delivered.
+    `counters`) instead of delivered. It returns the errors of the parts it took out of a message it lets
+    through (implausible bodies), each counted the same way.
     """
 
     def on_sample(sample: zenoh.Sample) -> None:
@@ -146,7 +148,8 @@ def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: D
             return
         if check is not None:
             try:
-                check(msg)
+                for e in check(msg):
+                    (rejected or counters).count(str(sample.key_expr), e)
             except messages.MessageError as e:
                 (rejected or counters).count(str(sample.key_expr), e)
                 return

@@ -175,6 +175,7 @@ class BindingRuntime:
         frame = Frame(
             sensor_id=self.cfg.sensor_id, seq=skeleton["seq"], stamp_ns=skeleton["stamp_ns"], recv_ns=recv_ns,
             now_s=time.monotonic(), bodies=bodies_from_skeleton(skeleton),
+            withheld=frozenset(skeleton.get(plausibility.WITHHELD, ())),
             depth=depth["depth"] if depth else None, intrinsics=depth["intrinsics"] if depth else None,
         )
         split = self.pipeline.command_path if self._recognition is not None else None

@@ -23,6 +23,7 @@ class Frame:
     recv_ns: int  # monotonic time the skeleton arrived
     now_s: float  # monotonic seconds at processing start
     bodies: dict[int, dict[str, np.ndarray]]  # body_id -> joint -> xyz
+    withheld: frozenset[int] = frozenset()  # bodies tracked in this frame but refused as implausible
     depth: np.ndarray | None = None  # (H, W) uint16 mm
     intrinsics: dict[str, float] | None = None
     body_id: int | None = None  # the controlling user, chosen by the arm stage's rule

@@ -2,7 +2,10 @@
 
 A message can be schema-valid and still be physically absurd (a body at z = -1e12 m, a principal point at
 1e300 px). Such a message is refused at the edge, before any stage sees it, as `Implausible` with a kind
-(the Status counter name) and a text naming the field, the value and the bound. The bounds do not assume a
+(the Status counter name) and a text naming the field, the value and the bound. In a SkeletonFrame each body is
+judged alone: an absurd body among plausible ones is taken out of the message (its id kept in
+`WITHHELD`, so the user stage does not hand control to a bystander because the operator's body glitched) and
+the rest goes on; the message is refused only when no body is left. The bounds do not assume a
 particular sensor: the intrinsics are judged by the field of view they give over the message's own image
 size, so 640×480 at f≈580, 848×480 at f≈425 and 640×576 at f≈504 all pass.
 """
@@ -16,7 +19,7 @@ import numpy as np
 from .config import PlausibilityConfig
 from .messages import JOINT_NAMES, MessageError
 
-__all__ = ["BONES", "Implausible", "check", "check_depth", "check_skeleton"]
+__all__ = ["BONES", "WITHHELD", "Implausible", "check", "check_body", "check_depth", "check_skeleton"]
 
 # (parent, child, longest plausible length in metres): a 2.1 m adult, in the most generous convention
 # among trackers (Kinect v1/v2, Azure Kinect body tracking mapped to these 20 names, where "spine" may be
@@ -37,43 +40,60 @@ _PARENT = np.array([_INDEX[p] for p, _, _ in BONES])
 _CHILD = np.array([_INDEX[c] for _, c, _ in BONES])
 _MAX_BONE = np.array([m for _, _, m in BONES])
 _HIP_CENTER, _SHOULDER_CENTER = _INDEX["hip_center"], _INDEX["shoulder_center"]
+WITHHELD = "withheld_body_ids"  # key the check adds to a SkeletonFrame it took implausible bodies out of
 
 
 class Implausible(MessageError):
     """A schema-valid message outside the physical bounds; `kind` is its Status counter name."""
 
 
-def check(msg: dict, cfg: PlausibilityConfig) -> None:
-    """Raise Implausible if a decoded DepthFrame or SkeletonFrame is outside the bounds (other types pass)."""
+def check(msg: dict, cfg: PlausibilityConfig) -> list[Implausible]:
+    """Judge a decoded DepthFrame or SkeletonFrame (other types pass); the bodies taken out, or raise Implausible."""
     if not cfg.enabled:
-        return
+        return []
     if msg["schema"] == "teleop.SkeletonFrame":
-        check_skeleton(msg, cfg)
-    elif msg["schema"] == "teleop.DepthFrame":
+        return check_skeleton(msg, cfg)
+    if msg["schema"] == "teleop.DepthFrame":
         check_depth(msg, cfg)
+    return []
 
 
-def check_skeleton(msg: dict, cfg: PlausibilityConfig) -> None:
-    """Every body: joints within the sensor's range, bones of human length, not collapsed."""
-    longest = _MAX_BONE + cfg.bone_margin_m
+def check_skeleton(msg: dict, cfg: PlausibilityConfig) -> list[Implausible]:
+    """Take implausible bodies out of `msg` (ids under WITHHELD) and return why; raise if none is left."""
+    errors, kept, withheld = [], [], []
     for i, body in enumerate(msg["bodies"]):
-        where = f"bodies[{i}] (body_id {body['body_id']})"
-        p = np.array([body["joints"][name] for name in JOINT_NAMES], dtype=np.float64)  # (20, 3), finite
-        _check_range(p, where, cfg)
-        d = p[_CHILD] - p[_PARENT]  # joints are within range by now: no overflow
-        bones = np.sqrt(np.einsum("ij,ij->i", d, d))
-        j = int(np.argmax(bones - longest))
-        if not bones[j] <= longest[j]:
-            raise Implausible("bone_length", f"{where}: {_bone(j)} is {bones[j]:.3g} m, longer than a human's "
-                                             f"{longest[j]:.2f} m")
-        j = int(np.argmin(bones))
-        if bones[j] < cfg.min_bone_m:
-            raise Implausible("degenerate_body", f"{where}: {_bone(j)} is {bones[j]:.3g} m long "
-                                                 f"(< {cfg.min_bone_m} m: coincident joints)")
-        torso = math.dist(p[_SHOULDER_CENTER], p[_HIP_CENTER])
-        if torso < cfg.min_torso_m:
-            raise Implausible("degenerate_body", f"{where}: hip_center to shoulder_center is {torso:.3g} m "
-                                                 f"(< {cfg.min_torso_m} m: not a human torso)")
+        try:
+            check_body(body, f"bodies[{i}] (body_id {body['body_id']})", cfg)
+            kept.append(body)
+        except Implausible as e:
+            errors.append(e)
+            withheld.append(body["body_id"])
+    if errors and not kept:
+        raise errors[0]
+    if errors:
+        msg["bodies"], msg[WITHHELD] = kept, withheld
+    return errors
+
+
+def check_body(body: dict, where: str, cfg: PlausibilityConfig) -> None:
+    """One body: joints within the sensor's range, bones of human length, not collapsed."""
+    longest = _MAX_BONE + cfg.bone_margin_m
+    p = np.array([body["joints"][name] for name in JOINT_NAMES], dtype=np.float64)  # (20, 3), finite
+    _check_range(p, where, cfg)
+    d = p[_CHILD] - p[_PARENT]  # joints are within range by now: no overflow
+    bones = np.sqrt(np.einsum("ij,ij->i", d, d))
+    j = int(np.argmax(bones - longest))
+    if not bones[j] <= longest[j]:
+        raise Implausible("bone_length", f"{where}: {_bone(j)} is {bones[j]:.3g} m, longer than a human's "
+                                         f"{longest[j]:.2f} m")
+    j = int(np.argmin(bones))
+    if bones[j] < cfg.min_bone_m:
+        raise Implausible("degenerate_body", f"{where}: {_bone(j)} is {bones[j]:.3g} m long "
+                                             f"(< {cfg.min_bone_m} m: coincident joints)")
+    torso = math.dist(p[_SHOULDER_CENTER], p[_HIP_CENTER])
+    if torso < cfg.min_torso_m:
+        raise Implausible("degenerate_body", f"{where}: hip_center to shoulder_center is {torso:.3g} m "
+                                             f"(< {cfg.min_torso_m} m: not a human torso)")
 
 
 def _check_range(p: np.ndarray, where: str, cfg: PlausibilityConfig) -> None:

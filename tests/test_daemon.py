@@ -165,6 +165,35 @@ def test_absurd_skeletons_are_rejected_at_the_edge(daemon):
         s.close()
 
 
+def test_an_absurd_bystander_is_withheld_and_the_operator_keeps_control(daemon):
+    """Operator plus an absurd second body in every frame: that body is counted, the operator's commands go on."""
+    d = daemon(RUNTIME_ONLY)
+    s = client_session(d.endpoint)
+    try:
+        d.wait_ready(s)
+        commands = []
+        sub = s.declare_subscriber("teleop/robot/arm0/joints",
+                                   lambda sample: commands.append(messages.decode(sample.payload.to_bytes())))
+        ghost = ABSURD_BODIES["xy_scaled_1e6"]
+        n = 12
+        for seq in range(1, n + 1):
+            _put(s, "teleop/sensor/kinect0/depth", depth(seq))
+            _put(s, "teleop/sensor/kinect0/skeleton",
+                 messages.skeleton_frame("kinect0", seq, time.time_ns(), {1: STANDING, 2: ghost}))
+            time.sleep(0.04)
+        status = wait_status(s, lambda st: st["bindings"][0]["last_seq"] == n)
+        assert status["counters"]["implausible"] == {"joint_range": n}
+        assert status["bindings"][0]["skeletons_in"] == n  # the frames themselves went on
+        deadline = time.monotonic() + 10
+        while not any(c["source"]["seq"] == n for c in commands) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        last = [c for c in commands if c["source"]["seq"] == n]
+        assert last and last[0]["state"] == "tracking" and last[0]["body_id"] == 1
+        sub.undeclare()
+    finally:
+        s.close()
+
+
 def test_absurd_skeletons_without_bounds_never_end_the_daemon(daemon):
     """Bounds off, every stage on: the stages see the absurd skeletons; the daemon lives and its commands stay safe."""
     from teleopd.config import RobotConfig

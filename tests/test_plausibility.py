@@ -9,7 +9,7 @@ import pytest
 
 from teleopd import messages
 from teleopd.config import ConfigError, PlausibilityConfig, from_dict
-from teleopd.plausibility import Implausible, check
+from teleopd.plausibility import WITHHELD, Implausible, check
 from teleopd.sim.stick import STANDING, depth, skeleton
 
 CFG = PlausibilityConfig()
@@ -87,12 +87,29 @@ def test_collapsed_bodies_are_degenerate_body(joints):
     assert kind_of(skel(joints)) == "degenerate_body"
 
 
-def test_one_bad_body_among_several_rejects_the_message():
-    """Sixteen bodies, the last one absurd: the message is refused, naming that body."""
+def test_one_bad_body_among_several_is_withheld():
+    """Sixteen bodies, the last one absurd: that body is taken out and named, its id kept; the others go on."""
     bodies = {i: STANDING for i in range(15)} | {99: moved(lambda p: p * 1e6)}
     msg = messages.decode(messages.encode(messages.skeleton_frame("kinect0", 1, 0, bodies)))
-    with pytest.raises(Implausible, match=r"bodies\[15\] \(body_id 99\)"):
+    (error,) = check(msg, CFG)
+    assert error.kind == "joint_range" and re.search(r"bodies\[15\] \(body_id 99\)", str(error))
+    assert [b["body_id"] for b in msg["bodies"]] == list(range(15))
+    assert msg[WITHHELD] == [99]
+
+
+def test_every_body_implausible_refuses_the_message():
+    """Two absurd bodies and no other: the message is refused with the first one's reason."""
+    bodies = {1: moved(lambda p: p * 1e6), 2: {name: (0.1, 0.2, 2.0) for name in STANDING}}
+    msg = messages.decode(messages.encode(messages.skeleton_frame("kinect0", 1, 0, bodies)))
+    with pytest.raises(Implausible, match=r"bodies\[0\] \(body_id 1\)") as e:
         check(msg, CFG)
+    assert e.value.kind == "joint_range"
+
+
+def test_plausible_message_is_left_as_it_is():
+    """Nothing withheld: the message keeps its bodies and gains no key."""
+    msg = skel()
+    assert check(msg, CFG) == [] and WITHHELD not in msg and len(msg["bodies"]) == 1
 
 
 @pytest.mark.parametrize("intrinsics,kind", [

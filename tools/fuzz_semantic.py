@@ -175,12 +175,13 @@ class Fuzzer:
         self.expected: Counter[str] = Counter()  # implausible kind -> count the daemon must show
         self.skeletons_plausible = 0
 
-    def verdict(self, msg: dict) -> str | None:
+    def verdict(self, msg: dict) -> tuple[bool, list[str]]:
+        """(refused, the implausible kinds the daemon counts for it: the message's or its withheld bodies')."""
         try:
-            plausibility.check(messages.decode(messages.encode(msg)), self.bounds)
+            withheld = plausibility.check(messages.decode(messages.encode(msg)), self.bounds)
         except plausibility.Implausible as e:
-            return e.kind
-        return None
+            return True, [e.kind]
+        return False, [e.kind for e in withheld]
 
     def send(self, depth: dict, skeleton: dict) -> int:
         """Put one pair (seq and stamp filled in) with BLOCK, so nothing is dropped on the way; returns its seq."""
@@ -188,10 +189,9 @@ class Fuzzer:
         stamp = time.time_ns()
         for key, msg in (("depth", depth), ("skeleton", skeleton)):
             msg = {**msg, "seq": self.seq, "stamp_ns": stamp}
-            kind = self.verdict(msg)
-            if kind:
-                self.expected[kind] += 1
-            elif key == "skeleton":
+            refused, kinds = self.verdict(msg)
+            self.expected.update(kinds)
+            if not refused and key == "skeleton":
                 self.skeletons_plausible += 1
             self.sess.put(f"teleop/sensor/{msg['sensor_id']}/{key}", messages.encode(msg),
                           congestion_control=zenoh.CongestionControl.BLOCK)

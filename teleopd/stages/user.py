@@ -15,5 +15,8 @@ class UserStage:
         self.engaged: int | None = None
 
     def run(self, frame: Frame) -> None:
+        if self.engaged is not None and self.engaged in frame.withheld:
+            frame.body_id = None  # the operator's body is implausible this frame: hold, keep them engaged
+            return
         bodies = ({"body_id": body_id, "joints": joints} for body_id, joints in frame.bodies.items())
         self.engaged = frame.body_id = select_body(bodies, self.engaged)
