@@ -133,6 +133,7 @@ class IKConfig:
     damping: float = 1e-4  # base damping of the least-squares step, m^2
     posture_gain: float = 0.1  # redundant arms: null-space push away from the joint limits (0 = none)
     cold_restarts: int = 30  # random restarts when a cold start from the neutral posture fails
+    branch_switch: bool = True  # tracking stuck (e.g. at a joint limit): move over to the nearest other solution
 
 
 @dataclass(frozen=True)

@@ -91,22 +91,23 @@ class PlainDLS:
         model, data, fid, cfg = self.model, self.data, self.fid, self.cfg
         q = self.neutral if q is None else q
         tol_m2, tol_r2 = cfg.tolerance_m**2, cfg.tolerance_rad**2
+        # (ndarray.dot rather than @, as in teleopd: about half the cost on arrays this small)
         for it in range(cfg.max_iterations + 1):
             J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
             placement = data.oMf[fid]
             e = p - placement.translation
             if r is None:
-                if e @ e <= tol_m2 or it == cfg.max_iterations:
+                if e.dot(e) <= tol_m2 or it == cfg.max_iterations:
                     break
                 A, eye = J[:3], self.eye3
             else:
-                e_rot = pin.log3(r @ placement.rotation.T)
-                if (e @ e <= tol_m2 and e_rot @ e_rot <= tol_r2) or it == cfg.max_iterations:
+                e_rot = pin.log3(r.dot(placement.rotation.T))
+                if (e.dot(e) <= tol_m2 and e_rot.dot(e_rot) <= tol_r2) or it == cfg.max_iterations:
                     break
                 A, eye = J * self.w, self.eye6
                 e = np.concatenate((e, cfg.orientation_weight * e_rot))
-            _, x, _ = dposv(A @ A.T + self.damping * eye, e)
-            q = np.minimum(np.maximum(q + A.T @ x, self.lower), self.upper)
+            _, x, _ = dposv(A.dot(A.T) + self.damping * eye, e)
+            q = np.minimum(np.maximum(q + A.T.dot(x), self.lower), self.upper)
         return q
 
 

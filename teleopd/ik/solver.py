@@ -10,6 +10,9 @@ Tracking (a warm solve from the solver's own last solution) carries the last mot
 bouncing back onto the mirrored one. On redundant tasks (7-DOF 6D, 6-DOF position-only) the null space is
 used only to keep joints away from their limits (weighted least norm plus a push p that vanishes mid-range),
 never to pull toward a fixed posture, so a goal that holds still leaves the arm still.
+When tracking is stuck (a warm solve misses the goal, typically with a joint at its limit, and no solution
+lies within one step), the nearest other solution, in time at the velocity limits, is looked for among the
+cold-start seeds; with `dt` the arm moves over to it at the velocity limits, the goal followed all the while.
 Cold solves try the neutral posture, the nearest poses of a precomputed library, then random restarts.
 A Solver keeps Pinocchio data and tracking state and is not thread-safe: one per robot binding.
 """
@@ -19,8 +22,8 @@ from __future__ import annotations
 import importlib.machinery
 import importlib.util
 import math
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -62,10 +65,16 @@ SEED_SPREAD = 1.0  # ...each differing from the others by more than this on some
 # The posture moves a joint by at most this fraction of its velocity limit per 30 Hz frame, and only on
 # frames whose goal moved: toward mid-range, never the motion the user sees.
 POSTURE_SPEED = 0.1
+# Branch switching: seeds of the search for another solution when tracking is stuck (library poses, then
+# random ones), and frames to wait after a search that found nothing before searching again.
+SWITCH_RANDOM_SEEDS = 16
+SWITCH_RETRY_FRAMES = 15
+# ...and only once tracking misses by this much (metres, plus orientation_weight x radians): a lag of a few
+# millimetres near a singularity is made up within frames, a move to another solution takes a second.
+SWITCH_AFTER_M = 0.005
 
 
-@dataclass(frozen=True)
-class IKResult:
+class IKResult(NamedTuple):
     """A solution: joint positions (always within limits) and how close the end effector got."""
 
     q: np.ndarray
@@ -98,28 +107,33 @@ class Solver:
         self._library = _pose_library(robot, seed + 1, LIBRARY_SIZE)
         self._query = np.zeros(12)
         self._far2 = (1.1**2) * float(self._library[2].max())  # squared distance from the base origin
-        self._eye3 = np.eye(3)
-        self._eye6 = np.eye(6)
         self._row_weights = np.array([1.0, 1.0, 1.0, *(3 * [self.cfg.orientation_weight])])[:, None]
         # Posture of redundant arms: the null-space push away from the limits (see _limits).
         half = 0.5 * (self.upper - self.lower)
-        self._mid = 0.5 * (self.upper + self.lower)
-        self._inv_half = 1.0 / half
-        self._range2_4 = half * half  # (range^2 / 4)
-        self._posture_scale = -self.cfg.posture_gain * half if self.cfg.posture_gain > 0 else None
-        self._posture_cap = POSTURE_SPEED * robot.velocity / 30.0
-        self._posture_cap_neg = -self._posture_cap
+        self._posture_gain = self.cfg.posture_gain
+        self._limit_terms = list(
+            zip(
+                (0.5 * (self.upper + self.lower)).tolist(),
+                (1.0 / half).tolist(),
+                (-self._posture_gain * half).tolist(),
+                (POSTURE_SPEED * robot.velocity / 30.0).tolist(),
+            )
+        )
         self._velocity = robot.velocity.copy()
         self._nq = robot.nq
         self._reach_dt: float | None = None  # the last dt given, and velocity x dt
-        self._reach = self._velocity
+        self._reach: list[float] = []
         self._tol_m2, self._tol_rad2 = self.cfg.tolerance_m**2, self.cfg.tolerance_rad**2
         self._position_only = robot.position_only
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
-        self._motion = np.zeros(robot.nq)
+        self._previous: np.ndarray | None = None  # the q the last warm solve started from
+        self._limit_box = self.lower.tolist(), self.upper.tolist()
         self.q: np.ndarray | None = None  # where `track` starts from: its last solution, or `reset`'s q
+        self._branch: np.ndarray | None = None  # the solution tracking is moving over to (see `_switch`)
+        self._stuck = 0  # frames tracking has missed the goal (negative: waiting to search again)
+        self.switches = 0  # times tracking moved over to another solution
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
@@ -138,39 +152,44 @@ class Solver:
     ) -> IKResult:
         """Solve for `target_pos` (and `target_rot`, default from config); q_warm=None is a cold start.
 
-        A warm solve stays on q_warm's branch. With `dt` (seconds the arm has to get there), no joint moves
-        further from q_warm than its velocity limit allows: a goal further away is reached over several
-        solves, each `reachable=False` until it is, instead of by a jump.
+        A warm solve stays on q_warm's branch unless tracking is stuck there (see `IKConfig.branch_switch`).
+        With `dt` (seconds the arm has to get there), no joint moves further from q_warm than its velocity
+        limit allows: a goal further away is reached over several solves, each `reachable=False` until it is,
+        instead of by a jump.
         """
         target_pos = np.asarray(target_pos, dtype=float)
         if target_rot is None:
             target_rot = self.default_rot
         if self._position_only:
             target_rot = None
-        # (x @ x and a sum are finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
-        if not math.isfinite(target_pos @ target_pos) or (
+        # (x.x and a sum are finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
+        if not math.isfinite(target_pos.dot(target_pos)) or (
             target_rot is not None and not math.isfinite(target_rot.sum())
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
-            self._last = None
+            self._last = self._branch = None
             return self._cold(target_pos, target_rot)
         last = self._last
         continuing = q_warm is last  # (identity: the caller passes back the array this solver returned)
         if continuing:
             q0 = last
         else:
+            self._branch, self._stuck = None, 0
             q0 = np.minimum(np.maximum(np.asarray(q_warm, dtype=float), self.lower), self.upper)
             if not math.isfinite(q0 @ q0):
                 q0 = np.where(np.isnan(q0), self.neutral, q0)  # NaN survives the clipping above
         if dt is None:
-            lower, upper = self.lower, self.upper
+            box = self._limit_box
         else:
             if dt != self._reach_dt:
-                self._reach_dt, self._reach = dt, self._velocity * max(float(dt), 0.0)
-            reach = self._reach
-            lower = np.maximum(self.lower, q0 - reach)
-            upper = np.minimum(self.upper, q0 + reach)
+                self._reach_dt, self._reach = dt, (self._velocity * max(float(dt), 0.0)).tolist()
+            # The velocity box around q0 within the joint limits, as Python floats (cheap on 6-7 joints).
+            lo, hi = [], []
+            for x, r, low, high in zip(q0.tolist(), self._reach, *self._limit_box):
+                lo.append(low if x - r < low else x - r)
+                hi.append(high if x + r > high else x + r)
+            box = lo, hi
         redundant = self._nq > (3 if target_rot is None else 6)
         # Continuing from the last solution, its motion carries on (predictor-corrector): through a
         # singularity, where the task says nothing about one direction, an elbow passing straight keeps
@@ -178,10 +197,16 @@ class Solver:
         # redundant arm: there the motion would carry on in the null space, with nothing to stop it.
         start = q0
         if continuing and not redundant:
-            start = np.minimum(np.maximum(q0 + self._motion, lower), upper)
-        result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, lower, upper)
-        self._motion = result.q - q0
-        self._last = result.q
+            start = _clip(q0 + (q0 - self._previous), box)
+        if self._branch is None:
+            result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, box)
+            if not result.reachable and continuing and self.cfg.branch_switch:
+                result = self._switch(result, q0, target_pos, target_rot, dt is None, box)
+            elif result.reachable:
+                self._stuck = 0
+        else:
+            result = self._move_over(q0, target_pos, target_rot, dt is None, box)
+        self._previous, self._last = q0, result.q
         return result
 
     def reset(self, q: np.ndarray | None) -> None:
@@ -192,13 +217,71 @@ class Solver:
                 raise ValueError(f"IK reset: need {self.robot.nq} finite joint positions, got {q.tolist()}")
             q = np.minimum(np.maximum(q, self.lower), self.upper)
         self.q = q
-        self._last = None
+        self._last = self._branch = None
 
     def track(self, target_pos: np.ndarray, target_rot: np.ndarray | None = None, dt: float | None = None) -> IKResult:
         """`solve` warm from the last tracked solution (or the q given to `reset`); cold before either."""
         result = self.solve(target_pos, self.q, target_rot, dt)
         self.q = result.q
         return result
+
+    def _switch(
+        self,
+        stuck: IKResult,
+        q0: np.ndarray,
+        p_goal: np.ndarray,
+        r_goal: np.ndarray | None,
+        jump: bool,
+        box: tuple[list, list],
+    ) -> IKResult:
+        """Tracking missed the goal: look for the solution nearest in time; jump to it (no dt) or move over."""
+        self._stuck += 1
+        if self._stuck < 0 or p_goal.dot(p_goal) > self._far2:
+            return stuck  # (a search found nothing a moment ago, or the goal is beyond the arm's reach)
+        if stuck.error_m + self.cfg.orientation_weight * stuck.error_rad < SWITCH_AFTER_M:
+            return stuck  # a small lag (e.g. near a singularity) that tracking makes up on its own
+        self._branch = self._nearest_solution(p_goal, r_goal, q0)
+        if self._branch is None:
+            self._stuck = -SWITCH_RETRY_FRAMES
+            return stuck
+        self.switches += 1
+        return self._move_over(q0, p_goal, r_goal, jump, box)
+
+    def _nearest_solution(self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray) -> np.ndarray | None:
+        """Of the solutions cold-start seeds converge to, the one q0 reaches first at the velocity limits."""
+        seeds = self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
+        seeds += [self._rng.uniform(self.lower, self.upper) for _ in range(SWITCH_RANDOM_SEEDS)]
+        best, best_time = None, math.inf
+        for seed in seeds:
+            trial = self._descend(seed.copy(), p_goal, r_goal, self.cfg.max_iterations, cold=True)
+            if trial.reachable:
+                duration = float(np.max(np.abs(trial.q - q0) / self._velocity))
+                if duration < best_time:
+                    best, best_time = trial.q, duration
+        return best
+
+    def _move_over(
+        self,
+        q0: np.ndarray,
+        p_goal: np.ndarray,
+        r_goal: np.ndarray | None,
+        jump: bool,
+        box: tuple[list, list],
+    ) -> IKResult:
+        """One frame of the move to the other solution, which follows the goal; tracking again once there."""
+        branch = self._descend(self._branch, p_goal, r_goal, self.cfg.max_iterations)
+        if not branch.reachable:  # the goal moved where that solution does not follow: back to tracking
+            self._branch = None
+            return self._descend(q0, p_goal, r_goal, self.cfg.max_iterations, False, box)
+        if jump:
+            self._branch, self._stuck = None, 0
+            return branch
+        step = _clip(branch.q, box)
+        if step is branch.q:
+            self._branch, self._stuck = None, 0  # within this frame's reach: arrived
+            return self._descend(step, p_goal, r_goal, self.cfg.max_iterations, False, box)
+        self._branch = branch.q
+        return self._descend(step, p_goal, r_goal, 0)
 
     def _cold(self, p_goal: np.ndarray, r_goal: np.ndarray | None) -> IKResult:
         """Descents from the neutral posture, the nearest library poses, then random seeds; best kept."""
@@ -256,6 +339,12 @@ class Solver:
                     break
         return [candidates[i] for i in chosen]
 
+    def _evaluate(self, q: np.ndarray) -> np.ndarray:
+        """The task Jacobian at q; data.oMf then holds q's end-effector placement (see `_descend`)."""
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        self._cache_q, self._cache_J = q, J
+        return J
+
     def _descend(
         self,
         q: np.ndarray,
@@ -263,47 +352,37 @@ class Solver:
         r_goal: np.ndarray | None,
         max_iter: int,
         cold: bool = False,
-        lower: np.ndarray | None = None,
-        upper: np.ndarray | None = None,
+        box: tuple[list, list] | None = None,
     ) -> IKResult:
-        model, data, fid = self.model, self.data, self.frame_id
-        if lower is None:
-            lower, upper = self.lower, self.upper
+        """Damped least-squares iterations from q, every iterate within `box` (default: the joint limits)."""
+        if box is None:
+            box = self._limit_box
+        placement = self.data.oMf[self.frame_id]  # (a view: it follows every evaluation below)
         cfg = self.cfg
         tol_m2, tol_rad2 = self._tol_m2, self._tol_rad2
         w_rot = cfg.orientation_weight
+        w_rot2 = w_rot * w_rot
         six_d = r_goal is not None
         redundant = self._nq > (6 if six_d else 3)
-        scale = null_step = None
-        if redundant:
-            # Joints near a limit are made expensive to move (weighted least norm), so the others take the
-            # motion over before the arm is trapped at a limit; the posture pushes them back out.
-            scale, null_step = self._limits(q)
-        clamp = self._error_clamp
+        clamp2 = self._error_clamp**2
         abort_at = 5 if cold else -1
-        eye = self._eye6 if six_d else self._eye3
         best_q, best_cost, best_it, first_cost = q, math.inf, 0, math.inf
+        weight = None
+        # Why the cache: the previous solve ended by evaluating this very q; a warm start from its result
+        # (the tracking case) skips one Pinocchio call, often all the calls but the one after the step.
+        J = self._cache_J if q is self._cache_q else self._evaluate(q)
         it = 0
-        cached = q is self._cache_q
         while True:
-            if cached:
-                # Why: the previous solve ended by evaluating this very q; a warm start from its result
-                # (the tracking case) skips one Pinocchio call, often all but the final check.
-                J, placement, cached = self._cache_J, data.oMf[fid], False
-            else:
-                J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
-                placement = data.oMf[fid]
             e = p_goal - placement.translation
-            err2 = e @ e
+            err2 = e.dot(e)  # (ndarray.dot: about half the cost of @ on arrays this small)
             if six_d:
-                e_rot = pin.log3(r_goal @ placement.rotation.T)  # world-frame rotation vector
-                rot2 = e_rot @ e_rot
-                cost = err2 + w_rot * w_rot * rot2
+                e_rot = pin.log3(r_goal.dot(placement.rotation.T))  # world-frame rotation vector
+                rot2 = e_rot.dot(e_rot)
+                cost = err2 + w_rot2 * rot2
             else:
                 rot2 = 0.0
                 cost = err2
             if err2 <= tol_m2 and rot2 <= tol_rad2:
-                self._cache_q, self._cache_J = q, J
                 return IKResult(q, True, math.sqrt(err2), math.sqrt(rot2), it)
             if it == 0:
                 first_cost = cost
@@ -315,67 +394,83 @@ class Solver:
                 break  # (a cold seed that has not cut its error tenfold in 5 iterations rarely converges)
             it += 1
             size2 = err2
-            if err2 > clamp * clamp:
+            if err2 > clamp2:
                 # Error clamping (Buss): far goals pull with a bounded error, so the damping below stays
                 # moderate and an out-of-reach goal is approached at full speed, not crawled towards.
-                e = e * (clamp / math.sqrt(err2))
-                size2 = clamp * clamp
+                e *= math.sqrt(clamp2 / err2)
+                size2 = clamp2
             if six_d:
                 A = J * self._row_weights
                 e = np.concatenate((e, w_rot * e_rot))
-                size2 += w_rot * w_rot * rot2
+                size2 += w_rot2 * rot2
             else:
                 A = J[:3]
+            posture = None
+            if it == 1 and redundant:
+                # Joints near a limit are made expensive to move (weighted least norm), so the others take the
+                # motion over before the arm is trapped at a limit, and the posture pushes them back out. The
+                # push acts on the first step only: a goal that holds still leaves the arm still, and the
+                # later iterations converge on the task alone.
+                weight, posture = self._limits(q)
             # Damping grows with the error (Levenberg-Marquardt style): large steps stay stable far from
             # the goal and near singularities, and vanishes at convergence so the goal is met exactly.
             damping = cfg.damping + self._lm * size2
-            # The null-space step acts once per solve, on its first step: a goal that holds still leaves the
-            # arm still, and the later iterations converge on the task alone.
-            posture = null_step if it == 1 else None
-            dq = self._step(A, e, posture, damping, eye, scale)
+            dq = self._step(A, e, posture, damping, weight)
             q_new = q + dq
-            q_clip = np.minimum(np.maximum(q_new, lower), upper)
-            outside = q_new - q_clip
-            if outside @ outside > 0.0:  # (cheaper than (q_clip != q_new).any() on 6-7 joints)
-                keep = outside == 0.0
-                # Box constraint: joints that would leave their range are frozen at the bound and the
-                # step is recomputed with the others, so the task keeps progressing (no stall at limits).
-                dq = self._step(A * keep, e, None if posture is None else posture * keep, damping, eye, scale)
-                dq = np.where(keep, dq, q_clip - q)
-                q_clip = np.minimum(np.maximum(q + dq, lower), upper)
-            q = q_clip
+            if _clip(q_new, box) is not q_new:
+                q_new = self._box(q, q_new, A, e, posture, damping, weight, box)
+            q = q_new
+            J = self._evaluate(q)
+        if best_q is not q:
+            J = self._evaluate(best_q)
         q = best_q
-        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
-        self._cache_q, self._cache_J = q, J
-        placement = data.oMf[fid]
         e = p_goal - placement.translation
         err_m = math.sqrt(e @ e)
         err_rad = float(np.linalg.norm(pin.log3(r_goal @ placement.rotation.T))) if six_d else 0.0
         return IKResult(q, err_m <= cfg.tolerance_m and err_rad <= cfg.tolerance_rad, err_m, err_rad, it)
 
-    def _limits(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Per-joint step scale and null-space posture step of a redundant arm, from where q is in its range.
+    def _box(
+        self,
+        q: np.ndarray,
+        q_new: np.ndarray,
+        A: np.ndarray,
+        e: np.ndarray,
+        posture: np.ndarray | None,
+        damping: float,
+        weight: np.ndarray | None,
+        box: tuple[list, list],
+    ) -> np.ndarray:
+        """The step from q to q_new leaves `box`: those joints stop at the bound, the others re-solve."""
+        # Box constraint: so the task keeps progressing with the free joints (no stall at a limit).
+        q_clip = _clip(q_new, box)
+        keep = q_clip == q_new
+        frozen = np.where(keep, 0.0, q_clip - q)
+        dq = self._step(A * keep, e - A @ frozen, None if posture is None else posture * keep, damping, weight)
+        dq += frozen
+        return _clip(q + dq, box)
 
-        scale = 1/sqrt(1 + |dH/dq|), H the joint-limit barrier of Chan and Dubey (1995): 1 mid-range, -> 0 at a
-        limit, so the other joints take the motion over (weighted least norm). posture = -posture_gain u^3 half
-        range, u = (q - mid) / half range: a pull toward mid-range that grows with the cube of the distance,
-        never faster than POSTURE_SPEED of the velocity limit.
+    def _limits(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per-joint weights and null-space posture step of a redundant arm, from where q is in its range.
+
+        With u = (q - mid) / half range: weight = 1 / (1 + |dH/dq|), H the joint-limit barrier of Chan and
+        Dubey (1995), |dH/dq| = 2 |u| / (half range (1 - u^2)^2): 1 mid-range, -> 0 at a limit, so the other
+        joints take the motion over (weighted least norm, W^-1 = diag(weight)). posture = -posture_gain u^3
+        half range: a pull toward mid-range that grows with the cube of the distance, never faster than
+        POSTURE_SPEED of the velocity limit.
         """
-        to_lower = q - self.lower
-        to_upper = self.upper - q
-        product = to_lower * to_upper
-        product *= product
-        product += 1e-24
-        scale = 1.0 / np.sqrt(1.0 + np.abs(self._range2_4 * (to_lower - to_upper) / product))
-        if self._posture_scale is None:
-            return scale, None
-        u = (q - self._mid) * self._inv_half
-        posture = self._posture_scale * (u * u * u)
-        return scale, np.minimum(np.maximum(posture, self._posture_cap_neg), self._posture_cap)
+        # (Python floats: on 6-7 joints a dozen numpy calls cost ~3x this loop)
+        weight, posture = [], []
+        for qi, (mid, inv_half, gain, cap) in zip(q.tolist(), self._limit_terms):
+            u = (qi - mid) * inv_half
+            w = 1.0 - u * u
+            weight.append(1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24)))
+            push = gain * u * u * u
+            posture.append(cap if push > cap else -cap if push < -cap else push)
+        return np.array(weight), (np.array(posture) if self._posture_gain > 0 else None)
 
     @staticmethod
     def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """x with A x = b for a symmetric positive definite A (JJ^T + damping I)."""
+        """x with A x = b for a symmetric positive definite A (A W^-1 A^T + damping I)."""
         if _dposv is not None:
             _, x, info = _dposv(A, b)
             if info == 0:
@@ -383,31 +478,32 @@ class Solver:
         return np.linalg.solve(A, b)  # pragma: no cover - no scipy, or A not numerically SPD
 
     def _step(
-        self,
-        A: np.ndarray,
-        e: np.ndarray,
-        posture: np.ndarray | None,
-        damping: float,
-        eye: np.ndarray,
-        scale: np.ndarray | None = None,
+        self, A: np.ndarray, e: np.ndarray, posture: np.ndarray | None, damping: float, weight: np.ndarray | None
     ) -> np.ndarray:
-        """Damped (weighted) least-squares step on the task plus the posture step in the task null space."""
-        # J+ e + (I - J+ J) p  ==  J+ (e - J p) + p: one small solve for task and null-space posture.
-        rhs = e if posture is None else e - A @ posture
-        if scale is not None:
-            A = A * scale  # weighted least norm: J W^-1/2, W = diag(1 / scale^2)
-        AT = A.T
-        AAt = A @ AT
-        AAt += damping * eye
-        dq = AT @ self._solve_spd(AAt, rhs)
-        if scale is not None:
-            dq *= scale
+        """Damped (weighted) least-squares step on the task plus `posture` (a joint step) in its null space."""
+        # W^-1 A^T (A W^-1 A^T + damping I)^-1 (e - A p) + p == W^-1 A+ e + (I - A+ A) p (A+ weighted): one
+        # small (3x3 or 6x6) solve for task and posture.
+        rhs = e if posture is None else e - A.dot(posture)
+        AW = A if weight is None else A * weight
+        M = AW.dot(A.T)
+        for i in range(len(e)):
+            M[i, i] += damping
+        dq = AW.T.dot(self._solve_spd(M, rhs))
         if posture is not None:
             dq += posture
-        size2 = dq @ dq
+        size2 = dq.dot(dq)
         if size2 > self._max_step2:
             dq *= math.sqrt(self._max_step2 / size2)
         return dq
+
+
+def _clip(q: np.ndarray, box: tuple[list, list]) -> np.ndarray:
+    """q itself when within the box (bounds as Python floats: a loop is cheaper than numpy on 6-7 joints)."""
+    lower, upper = box
+    for x, lo, hi in zip(q.tolist(), lower, upper):
+        if x < lo or x > hi:
+            return np.minimum(np.maximum(q, lower), upper)
+    return q
 
 
 # Pose libraries by robot and seed: bindings driving the same arm share one (read-only) instead of each
