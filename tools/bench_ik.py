@@ -148,13 +148,15 @@ def errors(robot: Robot, q: np.ndarray, p: np.ndarray, r: np.ndarray | None) -> 
 
 
 def run_warm(robot: Robot, solvers: dict, path: np.ndarray, six_d: bool) -> dict:
-    """Every solver tracks `path`, interleaved frame by frame; per solver: times (us), ok %, jumps."""
+    """Every solver tracks `path`, interleaved frame by frame; per solver: times (us), ok %, jumps, and the
+    frames it missed as (previous q, target position, target rotation)."""
     names = list(solvers)
     q = {n: path[0].copy() for n in names}
     wall = {n: [] for n in names}
     cpu = {n: [] for n in names}
     ok = dict.fromkeys(names, 0)
     jumps = {n: [] for n in names}
+    missed = {n: [] for n in names}
     limit = robot.velocity * DT
     for k, q_ref in enumerate(path):
         p, r = robot.fk(q_ref)
@@ -165,7 +167,10 @@ def run_warm(robot: Robot, solvers: dict, path: np.ndarray, six_d: bool) -> dict
             wall[n].append(time.perf_counter_ns() - t0)
             cpu[n].append(time.thread_time_ns() - c0)
             err_m, err_rad = errors(robot, q_new, p, r)
-            ok[n] += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
+            if err_m < POS_TOL_M and err_rad < ROT_TOL_RAD:
+                ok[n] += 1
+            else:
+                missed[n].append((q[n], p, r))
             jumps[n].append(float(np.max(np.abs(q_new - q[n]) / limit)))
             q[n] = q_new
     return {
@@ -175,6 +180,7 @@ def run_warm(robot: Robot, solvers: dict, path: np.ndarray, six_d: bool) -> dict
             "ok": 100.0 * ok[n] / len(path),
             "jump": max(jumps[n]),
             "jumps": int(np.sum(np.array(jumps[n]) > 1.0 + 1e-9)),
+            "missed": missed[n],
         }
         for n in names
     }
@@ -194,6 +200,26 @@ def run_cold(robot: Robot, solvers: dict, targets: list, six_d: bool) -> dict:
             err_m, err_rad = errors(robot, q, p, r)
             ok[n] += err_m < POS_TOL_M and err_rad < ROT_TOL_RAD
     return {n: {"wall": np.array(wall[n]) / 1e3, "ok": 100.0 * ok[n] / len(targets)} for n in names}
+
+
+def solvable_within_a_frame(robot: Robot, missed: list) -> int:
+    """How many missed frames have a solution within one frame's velocity reach of the previous posture, found
+    by a patient search (300 iterations from the previous posture, then 40 random seeds in the reach box)."""
+    deep = Solver(robot, IKConfig(max_iterations=300, posture_gain=0.0, branch_switch=False))
+    deep._patience = 50
+    reach = robot.velocity * DT
+    rng = np.random.default_rng(3)
+    count = 0
+    for q_prev, p, r in missed:
+        lower, upper = np.maximum(robot.lower, q_prev - reach), np.minimum(robot.upper, q_prev + reach)
+        for seed in [q_prev, *rng.uniform(lower, upper, size=(40, robot.nq))]:
+            q = deep.solve(p, seed.copy(), r, dt=None).q
+            if np.all(q >= lower - 1e-12) and np.all(q <= upper + 1e-12):
+                err_m, err_rad = errors(robot, q, p, r)
+                if err_m < POS_TOL_M and err_rad < ROT_TOL_RAD:
+                    count += 1
+                    break
+    return count
 
 
 def tune_dls(robot: Robot, cfg: IKConfig, six_d: bool, frames: int = 300) -> float:
@@ -228,19 +254,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=3000, help="warm path length (30 Hz frames)")
     ap.add_argument("--cold", type=int, default=300, help="random cold-start goals per robot and goal type")
     ap.add_argument("--no-pink", action="store_true", help="leave pink out (faster)")
+    ap.add_argument("--wide-seeds", default="1", help="seeds of the wide paths (comma-separated; 1 is 'wide')")
     ap.add_argument("--out", help="also write the markdown table here")
     ap.add_argument("--update-benchmarks", action="store_true", help="rewrite the block in docs/BENCHMARKS.md '## IK'")
     args = ap.parse_args(argv)
 
     cfg = IKConfig()
     head = machine()
-    rows = []
+    rows, misses = [], []
     for name in args.robots.split(","):
         robot = load(name)
         rng = np.random.default_rng(7)
         targets = [robot.fk(q) for q in rng.uniform(robot.lower, robot.upper, size=(args.cold, robot.nq))]
-        paths = {"neutral": neutral_path(robot, args.frames), "wide": wide_path(robot, args.frames)}
-        span = (paths["wide"].max(0) - paths["wide"].min(0)) / (robot.upper - robot.lower)
+        paths = {"neutral": neutral_path(robot, args.frames)}
+        for seed in map(int, args.wide_seeds.split(",")):
+            paths["wide" if seed == 1 else f"wide s{seed}"] = wide_path(robot, args.frames, seed=seed)
+        wide = np.concatenate([path for path_name, path in paths.items() if path_name != "neutral"])
+        span = (wide.max(0) - wide.min(0)) / (robot.upper - robot.lower)
         for six_d in (False, True):
             goal = "6D" if six_d else "position"
             damping = tune_dls(robot, cfg, six_d)
@@ -254,7 +284,14 @@ def main(argv: list[str] | None = None) -> int:
                 warm["pink"], cold["pink"] = pink_warm.solve, pink_cold.solve
             cold_res = run_cold(robot, cold, targets, six_d)
             for path_name, path in paths.items():
+                switches = ours.switches
                 res = run_warm(robot, warm, path, six_d)
+                missed = res["teleopd"]["missed"]
+                misses.append(
+                    f"| {name} | {goal} | {path_name} | {len(missed)} | {solvable_within_a_frame(robot, missed)} "
+                    f"| {ours.switches - switches} |"
+                )
+                print(misses[-1], flush=True)
                 base = float(np.median(res[f"DLS ({damping:g})"]["cpu"]))
                 for label, w in res.items():
                     c = cold_res[label]
@@ -288,6 +325,14 @@ def main(argv: list[str] | None = None) -> int:
         "| warm median wall | warm p99 wall | ratio to DLS | cold ok % | cold median | cold p99 |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        "teleopd's missed warm frames: how many had a solution within one frame's velocity reach of the posture "
+        "it came from (a patient search: 300 iterations, then 40 random seeds in that box; the rest needed the "
+        "arm to reconfigure first), and how often tracking moved over to another solution (`branch_switch`).",
+        "",
+        "| robot | goal | path | missed frames | solvable within a frame | branch switches |",
+        "|---|---|---|---|---|---|",
+        *misses,
     ]
     text = "\n".join(table) + "\n"
     print(text)

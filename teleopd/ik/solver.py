@@ -355,6 +355,7 @@ class Solver:
         box: tuple[list, list] | None = None,
     ) -> IKResult:
         """Damped least-squares iterations from q, every iterate within `box` (default: the joint limits)."""
+        capped = box is None or box is self._limit_box  # (else the velocity box bounds every step)
         if box is None:
             box = self._limit_box
         placement = self.data.oMf[self.frame_id]  # (a view: it follows every evaluation below)
@@ -415,10 +416,10 @@ class Solver:
             # Damping grows with the error (Levenberg-Marquardt style): large steps stay stable far from
             # the goal and near singularities, and vanishes at convergence so the goal is met exactly.
             damping = cfg.damping + self._lm * size2
-            dq = self._step(A, e, posture, damping, weight)
+            dq = self._step(A, e, posture, damping, weight, capped)
             q_new = q + dq
             if _clip(q_new, box) is not q_new:
-                q_new = self._box(q, q_new, A, e, posture, damping, weight, box)
+                q_new = self._box(q, q_new, A, e, posture, damping, weight, box, capped)
             q = q_new
             J = self._evaluate(q)
         if best_q is not q:
@@ -439,13 +440,16 @@ class Solver:
         damping: float,
         weight: np.ndarray | None,
         box: tuple[list, list],
+        capped: bool,
     ) -> np.ndarray:
         """The step from q to q_new leaves `box`: those joints stop at the bound, the others re-solve."""
         # Box constraint: so the task keeps progressing with the free joints (no stall at a limit).
         q_clip = _clip(q_new, box)
         keep = q_clip == q_new
         frozen = np.where(keep, 0.0, q_clip - q)
-        dq = self._step(A * keep, e - A @ frozen, None if posture is None else posture * keep, damping, weight)
+        dq = self._step(
+            A * keep, e - A.dot(frozen), None if posture is None else posture * keep, damping, weight, capped
+        )
         dq += frozen
         return _clip(q + dq, box)
 
@@ -468,32 +472,36 @@ class Solver:
             posture.append(cap if push > cap else -cap if push < -cap else push)
         return np.array(weight), (np.array(posture) if self._posture_gain > 0 else None)
 
-    @staticmethod
-    def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """x with A x = b for a symmetric positive definite A (A W^-1 A^T + damping I)."""
-        if _dposv is not None:
-            _, x, info = _dposv(A, b)
-            if info == 0:
-                return x
-        return np.linalg.solve(A, b)  # pragma: no cover - no scipy, or A not numerically SPD
-
     def _step(
-        self, A: np.ndarray, e: np.ndarray, posture: np.ndarray | None, damping: float, weight: np.ndarray | None
+        self,
+        A: np.ndarray,
+        e: np.ndarray,
+        posture: np.ndarray | None,
+        damping: float,
+        weight: np.ndarray | None,
+        capped: bool,
     ) -> np.ndarray:
         """Damped (weighted) least-squares step on the task plus `posture` (a joint step) in its null space."""
         # W^-1 A^T (A W^-1 A^T + damping I)^-1 (e - A p) + p == W^-1 A+ e + (I - A+ A) p (A+ weighted): one
-        # small (3x3 or 6x6) solve for task and posture.
+        # small (3x3 or 6x6) SPD solve, by LAPACK's Cholesky, for task and posture.
         rhs = e if posture is None else e - A.dot(posture)
         AW = A if weight is None else A * weight
         M = AW.dot(A.T)
         for i in range(len(e)):
             M[i, i] += damping
-        dq = AW.T.dot(self._solve_spd(M, rhs))
+        if _dposv is not None:
+            _, x, info = _dposv(M, rhs)
+            if info != 0:  # pragma: no cover - not numerically SPD
+                x = np.linalg.solve(M, rhs)
+        else:  # pragma: no cover - no scipy
+            x = np.linalg.solve(M, rhs)
+        dq = AW.T.dot(x)
         if posture is not None:
             dq += posture
-        size2 = dq.dot(dq)
-        if size2 > self._max_step2:
-            dq *= math.sqrt(self._max_step2 / size2)
+        if capped:  # (a velocity box bounds the step already)
+            size2 = dq.dot(dq)
+            if size2 > self._max_step2:
+                dq *= math.sqrt(self._max_step2 / size2)
         return dq
 
 
