@@ -334,3 +334,88 @@ def test_robot_from_config_section():
     np.testing.assert_allclose(robot.neutral, [0.0, 0.3, 1.5])
     res = Solver(robot).solve(robot.fk([0.2, 0.4, 1.2])[0], robot.neutral)
     assert res.reachable  # the locked wrist stays at its reference posture
+
+
+def _around_the_base(robot, frames, degrees):
+    """Goals circling the base from azimuth 140 deg, `degrees` further over the first 60 frames, then holding."""
+    q_start = robot.neutral.copy()
+    q_start[0] = math.radians(140)
+    p0, _ = robot.fk(q_start)
+    radius, azimuth = math.hypot(p0[0], p0[1]), math.atan2(p0[1], p0[0])
+    goals = []
+    for k in range(frames):
+        a = azimuth + math.radians(degrees * min(k, 60) / 60)
+        goals.append(np.array([radius * math.cos(a), radius * math.sin(a), p0[2]]))
+    return q_start, goals
+
+
+@pytest.mark.parametrize("branch_switch", [True, False])
+def test_tracking_stuck_at_a_joint_limit_moves_over_to_another_solution(branch_switch):
+    """Shipped arm, position goal circling the base past its 160 deg limit: with branch_switch the arm moves
+    over to a solution reaching round the other way, within the velocity limit on every frame, and tracks
+    again; without, it stays stuck at the limit, never jumping either."""
+    robot = _load("default")
+    solver = Solver(robot, IKConfig(branch_switch=branch_switch))
+    q, goals = _around_the_base(robot, 150, 60)
+    reached = []
+    for p in goals:
+        res = solver.solve(p, q, None, dt=1 / 30)
+        assert np.all(np.abs(res.q - q) <= robot.velocity / 30 + 1e-12)
+        assert np.all(res.q >= robot.lower) and np.all(res.q <= robot.upper)
+        err_m, _ = _errors(robot, res.q, p)
+        assert res.error_m == pytest.approx(err_m, abs=1e-9)
+        reached.append(res.reachable)
+        q = res.q
+    if branch_switch:
+        assert solver.switches >= 1 and all(reached[-30:])
+    else:
+        assert solver.switches == 0 and not any(reached[-30:])
+        assert robot.upper[0] - q[0] < 0.05  # waiting at the base joint's limit
+
+
+def test_without_dt_a_stuck_solve_returns_the_other_solution_at_once():
+    """The same goal without `dt` (the caller's limiter bounds the motion): the warm solve that is stuck at the
+    limit returns a solution on the other branch, reachable, in one call."""
+    robot = _load("default")
+    solver = Solver(robot)
+    q, goals = _around_the_base(robot, 61, 60)
+    for p in goals:
+        q = solver.solve(p, q, None, dt=1 / 30).q
+    res = solver.solve(goals[-1], q)
+    assert res.reachable and solver.switches >= 1
+    assert np.max(np.abs(res.q - q)) > 0.5  # another branch, not a step along this one
+
+
+def test_an_out_of_reach_goal_does_not_switch_branches():
+    """A goal beyond the arm's reach, held for many frames: tracking stretches toward it and never moves over
+    to another solution (there is none)."""
+    robot = _load("ur5")
+    solver = Solver(robot)
+    q = robot.neutral.copy()
+    far = np.array([2.0, 0.5, 0.4])
+    for _ in range(40):
+        res = solver.solve(far, q, None, dt=1 / 30)
+        assert not res.reachable
+        q = res.q
+    assert solver.switches == 0
+    best_random = min(np.linalg.norm(robot.fk(q)[0] - far) for q in _random_targets_q(robot, 500))
+    assert res.error_m <= best_random + 0.05  # stretched toward it (the limit weighting holds back a few cm)
+
+
+def test_wide_position_path_on_a_6dof_arm_is_mostly_tracked_within_the_velocity_bound():
+    """Z1, position goals over 87.5 % of every joint's range (3 redundant joints): no frame moves a joint
+    faster than its limit, and branch switching keeps tracking far ahead of waiting at a limit."""
+    robot = _load("z1")
+    path = _wide_path(robot, 1500)
+    ok = {}
+    for branch_switch in (True, False):
+        solver = Solver(robot, IKConfig(branch_switch=branch_switch))
+        q, hits = path[0], 0
+        for q_ref in path:
+            p, _ = robot.fk(q_ref)
+            res = solver.solve(p, q, None, dt=1 / 30)
+            assert np.all(np.abs(res.q - q) <= robot.velocity / 30 + 1e-12)
+            hits += _errors(robot, res.q, p)[0] < 1e-3
+            q = res.q
+        ok[branch_switch] = hits / len(path)
+    assert ok[True] > 0.9 and ok[True] > ok[False] + 0.05
