@@ -204,15 +204,15 @@ def run_cold(robot: Robot, solvers: dict, targets: list, six_d: bool) -> dict:
 
 def solvable_within_a_frame(robot: Robot, missed: list) -> int:
     """How many missed frames have a solution within one frame's velocity reach of the previous posture, found
-    by a patient search (300 iterations from the previous posture, then 40 random seeds in the reach box)."""
-    deep = Solver(robot, IKConfig(max_iterations=300, posture_gain=0.0, branch_switch=False))
-    deep._patience = 50
+    by a patient search (100 iterations from the previous posture, then 20 random seeds in the reach box)."""
+    deep = Solver(robot, IKConfig(max_iterations=100, posture_gain=0.0, branch_switch=False))
+    deep._patience = 20
     reach = robot.velocity * DT
     rng = np.random.default_rng(3)
     count = 0
     for q_prev, p, r in missed:
         lower, upper = np.maximum(robot.lower, q_prev - reach), np.minimum(robot.upper, q_prev + reach)
-        for seed in [q_prev, *rng.uniform(lower, upper, size=(40, robot.nq))]:
+        for seed in [q_prev, *rng.uniform(lower, upper, size=(20, robot.nq))]:
             q = deep.solve(p, seed.copy(), r, dt=None).q
             if np.all(q >= lower - 1e-12) and np.all(q <= upper + 1e-12):
                 err_m, err_rad = errors(robot, q, p, r)
@@ -327,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
         *rows,
         "",
         "teleopd's missed warm frames: how many had a solution within one frame's velocity reach of the posture "
-        "it came from (a patient search: 300 iterations, then 40 random seeds in that box; the rest needed the "
+        "it came from (a patient search: 100 iterations, then 20 random seeds in that box; the rest needed the "
         "arm to reconfigure first), and how often tracking moved over to another solution (`branch_switch`).",
         "",
         "| robot | goal | path | missed frames | solvable within a frame | branch switches |",

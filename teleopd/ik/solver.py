@@ -72,6 +72,8 @@ SWITCH_RETRY_FRAMES = 15
 # ...and only once tracking misses by this much (metres, plus orientation_weight x radians): a lag of a few
 # millimetres near a singularity is made up within frames, a move to another solution takes a second.
 SWITCH_AFTER_M = 0.005
+# A warm solve that misses retries from this many random postures within the frame's velocity reach.
+REACH_SEEDS = 8
 
 
 class IKResult(NamedTuple):
@@ -198,14 +200,15 @@ class Solver:
         start = q0
         if continuing and not redundant:
             start = _clip(q0 + (q0 - self._previous), box)
-        if self._branch is None:
-            result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, box)
-            if not result.reachable and continuing and self.cfg.branch_switch:
-                result = self._switch(result, q0, target_pos, target_rot, dt is None, box)
-            elif result.reachable:
-                self._stuck = 0
-        else:
+        result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, box)
+        if not result.reachable and continuing and dt is not None:
+            result = self._retry_within_reach(result, target_pos, target_rot, box)
+        if result.reachable:
+            self._branch, self._stuck = None, 0  # (on the way over to another solution, too: tracking again)
+        elif self._branch is not None:
             result = self._move_over(q0, target_pos, target_rot, dt is None, box)
+        elif continuing and self.cfg.branch_switch:
+            result = self._switch(result, q0, target_pos, target_rot, dt is None, box)
         self._previous, self._last = q0, result.q
         return result
 
@@ -224,6 +227,27 @@ class Solver:
         result = self.solve(target_pos, self.q, target_rot, dt)
         self.q = result.q
         return result
+
+    def _retry_within_reach(
+        self, missed: IKResult, p_goal: np.ndarray, r_goal: np.ndarray | None, box: tuple[list, list]
+    ) -> IKResult:
+        """Descents from random postures within this frame's reach; the first that reaches the goal, else the
+        closest pose of all (the descent from the last solution can stall at a joint limit where another
+        posture within reach meets the goal)."""
+        lower, upper = np.array(box[0]), np.array(box[1])
+        best = missed
+        for _ in range(REACH_SEEDS):
+            trial = self._descend(self._rng.uniform(lower, upper), p_goal, r_goal, self.cfg.max_iterations, False, box)
+            if trial.reachable:
+                return trial
+            if (
+                trial.error_m + self.cfg.orientation_weight * trial.error_rad
+                < best.error_m + self.cfg.orientation_weight * best.error_rad
+            ):
+                best = trial
+        if best.q is not self._cache_q:
+            self._evaluate(best.q)  # (the Jacobian cache follows the returned q)
+        return best
 
     def _switch(
         self,
@@ -281,7 +305,11 @@ class Solver:
             self._branch, self._stuck = None, 0  # within this frame's reach: arrived
             return self._descend(step, p_goal, r_goal, self.cfg.max_iterations, False, box)
         self._branch = branch.q
-        return self._descend(step, p_goal, r_goal, 0)
+        landed = self._descend(step, p_goal, r_goal, self.cfg.max_iterations, False, box)
+        if landed.reachable:  # a solution within this frame's reach on the way over: tracking from there
+            self._branch, self._stuck = None, 0
+            return landed
+        return self._descend(step, p_goal, r_goal, 0)  # (not the descent's pose: it may head back)
 
     def _cold(self, p_goal: np.ndarray, r_goal: np.ndarray | None) -> IKResult:
         """Descents from the neutral posture, the nearest library poses, then random seeds; best kept."""
