@@ -10,9 +10,12 @@ Tracking (a warm solve from the solver's own last solution) carries the last mot
 bouncing back onto the mirrored one. On redundant tasks (7-DOF 6D, 6-DOF position-only) the null space is
 used only to keep joints away from their limits (weighted least norm plus a push p that vanishes mid-range),
 never to pull toward a fixed posture, so a goal that holds still leaves the arm still.
-When tracking is stuck (a warm solve misses the goal, typically with a joint at its limit, and no solution
-lies within one step), the nearest other solution, in time at the velocity limits, is looked for among the
-cold-start seeds; with `dt` the arm moves over to it at the velocity limits, the goal followed all the while.
+A warm solve (with `dt`) that misses the goal retries from random postures within the frame's reach. When
+tracking is stuck all the same, by more than SWITCH_AFTER_M (typically a joint at its limit on a posture from
+which the goal continues only through it), the solution nearest in time at the velocity limits is looked for
+among the cold-start seeds (`branch_switch`), and the arm moves over to it along a straight joint-space line
+at the velocity limits (with `dt`; without, the solve returns it and the caller's limiter paces the move). That
+solution follows the goal meanwhile; tracking resumes on arrival, or once a solution lies within reach.
 Cold solves try the neutral posture, the nearest poses of a precomputed library, then random restarts.
 A Solver keeps Pinocchio data and tracking state and is not thread-safe: one per robot binding.
 """
