@@ -9,9 +9,11 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from teleopd.config import HandConfig
+from teleopd.export import export
 from teleopd.hand.classifier import DEFAULT_WEIGHTS, HandClassifier, HandModelError, save_weights
 from teleopd.hand.crop import crop_settings
 from teleopd.hand.model import HandNet, HandNetConfig
+from teleopd.onnxnet import RUNTIMES
 
 SMALL = HandNetConfig(c=1, f=(5,), s=8, u=1, n=(80,))
 SETTINGS = crop_settings(HandConfig())
@@ -71,6 +73,7 @@ def test_files_without_occluder_settings_mean_the_papers_segmentation(tmp_path):
     with safe_open(str(tmp_path / "m.safetensors"), framework="pt") as f:
         tensors = {k: f.get_tensor(k) for k in f.keys()}
     save_file(tensors, str(tmp_path / "old.safetensors"), metadata=meta)
+    export(tmp_path / "old.safetensors")
     old = HandClassifier.load(tmp_path / "old.safetensors")
     assert old.preprocessing == {**SETTINGS, "occluder_margin_mm": 0.0, "surface_step_mm": 0.0}
 
@@ -102,14 +105,21 @@ def test_shipped_model_accuracy_on_fresh_subjects(tmp_path):
     assert acc >= FLOOR, f"shipped model: {acc:.3f} on 200 fresh crops"
 
 
-def test_fast_single_image_path_equals_the_model():
+@pytest.mark.parametrize("runtime", RUNTIMES)
+def test_single_many_and_batch_give_the_torch_models_p_closed(tmp_path, runtime):
+    """predict, predict_many and predict_batch on either runtime give the torch model's p_closed (odd map sides:
+    floor pooling)."""
     torch.manual_seed(1)
-    for cfg in (SMALL, HandNetConfig(c=2, f=(5, 3), s=8, u=2, n=(80, 120))):  # odd map sides: floor pooling
+    for k, cfg in enumerate((SMALL, HandNetConfig(c=2, f=(5, 3), s=8, u=2, n=(80, 120)))):
         model = HandNet(cfg).eval()
-        clf = HandClassifier(model, "binarized", SETTINGS)
+        save_weights(model, tmp_path / f"m{k}.safetensors", "binarized", SETTINGS)
+        clf = HandClassifier.load(tmp_path / f"m{k}.safetensors", runtime=runtime)
         imgs = np.random.default_rng(2).random((8, 50, 50), dtype=np.float32)
-        single = [clf.predict(im) for im in imgs]
-        assert single == pytest.approx(list(clf.predict_batch(imgs)), abs=1e-5)
+        with torch.no_grad():
+            want = model.probabilities(torch.from_numpy(imgs)[:, None])[:, 1].numpy()
+        assert [clf.predict(im) for im in imgs] == pytest.approx(list(want), abs=1e-6)
+        assert clf.predict_many(list(imgs)) == pytest.approx(list(want), abs=1e-6)
+        assert list(clf.predict_batch(imgs, batch=3)) == pytest.approx(list(want), abs=1e-6)
 
 
 def test_shipped_model_carries_its_calibration():

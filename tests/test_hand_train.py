@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from teleopd.config import HandConfig
-from teleopd.hand.classifier import HandClassifier
+from teleopd.hand import model as hand_model
 from teleopd.hand.model import HandNetConfig
 from teleopd_train.hand import dataset
 from teleopd_train.hand.synthetic import generate
@@ -33,7 +33,7 @@ def test_a_small_run_learns_people_it_never_saw(crops):
 def test_distillation_learns_from_the_teacher_not_the_labels(crops):
     """With every label open, a distilled student follows the shipped teacher; labels alone learn nothing."""
     x, _, x_test, y_test = crops
-    teacher = HandClassifier.load().model
+    teacher = hand_model.load()
     wrong = np.zeros(len(x), np.int64)  # every label "open": only the teacher knows better
     budget = TrainBudget(epochs=6, lr=2e-3, distill_weight=1.0)
     student = predict(train_model(SMALL, x, wrong, budget, progress=False, teacher=teacher), x_test)

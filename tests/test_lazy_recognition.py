@@ -16,7 +16,7 @@ from teleopd.sim.stick import depth, skeleton
 from teleopd.stages import build_stages
 from teleopd.stages.loading import ModelFileError
 
-from .conftest import client_session, free_port
+from .conftest import client_session, free_port, run_sim
 
 
 async def _ready_before_models(monkeypatch) -> None:
@@ -130,3 +130,30 @@ def test_lazy_stages_leave_torch_unimported():
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+@pytest.mark.slow
+def test_the_running_daemon_classifies_without_torch(daemon):
+    """A `teleopd run` daemon whose hand model has classified frames has none of torch's libraries mapped, while
+    the ONNX runtime it classifies with and Pinocchio are (so the check reads the right process's live maps)."""
+    from teleopd.onnxnet import default_runtime
+
+    d = daemon("")
+    s = client_session(d.endpoint)
+    hands: list[dict] = []
+    sub = s.declare_subscriber("teleop/sensor/kinect0/hand",
+                               lambda x: hands.append(messages.decode(x.payload.to_bytes())))
+    try:
+        d.wait_ready(s)
+        run_sim("pick_and_place", 0, d.endpoint, timeout=120)  # a rendered person: real hand crops
+        classified = [h for h in hands if h["raw"] in ("open", "closed") or h.get("reason") == "uncertain"]
+        assert classified, hands[-3:]
+        libs = {line.split()[-1] for line in open(f"/proc/{d.proc.pid}/maps").read().splitlines()
+                if len(line.split()) >= 6}
+    finally:
+        sub.undeclare()
+        s.close()
+        d.stop()
+    runtime_lib = "onnxruntime_pybind11_state" if default_runtime() == "onnxruntime" else "cv2"
+    assert any(runtime_lib in p for p in libs) and any("libpinocchio" in p for p in libs), sorted(libs)[:20]
+    assert not [p for p in libs if "/torch/" in p or "libtorch" in p], sorted(p for p in libs if "torch" in p)

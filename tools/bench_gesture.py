@@ -1,6 +1,6 @@
 """Benchmark gesture recognition cost on this CPU: per-frame motion update and per-window classification.
 
-    .venv/bin/python tools/bench_gesture.py [--windows 300] [--threads 1]
+    .venv/bin/python tools/bench_gesture.py [--windows 300] [--runtime onnxruntime|opencv]
 """
 
 from __future__ import annotations
@@ -11,10 +11,9 @@ import platform
 import time
 
 import numpy as np
-import torch
 
 from teleopd.config import GestureConfig
-from teleopd.gesture import model as gm
+from teleopd.gesture import network
 from teleopd.gesture.motion import Intrinsics
 from teleopd.gesture.recognizer import GestureRecognizer
 
@@ -27,12 +26,11 @@ def stats(samples: list[float]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--windows", type=int, default=300)
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--runtime", default="", help="onnxruntime or opencv (default: onnxruntime when installed)")
     ap.add_argument("--model", default="")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
     cfg = GestureConfig(model=args.model)
-    rec = GestureRecognizer(gm.load(args.model), cfg)
+    rec = GestureRecognizer(network.load(args.model, args.runtime), cfg)
     k = Intrinsics(580.0, 580.0, 319.5, 239.5)
     rng = np.random.default_rng(0)
     joints = {"hip_center": [0.0, 0.1, 2.5], "spine": [0.0, 0.0, 2.5], "shoulder_center": [0.0, -0.35, 2.5],
@@ -54,9 +52,10 @@ def main() -> None:
         push_cpu.append(c1 - c0)
         window_cpu.append(c2 - c1)
     load1 = os.getloadavg()
-    print(f"Command: `.venv/bin/python tools/bench_gesture.py --windows {args.windows} --threads {args.threads}`")
+    runtime = rec.model.net.runtime
+    print(f"Command: `.venv/bin/python tools/bench_gesture.py --windows {args.windows} --runtime {runtime}`")
     print(f"CPU: {platform.processor() or platform.machine()} ({os.cpu_count()} cores, shared with other jobs), "
-          f"torch {torch.__version__}, {args.threads} thread(s); load average {load0[0]:.2f} at start, "
+          f"ONNX graph on {rec.model.net.runtime}, 1 thread; load average {load0[0]:.2f} at start, "
           f"{load1[0]:.2f} at the end; window t = {cfg.window_frames} frames, 640×480 depth input")
     print()
     print("| step | clock | median ms | p95 ms | mean ± std ms |")

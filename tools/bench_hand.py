@@ -1,6 +1,7 @@
 """Benchmark the hand stage's per-frame cost on this CPU: crop + shipped CNN (classify_hand).
 
-    .venv/bin/python tools/bench_hand.py [--frames 2000] [--threads 1] [--model PATH] [--compare PATH ...]
+    .venv/bin/python tools/bench_hand.py [--frames 2000] [--runtime onnxruntime|opencv] [--model PATH]
+        [--compare PATH ...]
 
 Frames are rendered by teleopd.sim (pick_and_place, seed 0), so the crop sees real geometry. The
 baseline, timed in the same loop, is the paper's crop (D_min over the whole window: occluder margin
@@ -17,7 +18,6 @@ import platform
 import time
 
 import numpy as np
-import torch
 
 from teleopd.config import HandConfig
 from teleopd.hand.classifier import HandClassifier, classify_hand
@@ -32,7 +32,7 @@ def stats(samples: list[float]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2000)
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--runtime", default="", help="onnxruntime or opencv (default: onnxruntime when installed)")
     ap.add_argument("--model", default="")
     ap.add_argument("--compare", action="append", default=[],
                     help="another model to time in the same loop (repeatable; \"\" = the shipped one)")
@@ -40,12 +40,12 @@ def main() -> None:
     from teleopd.sim import Sensor
     from teleopd.sim.scenarios import play
 
-    clf = HandClassifier.load(args.model or None, threads=args.threads)
+    clf = HandClassifier.load(args.model or None, runtime=args.runtime)
     cfg = dataclasses.replace(HandConfig(), representation=clf.representation, **clf.preprocessing)
     paper = dataclasses.replace(cfg, occluder_margin_mm=0.0, surface_step_mm=0.0)
     others = []  # (label, classifier, its crop config, crop + CNN times, CNN times)
     for path in args.compare:
-        o = HandClassifier.load(path or None, threads=args.threads)
+        o = HandClassifier.load(path or None, runtime=args.runtime)
         o_cfg = dataclasses.replace(HandConfig(), representation=o.representation, **o.preprocessing)
         others.append((f"{o.config.label()} ({path or 'shipped'})", o, o_cfg, [], []))
     intr = Sensor().intrinsics
@@ -89,7 +89,7 @@ def main() -> None:
             paper_t.append(c4 - c3)
             if c.ok:
                 cnn_t.append(c3 - c2)
-    print(f"CPU: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
+    print(f"CPU: {platform.processor() or platform.machine()}, ONNX graph on {clf.net.runtime}, "
           f"model {clf.config.label()} ({clf.representation}), {len(scenes)} distinct 640×480 frames")
     print(f"load average {load0[0]:.2f} at start, {os.getloadavg()[0]:.2f} at the end "
           f"({os.cpu_count()} cores, shared with other jobs)")

@@ -93,15 +93,11 @@ def main(argv: list[str] | None = None) -> dict:
     except Exception as e:  # weights not shipped yet
         notes.append(f"hand CNN skipped: {e}")
 
-    from teleopd.gesture import model as gm
+    from teleopd.gesture import network
     from teleopd.gesture.recognizer import GestureRecognizer
 
-    try:
-        gmodel = gm.load("")
-        gnote = "shipped weights"
-    except Exception as e:
-        gmodel = gm.MCCNN()  # same architecture and cost; the weights do not change the time
-        gnote = f"untrained MCCNN of the shipped architecture ({type(e).__name__}: no shipped weights)"
+    gmodel = network.load("")
+    gnote = f"shipped weights, ONNX graph on {gmodel.net.runtime}"
     notes.append(f"gesture CNN: {gnote}")
     gcfg = GestureConfig()
     recognizer = GestureRecognizer(gmodel, gcfg)

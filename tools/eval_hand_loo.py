@@ -33,6 +33,7 @@ from teleopd.config import HandConfig
 from teleopd.hand.classifier import HandClassifier, save_weights
 from teleopd.hand.crop import crop_settings
 from teleopd.hand.model import count_weights
+from teleopd.hand.model import load as load_hand_net
 from teleopd_train.hand import calibration, dataset
 from teleopd_train.hand.train import TrainBudget, accuracy, predict, train_model
 
@@ -132,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.model:
         loaded = HandClassifier.load(args.model)
-        model, arch, temperature, fg = loaded.model, loaded.config, loaded.temperature, loaded.fg_range
+        model, arch, temperature, fg = load_hand_net(args.model), loaded.config, loaded.temperature, loaded.fg_range
     else:
         arch = parse_arch(args.arch)
         budget = TrainBudget(epochs=args.epochs, lr=args.lr, seed=args.seed)

@@ -267,8 +267,8 @@ def stage_toml(disable: str = "") -> tuple[str, list[str]]:
                 from teleopd.hand.classifier import HandClassifier
                 HandClassifier.load(None)
             else:
-                from teleopd.gesture import model as gesture_model
-                gesture_model.load("")
+                from teleopd.gesture import network
+                network.load("")
         except Exception as e:  # not shipped yet
             off.add(name)
             notes.append(f"{name} stage off: its shipped model does not load ({type(e).__name__}: {e})")

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from teleopd.config import HandConfig
+from teleopd.hand import model as hand_model
 from teleopd.hand.classifier import HandClassifier, save_weights
 from teleopd.hand.crop import PREPROCESSING, crop_settings
 from teleopd.hand.model import HandNetConfig, count_weights
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     x_train, y_train = training_set(data, args.extra, cfg, args.random_split)
     init = teacher = None
     if args.init:
-        init = HandClassifier.load(args.init).model
+        init = hand_model.load(args.init)
         if init.config != arch:
             raise SystemExit(f"--init {args.init} is {init.config.label()}, --arch is {arch.label()}")
     if args.teacher:
@@ -136,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         if loaded.representation != args.representation or loaded.preprocessing != crop_settings(cfg):
             raise SystemExit(f"--teacher {args.teacher}: trained on {loaded.representation} {loaded.preprocessing}, "
                              f"this run uses {args.representation} {crop_settings(cfg)}")
-        teacher = loaded.model
+        teacher = hand_model.load(args.teacher)
     model = train_model(arch, x_train, y_train, budget, desc=arch.label(), init=init, teacher=teacher)
     p = predict(model, data["image"][test])
     metrics = {

@@ -11,20 +11,16 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from teleopd.gesture import network
 from teleopd.gesture.motion import SIZE
+from teleopd.gesture.network import ARCH_NAME, ARCH_VERSION, CLASSES, SHIPPED, ArchitectureError
 
-CLASSES = ("circle", "point_left", "point_right", "stop", "turn_around", "stand")
-SHIPPED = Path(__file__).parent / "weights" / "mccnn.safetensors"
-ARCH_NAME = "teleopd.gesture.MCCNN"
-ARCH_VERSION = "1"
+__all__ = ["ARCH_NAME", "ARCH_VERSION", "CLASSES", "MCCNN", "SHIPPED", "ArchitectureError", "StridedMaxPool", "card",
+           "export_onnx", "load", "predict_proba", "save", "to_input"]
 
 # Sobel kernels of eq. 2, fixed (not learned): they encode the prior on motion-shape edges.
 SOBEL_X = ((-1.0, 0.0, 1.0), (-2.0, 0.0, 2.0), (-1.0, 0.0, 1.0))
 SOBEL_Y = ((1.0, 2.0, 1.0), (0.0, 0.0, 0.0), (-1.0, -2.0, -1.0))
-
-
-class ArchitectureError(ValueError):
-    """A weights file does not hold the architecture this code builds; the message says what differs."""
 
 
 class StridedMaxPool(nn.Module):
@@ -95,10 +91,7 @@ class MCCNN(nn.Module):
     @staticmethod
     def feature_side(size: int, kernels: tuple[int, int], pool: int) -> int:
         """Side of each final feature map (100 → 96 → 19 → 16 → 3 with Table I)."""
-        s = size
-        for k in kernels:
-            s = (s - k + 1) // pool
-        return s
+        return network.feature_side(size, kernels, pool)
 
     def channel_inputs(self, x: torch.Tensor) -> list[torch.Tensor]:
         """The three channel inputs: the motion image(s) and their Sobel-x and Sobel-y (same size)."""
@@ -131,6 +124,10 @@ class MCCNN(nn.Module):
             "size": str(self.size),
         }
 
+    def classify_batch(self, images: list[np.ndarray]) -> list[np.ndarray]:
+        """Class probabilities of several uint8 motion windows (the runtime GestureNet's API, for tools)."""
+        return list(predict_proba(self, np.stack(images)))
+
 
 def to_input(images: np.ndarray) -> torch.Tensor:
     """uint8 motion images (B, H, W) or (B, R, H, W) → float tensor (B, R, H, W) in [0, 1]."""
@@ -158,14 +155,26 @@ def save(model: MCCNN, path: str | Path, card: dict[str, Any] | None = None) -> 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(path), metadata=meta)
     Path(path).chmod(0o644)  # shipped with the package: readable by the service user
+    export_onnx(model, path)
 
 
-def _ints(text: str) -> tuple[int, ...]:
-    return tuple(int(v) for v in text.split(","))
+def export_onnx(model: MCCNN, weights: str | Path) -> Path:
+    """Write the ONNX graph of `weights` (input "window" (B, depth, size, size) in [0, 1] -> "logits")."""
+    import copy
+
+    from teleopd.export import export_module
+
+    plain = copy.deepcopy(model).eval()
+    for channel in plain.channels:  # the same values; MaxPool is one graph node for every runtime
+        for i, layer in enumerate(channel):
+            if isinstance(layer, StridedMaxPool):
+                channel[i] = nn.MaxPool2d(layer.k)
+    example = torch.zeros(1, model.depth, model.size, model.size)
+    return export_module(plain, example, weights, ("window", "logits"))
 
 
 def load(path: str | Path = "") -> MCCNN:
-    """Load a model from .safetensors ("" = the shipped one), refusing a file of another architecture."""
+    """The torch model of a weights file ("" = the shipped one), refusing a file of another architecture."""
     from safetensors import safe_open
 
     path = Path(path) if path else SHIPPED
@@ -174,36 +183,14 @@ def load(path: str | Path = "") -> MCCNN:
     with safe_open(str(path), framework="pt") as f:
         meta = f.metadata() or {}
         tensors = {k: f.get_tensor(k) for k in f.keys()}
-    if meta.get("architecture") != ARCH_NAME or meta.get("version") != ARCH_VERSION:
-        raise ArchitectureError(
-            f"{path}: holds architecture {meta.get('architecture')!r} v{meta.get('version')!r}, "
-            f"this code loads {ARCH_NAME!r} v{ARCH_VERSION}"
-        )
-    try:
-        model = MCCNN(
-            classes=tuple(meta["classes"].split(",")),
-            depth=int(meta["depth"]),
-            filters=_ints(meta["filters"]),  # type: ignore[arg-type]
-            kernels=_ints(meta["kernels"]),  # type: ignore[arg-type]
-            pool=int(meta["pool"]),
-            hidden=int(meta["hidden"]),
-            size=int(meta["size"]),
-        )
-    except (KeyError, ValueError) as e:
-        raise ArchitectureError(f"{path}: architecture metadata incomplete or malformed ({e})") from e
-    expected = model.state_dict()
-    shapes = {k: tuple(v.shape) for k, v in expected.items()}
+    model = MCCNN(**network.architecture(meta, path))
+    shapes = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     got = {k: tuple(v.shape) for k, v in tensors.items()}
     if shapes != got:
         diff = sorted(set(shapes.items()) ^ set(got.items()))
         raise ArchitectureError(f"{path}: tensors do not match the declared architecture: {diff[:4]}")
     model.load_state_dict(tensors)
-    try:
-        model.temperature = float(meta.get("temperature", "1.0"))
-    except ValueError as e:
-        raise ArchitectureError(f"{path}: temperature {meta['temperature']!r} is not a number") from e
-    if not (np.isfinite(model.temperature) and model.temperature > 0):
-        raise ArchitectureError(f"{path}: temperature must be a positive number, got {model.temperature}")
+    model.temperature = network.temperature(meta, path)
     model.eval()
     return model
 

@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
-import torch
 
 from teleopd.batching import Infer, drive
 from teleopd.config import GestureConfig
-from teleopd.gesture import model as gm
+from teleopd.gesture import network
 from teleopd.gesture.calibration import scaled
 from teleopd.gesture.motion import MotionImager
 
@@ -41,9 +39,10 @@ class GestureResult:
 class GestureRecognizer:
     """Turns a live depth + skeleton stream into one GestureResult per performed gesture."""
 
-    def __init__(self, model: gm.MCCNN | None = None, cfg: GestureConfig | None = None):
-        self.model = model if model is not None else gm.load((cfg or GestureConfig()).model)
-        self.model.eval()
+    def __init__(self, model: network.GestureNet | None = None, cfg: GestureConfig | None = None):
+        # model: the runtime GestureNet, or anything with its attributes and classify_batch (tools pass the
+        # torch MCCNN of a candidate weights file)
+        self.model = model if model is not None else network.load((cfg or GestureConfig()).model)
         self.cfg = cfg or GestureConfig()
         if not self.cfg.sample_hz > 0:
             raise ValueError(f"gesture.sample_hz must be > 0, got {self.cfg.sample_hz}")
@@ -160,9 +159,7 @@ class GestureRecognizer:
 
     def classify(self) -> np.ndarray:
         """Class probabilities of the current window."""
-        x = torch.from_numpy(self.imager.image().astype(np.float32) / np.float32(255.0))[None, None]
-        with torch.inference_mode():
-            probs = torch.softmax(self.model(x), dim=1)[0].numpy()
+        (probs,) = batch_classifier(self.model)([self.imager.image()])
         self.scores = {c: float(p) for c, p in zip(self.model.classes, probs, strict=True)}
         return probs
 
@@ -208,20 +205,7 @@ class GestureRecognizer:
 
 
 @lru_cache(maxsize=None)
-def batch_classifier(model: gm.MCCNN):
-    """Class probabilities of several uint8 motion windows in one forward pass of `model` (one per model, so
-    recognizers sharing it batch together); one window gives exactly classify()'s numbers."""
-    traced: list = []  # a frozen trace for batches: ~20 % faster than eager on 8 windows, one call into torch
-
-    def classify(images: list[np.ndarray]) -> list[np.ndarray]:
-        x = torch.from_numpy(np.stack(images).astype(np.float32) / np.float32(255.0))[:, None]
-        with torch.inference_mode():
-            if len(images) == 1:
-                return list(torch.softmax(model(x), dim=1).numpy())
-            if not traced:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", DeprecationWarning)  # TorchScript still works in torch 2.13
-                    traced.append(torch.jit.freeze(torch.jit.trace(model.eval(), x, check_trace=False)))
-            return list(torch.softmax(traced[0](x), dim=1).numpy())
-
-    return classify
+def batch_classifier(model: network.GestureNet):
+    """Class probabilities of several uint8 motion windows in one forward pass of `model`: the same callable
+    per model, so recognizers sharing it batch together (teleopd.batching)."""
+    return model.classify_batch

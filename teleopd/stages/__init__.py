@@ -45,15 +45,10 @@ def build_stages(binding: BindingConfig, lazy: bool = False) -> list[Stage]:
 
 
 def build_recognition(binding: BindingConfig, arm: Stage) -> dict[str, Stage]:
-    """The binding's enabled hand and gesture stages, by name (this loads torch and their models)."""
-    import torch
-
+    """The binding's enabled hand and gesture stages, by name (this loads their ONNX graphs, teleopd.onnxnet)."""
     from .gesture import GestureStage
     from .hand import HandStage
 
-    # Batch-1 inference per frame: extra intra-op threads only add overhead, and on a busy host their
-    # spin-waits turn a 1 ms CNN call into hundreds of milliseconds (measured on the gesture stage).
-    torch.set_num_threads(1)
     stages: dict[str, Stage] = {}
     if binding.hand.enabled:
         stages["hand"] = HandStage(binding)

@@ -7,16 +7,16 @@ from functools import lru_cache
 from .. import messages
 from ..batching import drive
 from ..config import BindingConfig
-from ..gesture import model as gesture_model
+from ..gesture import network
 from ..gesture.recognizer import GestureRecognizer
 from ..pipeline import Frame
 from .arm import ArmStage
 
 
 @lru_cache(maxsize=None)
-def load_model(path: str) -> gesture_model.MCCNN:
+def load_model(path: str) -> network.GestureNet:
     """One copy of each model per process, shared by the bindings."""
-    return gesture_model.load(path)
+    return network.load(path)
 
 
 class GestureStage:

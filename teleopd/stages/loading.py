@@ -1,11 +1,11 @@
 """Recognition stages that load after READY: their weights' headers are checked at start, the models in a thread.
 
-torch, OpenCV and the two CNNs are most of the daemon's start-up. With `lazy_recognition` the daemon
+OpenCV, the ONNX runtime and the two CNNs are most of the daemon's start-up. With `lazy_recognition` the daemon
 announces READY once the command path (user, arm: URDF and IK) is built; the hand and gesture stages are
 built meanwhile in a thread, and stand-ins take their place until then: the hand stand-in publishes a
 HandState with reason "loading" (raw unknown, the gripper stays where it is), the gesture stand-in emits
 no events. A weights file that is missing or not the architecture's is still refused before READY: its
-safetensors header is read here without torch.
+safetensors header is read here, and its ONNX graph (teleopd.onnxnet) must exist and be derived from it.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 
 from .. import messages
 from ..config import BindingConfig, GestureConfig, HandConfig
+from ..onnxnet import OnnxModelError, check_onnx
 from ..pipeline import Frame
 
 __all__ = ["ModelFileError", "LoadingHand", "LoadingGesture", "check_headers", "read_header"]
@@ -76,6 +77,7 @@ def check_hand(cfg: HandConfig) -> None:
     if representation != cfg.representation:
         raise ModelFileError(f"hand.model {path}: model was trained on {representation} crops, "
                              f"hand.representation is {cfg.representation!r}")
+    _check_graph("hand.model", path)
 
 
 def check_gesture(cfg: GestureConfig) -> None:
@@ -91,10 +93,18 @@ def check_gesture(cfg: GestureConfig) -> None:
     missing = [k for k in ("classes", "depth", "filters", "kernels", "pool", "hidden", "size") if k not in meta]
     if missing or not shapes:
         raise ModelFileError(f"gesture.model {path}: architecture metadata incomplete (missing {missing})")
+    _check_graph("gesture.model", path)
+
+
+def _check_graph(key: str, path: Path) -> None:
+    try:
+        check_onnx(path)
+    except OnnxModelError as e:
+        raise ModelFileError(f"{key}: {e}") from None
 
 
 def check_headers(binding: BindingConfig) -> None:
-    """Before READY: the binding's enabled recognition models have valid weights files (torch not needed)."""
+    """Before READY: the binding's enabled recognition models have valid weights files and their ONNX graphs."""
     if binding.hand.enabled:
         check_hand(binding.hand)
     if binding.gesture.enabled:
