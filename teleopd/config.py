@@ -208,7 +208,7 @@ class Config:
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     status_period_s: float = 1.0
     # The recognition stages (hand, gripper, gesture) of every binding run in one worker thread, so the
-    # command path (user, arm) never waits for a CNN and torch, which releases the GIL, uses a second core.
+    # command path (user, arm) never waits for a CNN and the ONNX runtime, which releases the GIL, uses a second core.
     recognition_thread: bool = True
     # Frames of one binding that may wait for the worker; beyond, the oldest waiting one is skipped
     # (Status recognition_overwritten). 3 frames = 100 ms of lag at 30 fps before any is lost.

@@ -8,7 +8,9 @@ Each start spawns `python -m teleopd run` with $NOTIFY_SOCKET set and times, fro
 - RSS once the models are loaded (after `--settle` s) and the peak (VmHWM).
 Variants, interleaved start by start: the lazy path (the default), the eager path, and `python -c "import
 torch"` (spawn to exit) as the baseline every ratio is against. Then, in one process, where RSS goes:
-the interpreter, numpy, a Zenoh session, Pinocchio + the shipped URDF (the arm stage), torch, the models.
+the interpreter, numpy, a Zenoh session, Pinocchio + the shipped URDF (the arm stage), OpenCV, the ONNX
+runtime, the models; and, as the memory baseline, the same steps with torch and the models' torch networks
+loaded from the same safetensors files (what the daemon ran before its models were ONNX graphs).
 
     .venv/bin/python tools/bench_start.py [--starts 5] [--bindings 1,8] [--markdown FILE]
 """
@@ -29,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from teleopd import loopback
+from teleopd.onnxnet import default_runtime
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = os.sysconf("SC_PAGE_SIZE")
@@ -41,13 +44,21 @@ MEMORY_STEPS = [
     ("+ Pinocchio, the shipped URDF, IK (one arm stage)",
      "from teleopd.config import BindingConfig; from teleopd.stages.arm import ArmStage; "
      "a = ArmStage(BindingConfig())"),
-    ("+ torch", "import torch; torch.set_num_threads(1)"),
-    ("+ OpenCV", "import cv2"),
-    ("+ hand and gesture models (one binding's recognition stages)",
+    ("+ OpenCV (the hand crop; the DNN fallback runtime)", "import cv2"),
+    *([("+ onnxruntime (`inference` extra)", "import onnxruntime")] if default_runtime() == "onnxruntime" else []),
+    (f"+ hand and gesture models as ONNX graphs on {default_runtime()} (one binding's recognition stages)",
      "from teleopd.stages import build_recognition; r = build_recognition(BindingConfig(), a)"),
     ("+ 7 more bindings' stages",
      "from teleopd.stages import build_stages; more = [build_stages(BindingConfig(sensor_id=f'k{i}', robot_id=f'a{i}'))"
      " for i in range(7)]"),
+]
+# Baseline in the same run: the first steps, then torch and the torch networks of the same weights files.
+TORCH_STEPS = [
+    *MEMORY_STEPS[:4],
+    ("+ torch", "import torch; torch.set_num_threads(1)"),
+    ("+ OpenCV", "import cv2"),
+    ("+ hand and gesture models as torch networks (HandNet, MCCNN)",
+     "from teleopd.hand import model as hm; from teleopd.gesture import model as gm; h = hm.load(); g = gm.load()"),
 ]
 
 
@@ -131,18 +142,18 @@ def import_torch_once() -> float:
     return time.monotonic() - t0
 
 
-def memory_steps() -> list[tuple[str, float]]:
-    """RSS after each of MEMORY_STEPS, all in one fresh interpreter."""
+def memory_steps(steps: list[tuple[str, str]]) -> list[tuple[str, float]]:
+    """RSS after each of `steps`, all in one fresh interpreter."""
     code = ["import os, sys", f"PAGE = {PAGE}",
             "def rss():\n    return int(open('/proc/self/statm').read().split()[1]) * PAGE / 2**20"]
-    for i, (_, step) in enumerate(MEMORY_STEPS):
+    for i, (_, step) in enumerate(steps):
         code += [step, f"print('STEP', {i}, rss(), flush=True)"]
     out = subprocess.run([sys.executable, "-c", "\n".join(code)], capture_output=True, text=True, cwd=ROOT,
                          env={**os.environ, "OMP_NUM_THREADS": "1"})
     if out.returncode:
         raise RuntimeError(out.stderr[-2000:])
     values = {int(m.group(1)): float(m.group(2)) for m in re.finditer(r"STEP (\d+) ([\d.]+)", out.stdout)}
-    return [(label, values[i]) for i, (label, _) in enumerate(MEMORY_STEPS)]
+    return [(label, values[i]) for i, (label, _) in enumerate(steps)]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -167,7 +178,7 @@ def main(argv: list[str] | None = None) -> None:
                     print(f"start {k} bindings={n} lazy={lazy}: READY {r['ready_s']:.3f} s, "
                           f"token {r['token_s']:.3f} s, models {r['models_s']:.3f} s, RSS {r['rss_mib']:.0f} MiB",
                           flush=True)
-    steps = memory_steps()
+    steps, torch_steps = memory_steps(MEMORY_STEPS), memory_steps(TORCH_STEPS)
     load1 = os.getloadavg()
     base = float(np.median(torch_s))
     shown = "python tools/bench_start.py" + (f" --starts {args.starts}" if args.starts != 5 else "") \
@@ -192,12 +203,17 @@ def main(argv: list[str] | None = None) -> None:
                       f"**{med('ready_s'):.2f}** | {med('token_s'):.2f} | {med('ready_s') / base:.2f} | "
                       f"{med('models_s'):.2f} | **{med('rss_mib'):.0f}** | {med('hwm_mib'):.0f} | "
                       f"{per_start} |")
-    md += ["", "Where resident memory goes (one interpreter, steps cumulative, `/proc/self/statm`):", "",
-           "| step | RSS MiB | + MiB |", "|---|---|---|"]
-    prev = 0.0
-    for label, rss in steps:
-        md.append(f"| {label} | {rss:.0f} | {rss - prev:+.0f} |")
-        prev = rss
+    for title, rows in (("Where resident memory goes (one interpreter, steps cumulative, `/proc/self/statm`):", steps),
+                        ("Memory baseline, same run: the same steps with torch and the torch networks of the same "
+                         "weights files:", torch_steps)):
+        md += ["", title, "", "| step | RSS MiB | + MiB |", "|---|---|---|"]
+        prev = 0.0
+        for label, rss in rows:
+            md.append(f"| {label} | {rss:.0f} | {rss - prev:+.0f} |")
+            prev = rss
+    one = steps[-2][1]
+    md += ["", f"One binding's stages with their models: **{one:.0f} MiB**, {one / torch_steps[-1][1]:.2f}× the torch "
+           f"networks' {torch_steps[-1][1]:.0f} MiB; 7 more bindings' stages add {steps[-1][1] - one:+.1f} MiB."]
     text = "\n".join(md) + "\n"
     print(text)
     if args.markdown:
