@@ -48,8 +48,12 @@ def apply_zenoh_args(cfg: ZenohConfig, args: argparse.Namespace) -> ZenohConfig:
     return dataclasses.replace(cfg, **changes)
 
 
-def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
-    """Native Zenoh config: the optional file first, then our keys on top."""
+def zenoh_config(cfg: ZenohConfig, shm_pool: bool = True) -> zenoh.Config:
+    """Native Zenoh config: the optional file first, then our keys on top.
+
+    shm_pool False: shared-memory payloads are still received, but this session keeps no pool of its own to
+    send large ones through (Zenoh's transport optimization maps a 16 MiB pool at the first put over 3 KB).
+    """
     conf = zenoh.Config.from_file(cfg.config_file) if cfg.config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(cfg.mode))
     if cfg.listen:
@@ -58,12 +62,15 @@ def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
         conf.insert_json5("connect/endpoints", json.dumps(cfg.connect))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(cfg.shared_memory))
+    if not shm_pool:
+        conf.insert_json5("transport/shared_memory/transport_optimization/enabled", "false")
     return conf
 
 
-def open_session(cfg: ZenohConfig) -> zenoh.Session:
-    """Open a session; the caller must close it (unclosed callback subscribers hang exit)."""
-    return zenoh.open(zenoh_config(cfg))
+def open_session(cfg: ZenohConfig, shm_pool: bool = True) -> zenoh.Session:
+    """Open a session (shm_pool: see zenoh_config); the caller must close it (unclosed callback subscribers
+    hang exit)."""
+    return zenoh.open(zenoh_config(cfg, shm_pool))
 
 
 class DecodeCounters:

@@ -370,7 +370,7 @@ class Daemon:
         loop = asyncio.get_running_loop()
         cfg = self.config
         prefix = cfg.zenoh.prefix
-        session = open_session(cfg.zenoh)
+        session = open_session(cfg.zenoh, shm_pool=False)  # it publishes small messages only: no 16 MiB pool
         entities: list = []
         self.bindings: list[BindingRuntime] = []
         recognition: RecognitionWorker | None = None

@@ -117,6 +117,9 @@ class OnnxNet:
             # One small graph per call from one worker thread: a thread pool only adds hand-over and
             # spin-waits on a shared 2-core host.
             opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+            # No memory arena or planned buffers: the arena keeps the peak of every batch size seen (+27 MiB
+            # by batch 8 of the gesture CNN), for no measurable speed on these small graphs.
+            opts.enable_cpu_mem_arena = opts.enable_mem_pattern = False
             opts.log_severity_level = 3
             self._session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
             self._input = self._session.get_inputs()[0].name
