@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from teleopd.config import IKConfig
 from teleopd.ik import Robot, RobotModelError, Solver
+from teleopd.ik.solver import NEAR_LIMIT
 from teleopd.robots import example_robot
 
 ARMS = ["default", "ur5", "panda", "z1", "xarm7", "so100"]
@@ -222,6 +223,20 @@ def test_a_goal_that_holds_still_leaves_a_redundant_arm_still(name, six_d):
         assert res.reachable
         np.testing.assert_array_equal(res.q, q)
         q = res.q
+
+
+def test_limit_weighting_and_posture_act_only_near_a_limit():
+    """Redundant arm: within NEAR_LIMIT of mid-range on every joint the step is the plain one (no weights, no
+    posture); once a joint is further out, it is the one made expensive to move and pulled back toward mid-range."""
+    robot, _ = _arm("panda")
+    solver = Solver(robot)
+    mid, half = 0.5 * (robot.upper + robot.lower), 0.5 * (robot.upper - robot.lower)
+    assert solver._limits(mid + 0.9 * NEAR_LIMIT * half) == (None, None)
+    q = mid + 0.1 * half
+    q[3] = mid[3] + 0.9 * half[3]
+    weight, posture = solver._limits(q)
+    assert weight[3] < 0.5 * np.delete(weight, 3).min()
+    assert posture[3] < 0 and np.abs(posture[3]) > 10 * np.abs(np.delete(posture, 3)).max()
 
 
 def test_reset_starts_tracking_from_a_measured_posture():

@@ -77,6 +77,10 @@ SWITCH_RETRY_FRAMES = 15
 SWITCH_AFTER_M = 0.005
 # A warm solve that misses retries from this many random postures within the frame's velocity reach.
 REACH_SEEDS = 8
+# Redundant arms: the limit weighting and the posture act once a joint is further from mid-range than this
+# fraction of its half range; nearer the middle the step is the plain damped least-squares one (cheaper; the
+# weights there are within a few % of 1 and the pull toward mid-range is a fraction of a milliradian a frame).
+NEAR_LIMIT = 0.3
 
 
 class IKResult(NamedTuple):
@@ -123,6 +127,10 @@ class Solver:
                 (-self._posture_gain * half).tolist(),
                 (POSTURE_SPEED * robot.velocity / 30.0).tolist(),
             )
+        )
+        self._near_box = (
+            (self.lower + (1.0 - NEAR_LIMIT) * half).tolist(),
+            (self.upper - (1.0 - NEAR_LIMIT) * half).tolist(),
         )
         self._velocity = robot.velocity.copy()
         self._nq = robot.nq
@@ -484,15 +492,18 @@ class Solver:
         dq += frozen
         return _clip(q + dq, box)
 
-    def _limits(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def _limits(self, q: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
         """Per-joint weights and null-space posture step of a redundant arm, from where q is in its range.
 
         With u = (q - mid) / half range: weight = 1 / (1 + |dH/dq|), H the joint-limit barrier of Chan and
         Dubey (1995), |dH/dq| = 2 |u| / (half range (1 - u^2)^2): 1 mid-range, -> 0 at a limit, so the other
         joints take the motion over (weighted least norm, W^-1 = diag(weight)). posture = -posture_gain u^3
         half range: a pull toward mid-range that grows with the cube of the distance, never faster than
-        POSTURE_SPEED of the velocity limit.
+        POSTURE_SPEED of the velocity limit. Neither (None, None) while every joint is within NEAR_LIMIT half ranges
+        of mid-range.
         """
+        if _within(q, self._near_box):
+            return None, None
         # (Python floats: on 6-7 joints a dozen numpy calls cost ~3x this loop)
         weight, posture = [], []
         for qi, (mid, inv_half, gain, cap) in zip(q.tolist(), self._limit_terms):
@@ -537,12 +548,16 @@ class Solver:
 
 
 def _clip(q: np.ndarray, box: tuple[list, list]) -> np.ndarray:
-    """q itself when within the box (bounds as Python floats: a loop is cheaper than numpy on 6-7 joints)."""
-    lower, upper = box
-    for x, lo, hi in zip(q.tolist(), lower, upper):
+    """q itself when within the box, else q clipped to it."""
+    return q if _within(q, box) else np.minimum(np.maximum(q, box[0]), box[1])
+
+
+def _within(q: np.ndarray, box: tuple[list, list]) -> bool:
+    """Whether q lies within the box (bounds as Python floats: a loop is cheaper than numpy on 6-7 joints)."""
+    for x, lo, hi in zip(q.tolist(), *box):
         if x < lo or x > hi:
-            return np.minimum(np.maximum(q, lower), upper)
-    return q
+            return False
+    return True
 
 
 # Pose libraries by robot and seed: bindings driving the same arm share one (read-only) instead of each
