@@ -78,8 +78,9 @@ SWITCH_AFTER_M = 0.005
 # A warm solve that misses retries from this many random postures within the frame's velocity reach.
 REACH_SEEDS = 8
 # Redundant arms: the limit weighting and the posture act once a joint is further from mid-range than this
-# fraction of its half range; nearer the middle the step is the plain damped least-squares one (cheaper; the
-# weights there are within a few % of 1 and the pull toward mid-range is a fraction of a milliradian a frame).
+# fraction of its half range; while every joint is nearer the middle the step is the plain damped least-squares
+# one. Why: they cost more than the rest of a tracking step, and they matter where a joint heads into a limit,
+# not mid-range (tracking accuracy on the benchmark paths is unchanged without them there).
 NEAR_LIMIT = 0.3
 
 
