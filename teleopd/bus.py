@@ -96,11 +96,12 @@ class DecodeCounters:
 class LatestSlot:
     """Newest decoded message of one input; older unconsumed ones are overwritten and counted."""
 
-    def __init__(self, loop: asyncio.AbstractEventLoop):
+    def __init__(self, loop: asyncio.AbstractEventLoop, notify: Callable[[], None] | None = None):
         self._loop = loop
         self._lock = threading.Lock()
         self._value: tuple[dict, int] | None = None
         self._event = asyncio.Event()
+        self._notify = notify or self._event.set  # run on the loop when a value comes into an empty slot
         self.received = 0
         self.overwritten = 0
 
@@ -108,10 +109,12 @@ class LatestSlot:
         """Called from Zenoh's thread."""
         with self._lock:
             self.received += 1
-            if self._value is not None:
-                self.overwritten += 1
+            pending = self._value is not None
+            if pending:
+                self.overwritten += 1  # the loop is woken already for the one it replaces
             self._value = (msg, recv_ns)
-        self._loop.call_soon_threadsafe(self._event.set)
+        if not pending:
+            self._loop.call_soon_threadsafe(self._notify)
 
     def take(self) -> tuple[dict, int] | None:
         """Consume the newest value, if any (loop thread)."""

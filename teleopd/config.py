@@ -210,6 +210,10 @@ class Config:
     # The recognition stages (hand, gripper, gesture) of every binding run in one worker thread, so the
     # command path (user, arm) never waits for a CNN and torch, which releases the GIL, uses a second core.
     recognition_thread: bool = True
+    # The hand and gesture stages of every binding run in a child process (teleopd.recognition) instead: the
+    # daemon's interpreter keeps the command path and the child's Python uses the second core. Takes precedence
+    # over recognition_thread; a child that dies is counted and started again.
+    recognition_process: bool = True
     # Frames of one binding that may wait for the worker; beyond, the oldest waiting one is skipped
     # (Status recognition_overwritten). 3 frames = 100 ms of lag at 30 fps before any is lost.
     recognition_queue_frames: int = 3

@@ -24,6 +24,8 @@ from .isolation import StageError, StageFailures
 from .metrics import LatencyWindow
 from .pairing import Pairer
 from .pipeline import Frame, Pipeline, Stage, bodies_from_skeleton
+from .recognition import STAGES as REMOTE_STAGES
+from .recognition import RecognitionProcess
 from .stages import build_recognition, build_stages
 
 log = logging.getLogger("teleopd")
@@ -55,8 +57,13 @@ class BindingRuntime:
 
     def __init__(self, session: zenoh.Session, config: Config, binding: BindingConfig,
                  counters: DecodeCounters, loop: asyncio.AbstractEventLoop, stages: list[Stage] | None = None,
-                 implausible: DecodeCounters | None = None, recognition: Executor | None = None):
+                 implausible: DecodeCounters | None = None, recognition: Executor | None = None,
+                 remote: RecognitionProcess | None = None, index: int = 0):
         self.cfg = binding
+        # Recognition in the child process (binding `index` there); the thread worker or inline meanwhile.
+        self._remote = remote
+        self.index = index
+        self._remote_status: dict = {}  # the child's stage Status fields, from its latest answer
         # Recognition off the loop: at most one frame in the worker per binding, the newest one waiting.
         self._recognition = recognition
         self._in_flight: Future | None = None
@@ -70,10 +77,16 @@ class BindingRuntime:
         self._loop = loop
         prefix = self._prefix = config.zenoh.prefix
         self.failures = StageFailures(config.guard)
-        self.skeletons = LatestSlot(loop)
+        self.skeletons = LatestSlot(loop, notify=self._on_skeleton)
+        self._wake = asyncio.Event()  # the binding's task: a skeleton, a frame to pair, or a failure
+        self._running = False  # the binding's task runs (not while it restarts)
+        # Frames whose command went out and whose depth is still to be paired for recognition (newest last).
+        self._unpaired: deque[tuple[Frame, dict, int]] = deque(maxlen=config.recognition_queue_frames + 1)
         self.pairer = Pairer(int(config.pairing.tolerance_ms * 1e6))
         self.wait_depth_s = config.pairing.wait_depth_ms / 1e3
         self._depth_arrived = asyncio.Event()
+        self._depth_in: deque[dict] = deque()  # decoded in Zenoh's thread, paired on the loop
+        self._want_depth = False  # the loop waits for a depth frame: wake it when one comes
         self.depth_received = 0
         self._last_depth_s: float | None = None
         self.processed = 0
@@ -82,7 +95,7 @@ class BindingRuntime:
         self.rejected: Counter[str] = Counter()  # valid frames not processed, by reason
         self.last_recv_ns: int | None = None
         self.e2e = LatencyWindow()
-        self.pipeline = Pipeline(stages if stages is not None else build_stages(binding))
+        self.pipeline = Pipeline(stages if stages is not None else build_stages(binding, lazy=remote is not None))
         self.publishers: dict[str, Publisher] = {}
         self.ros2 = None  # the binding's ROS 2 topics (ros2.BindingTopics) while [ros2] is enabled
         for name, (key_of, schema, command) in OUTPUTS.items():
@@ -94,7 +107,7 @@ class BindingRuntime:
             subscribe_decoded(session, keys.skeleton(prefix, binding.sensor_id), "teleop.SkeletonFrame",
                               counters, self.skeletons.offer, **plausible),
             subscribe_decoded(session, keys.depth(prefix, binding.sensor_id), "teleop.DepthFrame", counters,
-                              lambda msg, recv_ns: loop.call_soon_threadsafe(self._on_depth, msg), **plausible),
+                              self._offer_depth, **plausible),
         ]
         self._counters = counters
         self._queryables: list = []  # the stages' own queryables and subscriptions, declared again on a restart
@@ -113,49 +126,119 @@ class BindingRuntime:
                 self._queryables.append(subscribe_decoded(self._session, f"{self._prefix}/{key_suffix}", schema,
                                                           self._counters, deliver))
 
-    def _on_depth(self, msg: dict) -> None:
-        if msg["sensor_id"] != self.cfg.sensor_id:
-            self.rejected["sensor_id_mismatch"] += 1
+    def _offer_depth(self, msg: dict, recv_ns: int) -> None:
+        """In Zenoh's thread: queue the decoded frame; the loop is woken only while it waits for one (one hop less
+        per frame: depth usually comes before its skeleton, which wakes the loop anyway)."""
+        self._depth_in.append(msg)
+        if self._want_depth:
+            self._loop.call_soon_threadsafe(self._depth_arrived.set)
+
+    def _take_depth(self) -> None:
+        """On the loop: the depth frames queued since, into the pairer."""
+        while self._depth_in:
+            msg = self._depth_in.popleft()
+            if msg["sensor_id"] != self.cfg.sensor_id:
+                self.rejected["sensor_id_mismatch"] += 1
+                continue
+            self.depth_received += 1
+            self._last_depth_s = time.monotonic()
+            self.pairer.add_depth(msg)
+
+    async def _await_depth(self, skeleton: dict, before: int) -> dict | None:
+        """The skeleton's depth frame: the same seq, waited for while it can still come, else the nearest stamp."""
+        self._take_depth()
+        depth = self.pairer.match(skeleton, same_seq_only=True)
+        # The depth frame of the same seq usually lands within a few ms of its skeleton: wait for it
+        # while the sensor is sending depth at all (or for the very first frame, before any depth
+        # could be seen) and it can still come, then take the nearest stamp.
+        depth_live = (before == 0 if self._last_depth_s is None
+                      else time.monotonic() - self._last_depth_s < 1.0)
+        deadline = time.monotonic() + (self.wait_depth_s if depth_live else 0.0)
+        while depth is None and self.pairer.may_still_arrive(skeleton) and time.monotonic() < deadline:
+            self._depth_arrived.clear()
+            self._want_depth = True
+            try:
+                self._take_depth()
+                depth = self.pairer.match(skeleton, same_seq_only=True)
+                if depth is not None:
+                    break
+                await asyncio.wait_for(self._depth_arrived.wait(), timeout=deadline - time.monotonic())
+            except TimeoutError:
+                break
+            finally:
+                self._want_depth = False
+            self._take_depth()
+            depth = self.pairer.match(skeleton, same_seq_only=True)
+        return depth or self.pairer.match(skeleton)
+
+    def _on_skeleton(self) -> None:
+        """On the loop, as soon as a skeleton comes into the empty slot. With recognition offloaded its command
+        path runs right here (no task hop; the command path needs no depth), and the binding's task pairs the
+        depth for recognition after the JointCommand is out."""
+        if not (self._running and self._offloaded):
+            self._wake.set()
             return
-        self.depth_received += 1
-        self._last_depth_s = time.monotonic()
-        self.pairer.add_depth(msg)
-        self._depth_arrived.set()
+        item = self.skeletons.take()
+        if item is None:
+            return
+        skeleton, recv_ns = item
+        reason = self._reject(skeleton)
+        if reason:
+            self.rejected[reason] += 1
+            return
+        try:
+            frame = self._command(skeleton, None, recv_ns)
+        except RuntimeError as e:  # too many failures in a row: the binding's task restarts it
+            self._fatal = e
+            frame = None
+        if frame is not None:
+            if len(self._unpaired) == self._unpaired.maxlen:
+                self.recognition_overwritten += 1
+            self._unpaired.append((frame, skeleton, self.processed - 1))
+        self._wake.set()
 
     async def run(self, idle_period_s: float) -> None:
         """Process the newest skeleton (+ depth) as it arrives; tick stages when input is quiet."""
-        while True:
-            try:
-                await asyncio.wait_for(self.skeletons.wait(), timeout=idle_period_s)
-            except TimeoutError:
-                pass
-            if self._fatal is not None:
-                fatal, self._fatal = self._fatal, None
-                raise fatal
-            item = self.skeletons.take()
-            if item is None:
-                self._idle()
-                continue
-            skeleton, recv_ns = item
-            reason = self._reject(skeleton)
-            if reason:
-                self.rejected[reason] += 1
-                continue
-            depth = self.pairer.match(skeleton, same_seq_only=True)
-            # The depth frame of the same seq usually lands within a few ms of its skeleton: wait for it
-            # while the sensor is sending depth at all (or for the very first frame, before any depth
-            # could be seen) and it can still come, then take the nearest stamp.
-            depth_live = (self.processed == 0 if self._last_depth_s is None
-                          else time.monotonic() - self._last_depth_s < 1.0)
-            deadline = time.monotonic() + (self.wait_depth_s if depth_live else 0.0)
-            while depth is None and self.pairer.may_still_arrive(skeleton) and time.monotonic() < deadline:
-                self._depth_arrived.clear()
+        self._running = True
+        try:
+            self._on_skeleton()  # one that came while the binding restarted
+            while True:
                 try:
-                    await asyncio.wait_for(self._depth_arrived.wait(), timeout=deadline - time.monotonic())
+                    await asyncio.wait_for(self._wake.wait(), timeout=idle_period_s)
                 except TimeoutError:
-                    break
-                depth = self.pairer.match(skeleton, same_seq_only=True)
-            self._process(skeleton, depth or self.pairer.match(skeleton), recv_ns)
+                    pass
+                self._wake.clear()
+                if self._fatal is not None:
+                    fatal, self._fatal = self._fatal, None
+                    raise fatal
+                if self._offloaded:
+                    if not self._unpaired:
+                        self._idle()
+                    while self._unpaired:
+                        frame, skeleton, before = self._unpaired.popleft()
+                        depth = await self._await_depth(skeleton, before)
+                        if depth is not None:
+                            frame.depth, frame.intrinsics = depth["depth"], depth["intrinsics"]
+                        self._recognize(frame)
+                    continue
+                item = self.skeletons.take()
+                if item is None:
+                    self._idle()
+                    continue
+                skeleton, recv_ns = item
+                reason = self._reject(skeleton)
+                if reason:
+                    self.rejected[reason] += 1
+                    continue
+                self._command(skeleton, await self._await_depth(skeleton, self.processed), recv_ns)
+        finally:
+            self._running = False
+
+    @property
+    def _offloaded(self) -> bool:
+        """Whether the recognition stages run off this frame's turn (worker thread or child process)."""
+        return ((self._recognition is not None or self._remote is not None)
+                and self.pipeline.command_path < len(self.pipeline.stages))
 
     def _reject(self, skeleton: dict) -> str:
         """Why a valid skeleton must not drive the arm ("" if it may)."""
@@ -171,23 +254,22 @@ class BindingRuntime:
             return "stale_frame"
         return ""
 
-    def _process(self, skeleton: dict, depth: dict | None, recv_ns: int) -> None:
+    def _command(self, skeleton: dict, depth: dict | None, recv_ns: int) -> Frame | None:
+        """Run the frame's command path (the whole pipeline when nothing is offloaded); the frame, or None if lost."""
         frame = Frame(
             sensor_id=self.cfg.sensor_id, seq=skeleton["seq"], stamp_ns=skeleton["stamp_ns"], recv_ns=recv_ns,
             now_s=time.monotonic(), bodies=bodies_from_skeleton(skeleton),
             depth=depth["depth"] if depth else None, intrinsics=depth["intrinsics"] if depth else None,
         )
-        split = self.pipeline.command_path if self._recognition is not None else None
-        offload = split is not None and split < len(self.pipeline.stages)
-        if not self._run_stages(frame, stop=split):
-            return
+        offload = self._offloaded
+        if not self._run_stages(frame, stop=self.pipeline.command_path if offload else None):
+            return None
         if not offload:
             self.failures.succeeded()  # else once its recognition is through too
         self.processed += 1
         self.last_seq, self.last_stamp_ns, self.last_recv_ns = frame.seq, frame.stamp_ns, recv_ns
         self.e2e.add((time.monotonic_ns() - recv_ns) / 1e6)
-        if offload:
-            self._recognize(frame)
+        return frame
 
     def _run_stages(self, frame: Frame, start: int = 0, stop: int | None = None) -> bool:
         """Run part of the pipeline; a failure is counted and handled (False), never raised."""
@@ -209,9 +291,74 @@ class BindingRuntime:
             self._waiting.append(frame)
             return
         pipeline = self.pipeline
-        future = self._recognition.submit(self._recognition_stages, pipeline, frame)
-        self._in_flight = future
-        future.add_done_callback(lambda f: self._loop.call_soon_threadsafe(self._recognized, f, pipeline, frame))
+        if self._remote_ready:
+            future = self._remote.submit(self.index, frame)
+            self._in_flight = future
+            future.add_done_callback(lambda f: self._recognized_remote(f, pipeline, frame))
+        elif self._recognition is not None:
+            future = self._recognition.submit(self._recognition_stages, pipeline, frame)
+            self._in_flight = future
+            future.add_done_callback(lambda f: self._loop.call_soon_threadsafe(self._recognized, f, pipeline, frame))
+        elif self._run_stages(frame, start=pipeline.command_path):  # the stand-ins, while the child loads
+            self.failures.succeeded()
+            self.recognition_latency.add((time.monotonic_ns() - frame.recv_ns) / 1e6)
+
+    @property
+    def _remote_ready(self) -> bool:
+        return self._remote is not None and self._remote.ready and self._remote_tail is not None
+
+    @property
+    def _remote_tail(self) -> int | None:
+        """Where the stages the parent runs after the child's begin (the gripper); None if the child cannot serve
+        this pipeline (a stage after the arm that is not one of the child's, before them)."""
+        stages, i = self.pipeline.stages, self.pipeline.command_path
+        while i < len(stages) and stages[i].name in REMOTE_STAGES:
+            i += 1
+        if i == self.pipeline.command_path or any(s.name in REMOTE_STAGES for s in stages[i:]):
+            return None
+        return i
+
+    def _recognized_remote(self, future: asyncio.Future, pipeline: Pipeline, frame: Frame) -> None:
+        """Back from the child: publish its messages, apply its gesture actions, then the parent's stages after it."""
+        self._in_flight = None
+        if future.cancelled():  # the daemon is stopping
+            return
+        try:
+            if pipeline is not self.pipeline:
+                pass  # the binding restarted meanwhile: that frame belonged to the old stages
+            elif future.exception() is not None:  # the child died with it
+                self._failed(StageError("recognition", future.exception()), frame.seq)
+            else:
+                self._remote_done(future.result(), frame)
+        except RuntimeError as e:  # too many failures in a row: the binding's task restarts it
+            self._fatal = e
+            return
+        waiting = self._waiting.popleft() if self._waiting else None
+        if waiting is not None:
+            self._recognize(waiting)
+
+    def _remote_done(self, result, frame: Frame) -> None:
+        for name, ms in result.times_ms.items():
+            if name in self.pipeline.latency:
+                self.pipeline.latency[name].add(ms)
+        self._remote_status = result.status
+        arm = next(s for s in self.pipeline.stages if s.name == "arm")
+        for action in result.actions:  # shows in the JointCommands made from now on
+            arm.apply(action)
+        try:
+            self._publish(result.outputs)
+        except Exception as e:
+            self._failed(StageError("publish", e), frame.seq)
+            return
+        error = result.stage_error()
+        if error is not None:
+            self._failed(error, frame.seq)
+            return
+        if result.hand is not None:
+            frame.results["hand"] = result.hand
+        if self._run_stages(frame, start=self._remote_tail):
+            self.failures.succeeded()
+            self.recognition_latency.add((time.monotonic_ns() - frame.recv_ns) / 1e6)
 
     def _recognition_stages(self, pipeline: Pipeline, frame: Frame):
         """In the worker thread: the stages after the command path, as steps the worker batches with other
@@ -251,6 +398,7 @@ class BindingRuntime:
         self._idle()  # frames that all fail are stale input to the arm: it holds, it is never left silent
 
     def _idle(self) -> None:
+        self._take_depth()  # depth frames without skeletons are still counted (and kept for pairing)
         now_s = time.monotonic()
         for stage in self.pipeline.stages:
             idle = getattr(stage, "idle", None)
@@ -267,19 +415,21 @@ class BindingRuntime:
     async def restart(self) -> None:
         """Fresh stage state (models stay cached); the arm keeps its commanded motion so the robot never jumps."""
         old = {stage.name: stage for stage in self.pipeline.stages}
-        stages = await self._loop.run_in_executor(None, build_stages, self.cfg)
+        stages = await self._loop.run_in_executor(None, build_stages, self.cfg, self._remote is not None)
         for stage in stages:
             carry_over = getattr(stage, "carry_over", None)
             if carry_over is not None and stage.name in old:
                 carry_over(old[stage.name])
         self.pipeline = Pipeline(stages)
+        if self._remote is not None:
+            self._remote.reset(self.index)
         self._declare_stage_entities()
         self.failures.restarted()
 
     @property
     def loading(self) -> bool:
         """Whether a recognition stage is still a stand-in whose model loads in the background."""
-        return any(getattr(stage, "loading", False) for stage in self.pipeline.stages)
+        return not self._remote_ready and any(getattr(stage, "loading", False) for stage in self.pipeline.stages)
 
     def install(self, built: dict[str, Stage]) -> None:
         """Put the recognition stages built in the background in place of their stand-ins."""
@@ -304,6 +454,8 @@ class BindingRuntime:
                 state.update(getattr(stage, "status", lambda: {})())
             except Exception as e:  # Status must always answer
                 state[f"{stage.name}_status_error"] = type(e).__name__
+        if self._remote_ready:
+            state.update(self._remote_status)
         age_ms = None if self.last_recv_ns is None else round((time.monotonic_ns() - self.last_recv_ns) / 1e6, 1)
         return {
             "sensor_id": self.cfg.sensor_id, "robot_id": self.cfg.robot_id,
@@ -315,10 +467,10 @@ class BindingRuntime:
             "restarts": self.failures.restarts, "recognition_models": "loading" if self.loading else "loaded",
             **({"recognition_overwritten": self.recognition_overwritten,
                 "recognition_pending": (self._in_flight is not None) + len(self._waiting)}
-               if self._recognition is not None else {}),
+               if self._offloaded else {}),
             **({"ros2": self.ros2.status()} if self.ros2 is not None else {}),
             "latency_ms": {"e2e": self.e2e.summary(),
-                           **({"recognition": self.recognition_latency.summary()} if self._recognition else {}),
+                           **({"recognition": self.recognition_latency.summary()} if self._offloaded else {}),
                            **{f"stage.{k}": v.summary() for k, v in self.pipeline.latency.items()}},
             **state,
         }
@@ -328,6 +480,14 @@ class BindingRuntime:
             entity.undeclare()
         for pub in self.publishers.values():
             pub.undeclare()
+
+
+def _with_stand_ins(binding: BindingConfig, stages: list[Stage]) -> list[Stage]:
+    """Prepared stages with the recognition ones replaced by stand-ins: the child process loads its own."""
+    from .stages.loading import LoadingGesture, LoadingHand
+
+    swap = {"hand": lambda: LoadingHand(binding), "gesture": LoadingGesture}
+    return [swap[s.name]() if s.name in swap and not getattr(s, "loading", False) else s for s in stages]
 
 
 class Daemon:
@@ -341,6 +501,7 @@ class Daemon:
         self.started = time.monotonic()
         self.stop_event = asyncio.Event()
         self._worker: RecognitionWorker | None = None
+        self._child: RecognitionProcess | None = None
 
     def status(self) -> dict:
         bindings = [b.status() for b in self.bindings]
@@ -360,6 +521,8 @@ class Daemon:
         }
         if self._worker is not None:  # frames / batches: how many bindings one batched pass served on average
             counters.update(recognition_batches=self._worker.batches, recognition_frames=self._worker.jobs)
+        if self._child is not None:
+            counters.update(self._child.status())
         latency = {"e2e": bindings[0]["latency_ms"]["e2e"]} if len(bindings) == 1 else {}
         return messages.make("teleop.Status", daemon_id=self.config.daemon_id, stamp_ns=time.time_ns(),
                              uptime_s=round(time.monotonic() - self.started, 3), counters=counters,
@@ -373,18 +536,31 @@ class Daemon:
         entities: list = []
         self.bindings: list[BindingRuntime] = []
         recognition: RecognitionWorker | None = None
+        child: RecognitionProcess | None = None
         try:
-            lazy = self._stages is None and cfg.lazy_recognition
-            stages = self._stages or ([build_stages(b, lazy=True) for b in cfg.bindings] if lazy
-                                      else [None] * len(cfg.bindings))
+            if cfg.recognition_process and any(b.hand.enabled or b.gesture.enabled for b in cfg.bindings):
+                # Stand-ins in this process (their weights' headers checked now); the models load in the child.
+                child = self._child = RecognitionProcess(cfg, loop)
+                stages = [_with_stand_ins(b, st) if st else build_stages(b, lazy=True)
+                          for b, st in zip(cfg.bindings, self._stages or [None] * len(cfg.bindings), strict=True)]
+                lazy = False
+            else:
+                lazy = self._stages is None and cfg.lazy_recognition
+                stages = self._stages or ([build_stages(b, lazy=True) for b in cfg.bindings] if lazy
+                                          else [None] * len(cfg.bindings))
             self._stages = None  # used once: stages hold per-run state
-            if cfg.recognition_thread:
+            if cfg.recognition_thread and child is None:
                 recognition = self._worker = RecognitionWorker()
                 # The loop takes the GIL back within 1 ms of the worker's Python code, not 5 ms: the command
                 # path stays first while the worker mostly runs torch and OpenCV, which release the GIL.
                 sys.setswitchinterval(0.001)
-            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop, st, self.implausible, recognition)
-                             for b, st in zip(cfg.bindings, stages, strict=True)]
+            self.bindings = [BindingRuntime(session, cfg, b, self.counters, loop, st, self.implausible, recognition,
+                                            child, i)
+                             for i, (b, st) in enumerate(zip(cfg.bindings, stages, strict=True))]
+            if child is not None:
+                child.start()
+                if not cfg.lazy_recognition:  # the models before READY
+                    await self._child_ready(child)
             if cfg.ros2.enabled:
                 from .ros2 import Ros2Node  # rosbags is only needed when it is on
 
@@ -419,6 +595,8 @@ class Daemon:
                 on_ready()
             if lazy:
                 tasks.append(asyncio.create_task(self._load_recognition(), name="recognition-loading"))
+            if child is not None:
+                tasks.append(asyncio.create_task(self._supervise(child), name="recognition-process"))
             stop = asyncio.create_task(self.stop_event.wait())
             done, _ = await asyncio.wait([stop, *tasks], return_when=asyncio.FIRST_COMPLETED)
             for task in tasks:
@@ -430,6 +608,8 @@ class Daemon:
         finally:
             if recognition is not None:  # before the publishers go: its last frames still publish
                 recognition.shutdown(wait=True, cancel_futures=True)
+            if child is not None:
+                child.close()
             for b in self.bindings:
                 b.close()
             for entity in reversed(entities):
@@ -460,6 +640,34 @@ class Daemon:
             binding.install(stages)
         log.info("recognition models loaded %.2f s after READY", time.monotonic() - t0)
         await self.stop_event.wait()
+
+    async def _child_ready(self, child: RecognitionProcess) -> None:
+        t0 = time.monotonic()
+        await child.wait_ready()
+        log.info("recognition process %d ready: models loaded %.2f s after its start", child.pid,
+                 time.monotonic() - t0)
+
+    async def _supervise(self, child: RecognitionProcess) -> None:
+        """The recognition process: until its models are in (a first start that fails ends the daemon); when it
+        dies, its frames in flight are lost frames of their bindings, and it starts again after a pause."""
+        pause = RESTART_PAUSE_S
+        while True:
+            try:
+                await self._child_ready(child)
+            except RuntimeError as e:
+                if child.starts == 1:
+                    raise
+                log.error("recognition process failed to start again (%s); retrying in %.1f s", e, pause)
+            else:
+                pause = RESTART_PAUSE_S
+                code = await child.died
+                if child.closing:  # the daemon stops it
+                    return
+                log.error("recognition process %d exited with %s; starting it again (bindings keep commanding the "
+                          "arm, the gripper holds; HandState says loading meanwhile)", child.pid, code)
+            await asyncio.sleep(pause)
+            pause = min(2 * pause, 5.0)  # a child that dies at once does not spin
+            child.start()
 
     async def _guard(self, binding: BindingRuntime, idle_period: float) -> None:
         """Last resort: whatever escapes a binding's loop restarts that binding with fresh stage state."""

@@ -29,7 +29,8 @@ async def _ready_before_models(monkeypatch) -> None:
 
     monkeypatch.setattr(daemon_module, "build_recognition", held_back)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cfg = from_dict({"zenoh": {"listen": [endpoint]}})
+    # The models load in the daemon's own thread here (the recognition process has its own test file).
+    cfg = from_dict({"recognition_process": False, "zenoh": {"listen": [endpoint]}})
     d = daemon_module.Daemon(cfg)
     at_ready: list[dict] = []
     task = asyncio.create_task(d.run(on_ready=lambda: at_ready.append(d.status())))
@@ -89,7 +90,7 @@ async def _load_failure(monkeypatch) -> None:
         raise ValueError("tensors do not fit")
 
     monkeypatch.setattr(daemon_module, "build_recognition", broken)
-    cfg = from_dict({"zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]}})
+    cfg = from_dict({"recognition_process": False, "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]}})
     with pytest.raises(RuntimeError, match="recognition models failed to load: ValueError: tensors do not fit"):
         await asyncio.wait_for(daemon_module.Daemon(cfg).run(), 60)
 

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+import harness
 from teleopd import loopback
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +53,8 @@ MEMORY_STEPS = [
 
 
 def rss_mib(pid: int) -> float:
-    return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * PAGE / 2**20
+    """The daemon's and its recognition process's resident memory, summed."""
+    return harness.rss_mb(pid)
 
 
 def hwm_mib(pid: int) -> float:

@@ -307,15 +307,41 @@ class Daemon(loopback.DaemonProcess):
         return self.proc.returncode
 
 
+def process_tree(pid: int) -> list[int]:
+    """The process and its descendants (the daemon's recognition process among them)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        try:
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:  # it ended meanwhile
+            pass
+    return out
+
+
 def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process (all its threads)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+    """User + system CPU time of a process and its descendants (all their threads; ended children included)."""
+    total = 0
+    for i, p in enumerate(process_tree(pid)):
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12]) + (int(fields[13]) + int(fields[14]) if i == 0 else 0)
+    return total / CLK_TCK
 
 
 def rss_mb(pid: int) -> float:
-    """Resident set size in MiB."""
-    return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * PAGE / 2**20
+    """Resident set size in MiB of a process and its descendants, summed."""
+    total = 0
+    for p in process_tree(pid):
+        try:
+            total += int(Path(f"/proc/{p}/statm").read_text().split()[1])
+        except OSError:
+            pass
+    return total * PAGE / 2**20
 
 
 # --- the bare-Zenoh floor: a trivial subscriber that echoes the skeleton payload back ---
