@@ -35,9 +35,9 @@ def self_cpu_s() -> float:
 
 
 def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_toml: str = "",
-            source: str = "sim") -> dict:
+            source: str = "sim", daemon_toml: str = "") -> dict:
     """One daemon with `n_streams` bindings, each stream at `fps`: latency, delivery, CPU, RSS."""
-    config = "".join(harness.binding_toml(f"kinect{i}", f"arm{i}", extra_toml) for i in range(n_streams))
+    config = daemon_toml + "".join(harness.binding_toml(f"kinect{i}", f"arm{i}", extra_toml) for i in range(n_streams))
     daemon = harness.Daemon(config)
     sensor_sess = loopback.open_session(connect=[daemon.endpoint])
     consumer_sess = loopback.open_session(connect=[daemon.endpoint])
@@ -164,6 +164,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--disable", default="", help="stages to turn off, e.g. gesture or hand,gesture (stages "
                         "whose shipped model does not load are off anyway, and the report says so)")
     parser.add_argument("--config", default="", help="extra TOML for every [[bindings]] table")
+    parser.add_argument("--daemon-config", default="", help="extra top-level TOML for the daemon, e.g. "
+                        "'recognition_process = false' (the recognition stages in the daemon's own thread)")
     parser.add_argument("--source", choices=["sim", "stick"], default="sim")
     parser.add_argument("--plot", default=str(harness.ROOT / "docs" / "results" / "capacity.png"))
     parser.add_argument("--json", help="write the result here")
@@ -180,7 +182,8 @@ def main(argv: list[str] | None = None) -> dict:
     def sweep(points: list[tuple[int, float]], stop_early: bool) -> list[dict]:
         out, failed_in_a_row = [], 0
         for n, fps in points:
-            r = measure(n, fps, args.seconds, args.warmup, args.config, args.source)
+            r = measure(n, fps, args.seconds, args.warmup, args.config, args.source,
+                        args.daemon_config.replace("\\n", "\n") + "\n" if args.daemon_config else "")
             out.append(r)
             print(line(r), flush=True)
             failed_in_a_row = 0 if sustained(r, args.min_delivered) else failed_in_a_row + 1
