@@ -133,7 +133,17 @@ def _list(item: Checker, min_len: int = 0, max_len: int = 1024) -> Checker:
     return check
 
 
-VEC3 = _list(FINITE, 3, 3)
+_VEC3 = _list(FINITE, 3, 3)
+_isfinite = math.isfinite
+
+
+def VEC3(x: Any, path: str) -> list[float]:  # noqa: N802 (a checker constant like the others)
+    """Three finite numbers. Skeletons carry 20 per body per frame: three finite floats pass without a call per
+    element; anything else takes the general check, which names what is wrong."""
+    if (type(x) is list and len(x) == 3 and type(x[0]) is float and type(x[1]) is float and type(x[2]) is float
+            and _isfinite(x[0]) and _isfinite(x[1]) and _isfinite(x[2])):
+        return x
+    return _VEC3(x, path)
 
 
 def _map(item: Checker, max_len: int = 64) -> Checker:
