@@ -24,8 +24,8 @@ from .isolation import StageError, StageFailures
 from .metrics import LatencyWindow
 from .pairing import Pairer
 from .pipeline import Frame, Pipeline, Stage, bodies_from_skeleton
+from .recognition import HUNG_S, RecognitionProcess
 from .recognition import STAGES as REMOTE_STAGES
-from .recognition import RecognitionProcess
 from .stages import build_recognition, build_stages
 
 log = logging.getLogger("teleopd")
@@ -523,7 +523,8 @@ class Daemon:
         if self._worker is not None:  # frames / batches: how many bindings one batched pass served on average
             counters.update(recognition_batches=self._worker.batches, recognition_frames=self._worker.jobs)
         if self._child is not None:
-            counters.update(self._child.status())
+            counters.update(recognition_batches=self._child.batches, recognition_frames=self._child.frames,
+                            **self._child.status())
         latency = {"e2e": bindings[0]["latency_ms"]["e2e"]} if len(bindings) == 1 else {}
         return messages.make("teleop.Status", daemon_id=self.config.daemon_id, stamp_ns=time.time_ns(),
                              uptime_s=round(time.monotonic() - self.started, 3), counters=counters,
@@ -661,7 +662,13 @@ class Daemon:
                 log.error("recognition process failed to start again (%s); retrying in %.1f s", e, pause)
             else:
                 pause = RESTART_PAUSE_S
-                code = await child.died
+                while not child.died.done():
+                    await asyncio.wait([child.died], timeout=1.0)
+                    if child.hung():  # alive but answering nothing: a deadlock is a death too
+                        log.error("recognition process %d answered no frame for %.0f s: killing it", child.pid,
+                                  HUNG_S)
+                        child.kill()
+                code = child.died.result()
                 if child.closing:  # the daemon stops it
                     return
                 log.error("recognition process %d exited with %s; starting it again (bindings keep commanding the "

@@ -40,11 +40,13 @@ from .isolation import StageError
 from .messages import JOINT_NAMES
 from .pipeline import Frame
 
-__all__ = ["ChildDied", "Hand", "RecognitionProcess", "Recognized", "RemoteError", "serve"]
+__all__ = ["ChildDied", "Hand", "RecognitionProcess", "Recognized", "RemoteError", "frame_job", "serve",
+           "write_depth"]
 
 log = logging.getLogger("teleopd.recognition")
 
 STOP_WAIT_S = 5.0  # a child that does not exit this long after being told is killed
+HUNG_S = 5.0  # a child that answers no frame for this long while frames wait for it is killed (and restarted)
 STAGES = ("hand", "gesture")  # what runs in the child
 
 
@@ -99,10 +101,14 @@ class RecognitionProcess:
         self._proc: subprocess.Popen | None = None
         self._conn: Connection | None = None
         self._pending: dict[int, asyncio.Future] = {}
+        self._sent_s: dict[int, float] = {}  # job -> when it was sent
         self._next_job = 0
         self._slots: dict[int, tuple[mmap.mmap, int]] = {}  # binding -> (mapping, bytes)
         self._ready: asyncio.Future | None = None
         self.died: asyncio.Future | None = None  # set (with the exit code) when the current child ends
+        self.batches = 0  # the child's batched runs and the frames in them, over every child so far
+        self.frames = 0
+        self._counted = (0, 0)  # the current child's own totals at its latest answer
         self._closing = False
 
     @property
@@ -128,6 +134,7 @@ class RecognitionProcess:
         self.state = "starting"
         self._conn = Connection(parent.detach())
         self._slots = {}
+        self._counted = (0, 0)
         self._ready = self._loop.create_future()
         self.died = self._loop.create_future()
         self._conn.send(self._config)
@@ -142,25 +149,26 @@ class RecognitionProcess:
         """Send one frame's recognition to the child; the future gets a Recognized (or ChildDied)."""
         job = self._next_job
         self._next_job += 1
-        depth = None
         if frame.depth is not None:
-            slot = self._slot(binding, frame.depth.nbytes)
-            np.copyto(np.frombuffer(slot, dtype="<u2", count=frame.depth.size).reshape(frame.depth.shape),
-                      frame.depth)
-            depth = frame.depth.shape
-        joints = None
-        if frame.body_id is not None:
-            body = frame.bodies[frame.body_id]
-            joints = np.array([body[name] for name in JOINT_NAMES], dtype=np.float64)
+            write_depth(self._slot(binding, frame.depth.nbytes), frame.depth)
         future = self._loop.create_future()
         self._pending[job] = future
+        self._sent_s[job] = time.monotonic()
         try:
-            self._conn.send(("frame", binding, job, (frame.sensor_id, frame.seq, frame.stamp_ns, frame.recv_ns,
-                                                     frame.now_s, frame.body_id, joints, frame.intrinsics, depth)))
+            self._conn.send(("frame", binding, job, frame_job(frame)))
         except OSError as e:  # the child is gone: its reader thread reports the death
             self._pending.pop(job)
             future.set_exception(ChildDied(f"recognition process unreachable ({e})"))
         return future
+
+    def hung(self) -> bool:
+        """Whether a frame has waited for the child longer than HUNG_S."""
+        return bool(self._sent_s) and time.monotonic() - min(self._sent_s.values()) > HUNG_S
+
+    def kill(self) -> None:
+        """End the current child at once (its death is then noticed and counted as any other)."""
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.kill()
 
     def reset(self, binding: int) -> None:
         """Fresh recognition state for one binding (it restarted)."""
@@ -208,6 +216,11 @@ class RecognitionProcess:
     def _dispatch(self, msg: tuple) -> None:
         kind = msg[0]
         if kind == "done":
+            batches, frames = msg[3]
+            self.batches += batches - self._counted[0]
+            self.frames += frames - self._counted[1]
+            self._counted = (batches, frames)
+            self._sent_s.pop(msg[1], None)
             future = self._pending.pop(msg[1], None)
             if future is not None and not future.done():
                 future.set_result(msg[2])
@@ -228,6 +241,7 @@ class RecognitionProcess:
             if not future.done():
                 future.set_exception(ChildDied(f"recognition process exited with {code}"))
         self._pending.clear()
+        self._sent_s.clear()
         if not self._ready.done():
             self._ready.set_exception(RuntimeError(f"recognition process exited with {code} before it was ready"))
         if not self.died.done():
@@ -262,6 +276,23 @@ class RecognitionProcess:
         return {"recognition_process_state": self.state, "recognition_process_pid": self.pid,
                 "recognition_process_restarts": max(self.starts - 1, 0),
                 "recognition_process_exits": list(self.exit_codes[-8:])}
+
+
+def write_depth(slot: mmap.mmap, depth: np.ndarray) -> None:
+    """Copy a depth image into a binding's shared slot (the one copy the hand-off costs)."""
+    np.copyto(np.frombuffer(slot, dtype="<u2", count=depth.size).reshape(depth.shape), depth)
+
+
+def frame_job(frame: Frame) -> tuple:
+    """What the child needs of a frame besides its depth image: ids, clocks, the controlling body's joints as one
+    (20, 3) array, the intrinsics and the depth image's shape (None: no depth)."""
+    joints = None
+    if frame.body_id is not None:
+        body = frame.bodies[frame.body_id]
+        joints = np.array([body[name] for name in JOINT_NAMES], dtype=np.float64)
+    shape = None if frame.depth is None else frame.depth.shape
+    return (frame.sensor_id, frame.seq, frame.stamp_ns, frame.recv_ns, frame.now_s, frame.body_id, joints,
+            frame.intrinsics, shape)
 
 
 # --- the child ---
@@ -338,6 +369,7 @@ def serve(conn: Connection) -> None:
         return
     conn.send(("ready",))
     slots: dict[int, mmap.mmap] = {}
+    batches = frames = 0
     while True:
         jobs: list[tuple[int, int, Frame]] = []
         msg = conn.recv()
@@ -363,11 +395,12 @@ def serve(conn: Connection) -> None:
                 break
             msg = conn.recv()
         results = run_lockstep([_frame_steps(stages[b], actions[b], frame) for b, _, frame in jobs])
+        batches, frames = batches + bool(jobs), frames + len(jobs)
         for (_, job, _), (value, error) in zip(jobs, results):
             if error is not None:  # outside any stage: a bug here, reported as the frame's loss
                 value = Recognized([], None, [], {}, {}, ("recognition", f"recognition.{type(error).__name__}",
                                                          repr(error)))
-            conn.send(("done", job, value))
+            conn.send(("done", job, value, (batches, frames)))
 
 
 def _frame(msg: tuple, slots: dict[int, mmap.mmap]) -> tuple[int, int, Frame]:

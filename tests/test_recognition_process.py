@@ -258,3 +258,24 @@ def test_the_daemon_itself_never_imports_torch(daemon):
         assert "libtorch" in Path(f"/proc/{child}/maps").read_text()
     finally:
         s.close()
+
+
+def test_a_recognition_process_that_answers_nothing_is_killed_and_started_again(daemon):
+    """A child that stops answering (here: SIGSTOP, as a deadlock would) while frames wait for it is killed after
+    HUNG_S and started again; the arm is commanded for every frame meanwhile."""
+    from teleopd.recognition import HUNG_S
+
+    d = daemon()
+    bus = Bus(d.endpoint)
+    try:
+        d.wait_ready(bus.session)
+        child = status(bus.session)["counters"]["recognition_process_pid"]
+        os.kill(child, signal.SIGSTOP)
+        seqs = bus.send(HUNG_S + 3.0)
+        assert commanded(bus, seqs) == set(range(seqs[0], seqs[1] + 1))
+        counters = wait_until(lambda: (c := status(bus.session)["counters"])["recognition_process_restarts"] == 1
+                              and c, 30, "the hung child to be replaced")
+        assert counters["recognition_process_exits"] == [-signal.SIGKILL] and not alive(child)
+        assert "answered no frame" in d.log.read_text()
+    finally:
+        bus.close()

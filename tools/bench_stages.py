@@ -1,11 +1,12 @@
 """Benchmark: microseconds per frame of each stage alone, on the same frames (teleopd.sim pick_and_place,
 640x480 ray-cast depth + skeleton), and of the whole pipeline beside them in the same run.
 
-Stages: decode (+validate, both payloads, + pairing), crop (paper 1 §3.1), hand CNN (one 50x50 crop), gesture
-motion update (per frame) and gesture CNN (one window), mapping (paper 1 eq. 1), IK (warm-started, the shipped
-arm), motion limiter, publish (encode + put of JointCommand and GripperCommand on a Zenoh session with a
-subscriber in another session). Measured in interleaved rounds so machine noise hits every stage alike; the
-figure is the median over all frames, with p99. torch runs on one thread, as in the daemon.
+Stages: decode (+validate, both payloads, + pairing), plausibility, the hand-off to the recognition process,
+crop (paper 1 §3.1), hand CNN (one 50x50 crop), gesture motion update (per frame) and gesture CNN (one window),
+mapping (paper 1 eq. 1), IK (warm-started, the shipped arm), motion limiter, publish (encode + put of
+JointCommand and GripperCommand on a Zenoh session with a subscriber in another session). Measured in
+interleaved rounds so machine noise hits every stage alike; the figure is the median over all frames, with p99.
+torch runs on one thread, as in the daemon.
 
     .venv/bin/python tools/bench_stages.py [--frames 150] [--rounds 5]
 """
@@ -13,6 +14,9 @@ figure is the median over all frames, with p99. torch runs on one thread, as in 
 from __future__ import annotations
 
 import argparse
+import mmap
+import os
+import pickle
 import re
 import sys
 import time
@@ -22,11 +26,12 @@ import numpy as np
 import torch
 
 import harness
-from teleopd import loopback, messages
+from teleopd import loopback, messages, plausibility
 from teleopd.bus import Publisher
-from teleopd.config import BindingConfig, GestureConfig, HandConfig, MappingConfig, from_dict
+from teleopd.config import BindingConfig, GestureConfig, HandConfig, MappingConfig, PlausibilityConfig, from_dict
 from teleopd.pairing import Pairer
 from teleopd.pipeline import Frame, Pipeline, bodies_from_skeleton
+from teleopd.recognition import frame_job, write_depth
 
 
 def timed(fn, n: int) -> np.ndarray:
@@ -71,6 +76,30 @@ def main(argv: list[str] | None = None) -> dict:
         pairer.match(s)
 
     stages["decode + validate + pair"] = decode
+    plaus = PlausibilityConfig()
+
+    def plausible(i):
+        d, s = decoded[i % n]
+        plausibility.check(d, plaus)
+        plausibility.check(s, plaus)
+
+    stages["plausibility (depth + skeleton)"] = plausible
+    # The hand-off of a frame to the recognition process: its depth into the binding's shared slot, the rest
+    # pickled as the daemon sends it (the socket write and the child's side are not in this figure).
+    slot_fd = os.memfd_create("bench-depth")
+    os.ftruncate(slot_fd, decoded[0][0]["depth"].nbytes)
+    slot = mmap.mmap(slot_fd, decoded[0][0]["depth"].nbytes)
+    os.close(slot_fd)
+
+    def hand_off(i):
+        d, s = decoded[i % n]
+        bodies = bodies_from_skeleton(s)
+        f = Frame(sensor_id="kinect0", seq=i, stamp_ns=s["stamp_ns"], recv_ns=0, now_s=0.0, bodies=bodies,
+                  depth=d["depth"], intrinsics=d["intrinsics"], body_id=next(iter(bodies), None))
+        write_depth(slot, f.depth)
+        pickle.dumps(("frame", 0, i, frame_job(f)), protocol=pickle.HIGHEST_PROTOCOL)
+
+    stages["hand-off to the recognition process (depth to its slot + job pickled)"] = hand_off
 
     hand_cfg = HandConfig()
     from teleopd.hand.crop import crop_hand
