@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
 import signal
@@ -591,6 +592,9 @@ class Daemon:
             tasks = [asyncio.create_task(self._guard(b, idle_period), name=f"binding:{b.cfg.sensor_id}")
                      for b in self.bindings]
             tasks.append(asyncio.create_task(self._status_loop(status_pub), name="status"))
+            # What start-up built (URDF, IK, stages, Zenoh) lives as long as the daemon: out of the collector's
+            # sight, a full collection scans only what frames allocate (~10 ms of a stalled loop otherwise).
+            gc.freeze()
             log.info("ready: daemon_id=%s bindings=%s prefix=%s mode=%s", cfg.daemon_id,
                      ",".join(f"{b.sensor_id}->{b.robot_id}" for b in cfg.bindings), prefix, cfg.zenoh.mode)
             if on_ready:

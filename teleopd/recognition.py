@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import ctypes
+import gc
 import logging
 import mmap
 import os
@@ -367,6 +368,7 @@ def serve(conn: Connection) -> None:
     except Exception as e:
         conn.send(("failed", f"recognition models failed to load: {type(e).__name__}: {e}"))
         return
+    gc.freeze()  # the models and stages live as long as the process: a full collection need not scan them
     conn.send(("ready",))
     slots: dict[int, mmap.mmap] = {}
     batches = frames = 0

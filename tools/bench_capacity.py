@@ -51,10 +51,12 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
         time.sleep(0.3)
         sensor.sent.clear()
         sensor.late = 0
+        main0 = harness.own_cpu_seconds(daemon.proc.pid)
         cpu0, self0, t0 = harness.cpu_seconds(daemon.proc.pid), self_cpu_s(), time.monotonic()
         sensor.run(seconds, next_seq)
         wall = time.monotonic() - t0
         cpu1, self1 = harness.cpu_seconds(daemon.proc.pid), self_cpu_s()
+        main1 = harness.own_cpu_seconds(daemon.proc.pid)
         time.sleep(0.5)  # commands still in flight
         ms, missing = harness.latencies_ms(sensor.sent, consumer.first)
         per_stream = {}
@@ -85,6 +87,8 @@ def measure(n_streams: int, fps: float, seconds: float, warmup: float, extra_tom
         "per_stream": per_stream,
         "daemon_cpu_pct": 100 * (cpu1 - cpu0) / wall,
         "daemon_cpu_pct_per_stream": 100 * (cpu1 - cpu0) / wall / n_streams,
+        # The daemon's own interpreter (command path, pairing, publishing) and its recognition process apart.
+        "main_cpu_pct": 100 * (main1 - main0) / wall, "child_cpu_pct": 100 * ((cpu1 - cpu0) - (main1 - main0)) / wall,
         "bench_cpu_pct": 100 * (self1 - self0) / wall, "sensor_late_frames": sensor.late,
         "rss_mb_idle": round(rss_idle, 1), "rss_mb": round(rss, 1),
         "decode_errors": status["counters"]["decode_errors_total"], "load1": round(os.getloadavg()[0], 2),
@@ -101,6 +105,7 @@ def aggregate(runs: list[dict]) -> dict:
     return {
         **runs[0], "latency_ms": lat, "delivered": med("delivered"), "daemon_cpu_pct": med("daemon_cpu_pct"),
         "daemon_cpu_pct_per_stream": med("daemon_cpu_pct_per_stream"), "bench_cpu_pct": med("bench_cpu_pct"),
+        "main_cpu_pct": med("main_cpu_pct"), "child_cpu_pct": med("child_cpu_pct"),
         "rss_mb": max(r["rss_mb"] for r in runs), "load1": med("load1"), "passes": len(runs),
         "recognition_skipped": med("recognition_skipped"), "recognition_p99_ms": med("recognition_p99_ms"),
         "recognition_batch": med("recognition_batch"),
@@ -118,7 +123,8 @@ def line(r: dict) -> str:
     lat = r["latency_ms"]
     return (f"{r['streams']:2d} stream(s) @ {r['fps']:.0f} fps: p50 {lat['p50']:6.2f} ms  p99 {lat['p99']:6.2f} ms  "
             f"max {lat['max']:7.2f} ms  delivered {100 * r['delivered']:5.1f}%  daemon CPU {r['daemon_cpu_pct']:5.1f}% "
-            f"({r['daemon_cpu_pct_per_stream']:.1f}%/stream)  bench CPU {r['bench_cpu_pct']:.0f}%  "
+            f"({r['daemon_cpu_pct_per_stream']:.1f}%/stream; main {r['main_cpu_pct']:.0f}% + recognition process "
+            f"{r['child_cpu_pct']:.0f}%)  bench CPU {r['bench_cpu_pct']:.0f}%  "
             f"RSS {r['rss_mb']:.0f} MiB  sensor late {r['sensor_late_frames']}  load {r['load1']}  recognition: "
             f"skipped {100 * r['recognition_skipped']:.1f}% p99 {r['recognition_p99_ms']:.1f} ms "
             f"batch {r['recognition_batch']:.2f}")
@@ -240,14 +246,16 @@ def markdown(r: dict, command: str, plot_path: str) -> str:
         return "\n".join(
             f"| {p['streams']} | {p['fps']:.0f} | {p['latency_ms']['p50']:.2f} | {p['latency_ms']['p99']:.2f} | "
             f"{p['latency_ms']['max']:.2f} | {100 * p['delivered']:.1f} | {p['daemon_cpu_pct']:.0f} | "
-            f"{p['daemon_cpu_pct_per_stream']:.1f} | {p['bench_cpu_pct']:.0f} | {p['rss_mb']:.0f} | {p['load1']} | "
+            f"{p['daemon_cpu_pct_per_stream']:.1f} | {p['main_cpu_pct']:.0f} / {p['child_cpu_pct']:.0f} | "
+            f"{p['bench_cpu_pct']:.0f} | {p['rss_mb']:.0f} | {p['load1']} | "
             f"{100 * p['recognition_skipped']:.1f} | {p['recognition_p99_ms']:.1f} | {p['recognition_batch']:.2f} | "
             f"{p.get('p99_passes', '')} / {p.get('delivered_passes', '')} |" for p in points)
 
-    head = ("| streams | fps | p50 ms | p99 ms | max ms | answered % | daemon CPU % | CPU %/stream | sensor+consumer "
+    head = ("| streams | fps | p50 ms | p99 ms | max ms | answered % | daemon CPU % | CPU %/stream | "
+            "of which main / recognition process % | sensor+consumer "
             "CPU % | daemon RSS MiB | load avg (1 min) | recognition skipped % | recognition p99 ms | frames per "
             "batched pass | per pass: p99 ms / answered % |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     rel = Path(plot_path).resolve()
     try:
         rel = rel.relative_to(harness.ROOT / "docs")
@@ -262,8 +270,8 @@ def markdown(r: dict, command: str, plot_path: str) -> str:
         else ""
     )
     return f"""Command: `.venv/bin/python {command}` (a fresh daemon per point; sensor and consumer in the bench
-process; CPU % is of one core, from /proc; every figure is the median over {r['sweep_streams'][0].get('passes', 1)}
-passes over the same points; criterion: {r['criterion']}).{cpu_note} "recognition skipped" is the share of
+process; CPU % is of one core, from /proc, the daemon's and its recognition process's together, RSS their
+sum; every figure is the median over {r['sweep_streams'][0].get('passes', 1)} passes over the same points; criterion: {r['criterion']}).{cpu_note} "recognition skipped" is the share of
 processed frames whose hand/gesture recognition a newer frame of the same binding replaced while the worker was
 busy (their JointCommand went out all the same); "recognition p99" is the skeleton's arrival to its recognition
 done, the worst binding's (Status `latency_ms.recognition`).

@@ -333,6 +333,12 @@ def cpu_seconds(pid: int) -> float:
     return total / CLK_TCK
 
 
+def own_cpu_seconds(pid: int) -> float:
+    """User + system CPU time of the process alone (all its threads, none of its children)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
 def rss_mb(pid: int) -> float:
     """Resident set size in MiB of a process and its descendants, summed."""
     total = 0
