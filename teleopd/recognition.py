@@ -126,7 +126,10 @@ class RecognitionProcess:
         if self._closing:
             raise RuntimeError("recognition process is shut down")
         parent, child = socket.socketpair()
-        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        # The child imports what this process imports, however it was launched (a venv, a wrapper adding a site
+        # directory, a checkout): its import path is this one's.
+        path = os.pathsep.join(p or os.getcwd() for p in sys.path)
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": path}
         self._proc = subprocess.Popen([sys.executable, "-m", "teleopd.recognition", str(child.fileno()),
                                        str(os.getpid())], pass_fds=[child.fileno()], env=env)
         child.close()
@@ -316,6 +319,26 @@ def _build(config: Config, index: int, actions: _Actions) -> list:
     return [built[name] for name in STAGES if name in built]
 
 
+def _warm_up(config: Config, frames: int = 75) -> None:
+    """Run throwaway copies of the stages on synthetic frames, two bindings in lockstep: the first calls into
+    torch (and the trace of a batched pass) are slow, and should not be the first real frames' delay."""
+    from .batching import run_lockstep
+    from .sim.stick import INTRINSICS, STANDING
+
+    spare = [_build(config, i % len(config.bindings), _Actions()) for i in range(max(2, len(config.bindings)))]
+    for k in range(frames):
+        joints = {name: np.asarray(xyz, dtype=float) for name, xyz in STANDING.items()}
+        joints["hand_right"] = joints["hand_right"] + [0.1 * np.sin(k / 4), 0.1 * np.cos(k / 4), 0.0]
+        depth = np.full((480, 640), 3000, dtype=np.uint16)
+        depth[40:420, 250:390] = 2000  # the body
+        u = int(580 * joints["hand_right"][0] / 1.5 + 319.5)
+        v = int(580 * joints["hand_right"][1] / 1.5 + 239.5)
+        depth[v - 12:v + 12, u - 10:u + 10] = 1500  # the raised hand
+        run_lockstep([_frame_steps(stages, _Actions(), Frame(
+            sensor_id="warm-up", seq=k, stamp_ns=k * 33_333_333, recv_ns=0, now_s=0.0, bodies={1: joints},
+            depth=depth, intrinsics=INTRINSICS, body_id=1)) for stages in spare])
+
+
 def _frame_steps(stages: list, actions: _Actions, frame: Frame):
     """One frame through the child's stages, as teleopd.batching steps; a Recognized at the end."""
     outputs: list[tuple[str, dict]] = []
@@ -365,6 +388,7 @@ def serve(conn: Connection) -> None:
     actions = [_Actions() for _ in range(n)]
     try:
         stages = [_build(config, i, actions[i]) for i in range(n)]
+        _warm_up(config)
     except Exception as e:
         conn.send(("failed", f"recognition models failed to load: {type(e).__name__}: {e}"))
         return

@@ -272,6 +272,7 @@ def test_a_recognition_process_that_answers_nothing_is_killed_and_started_again(
         child = status(bus.session)["counters"]["recognition_process_pid"]
         os.kill(child, signal.SIGSTOP)
         seqs = bus.send(HUNG_S + 3.0)
+        time.sleep(0.5)
         assert commanded(bus, seqs) == set(range(seqs[0], seqs[1] + 1))
         counters = wait_until(lambda: (c := status(bus.session)["counters"])["recognition_process_restarts"] == 1
                               and c, 30, "the hung child to be replaced")

@@ -55,6 +55,12 @@ nsenter -t "$PID" -m -S "$U" -G "$U" sh -c 'for f in /etc/teleopd/teleopd.toml /
     (echo >> $f) 2>/dev/null && echo "writable: $f" || echo "read-only: $f"; done; rm -f /tmp/x /var/cache/teleopd/x'
 run systemd-analyze security teleopd --no-pager | tail -1
 
+echo "== the recognition process: a child of the daemon, in the unit's cgroup"
+for _ in $(seq 30); do pgrep -f "teleopd.recognition" > /dev/null && break; sleep 1; done
+CHILD=$(pgrep -f "teleopd.recognition" | head -1)
+echo "daemon $PID, recognition process $CHILD (parent $(awk '{print $4}' /proc/"$CHILD"/stat))"
+grep -h "" /proc/"$PID"/cgroup /proc/"$CHILD"/cgroup
+
 echo "== watchdog: the daemon stopped (SIGSTOP) for longer than WatchdogSec"
 kill -STOP "$PID"
 sleep 25
@@ -67,3 +73,4 @@ run systemctl reload teleopd
 sleep 5
 run systemctl stop teleopd
 run journalctl -b -u teleopd -o short-precise --no-pager | grep -E "reload:|stopping|Deactivated" | tail -4
+pgrep -fa "teleopd.recognition" && echo "a recognition process outlived the unit" || echo "no recognition process left"
