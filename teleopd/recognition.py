@@ -323,20 +323,20 @@ def _warm_up(config: Config, frames: int = 75) -> None:
     """Run throwaway copies of the stages on synthetic frames, two bindings in lockstep: the first calls into
     torch (and the trace of a batched pass) are slow, and should not be the first real frames' delay."""
     from .batching import run_lockstep
-    from .sim.stick import INTRINSICS, STANDING
 
+    intrinsics = {"fx": 580.0, "fy": 580.0, "cx": 319.5, "cy": 239.5}
     spare = [_build(config, i % len(config.bindings), _Actions()) for i in range(max(2, len(config.bindings)))]
     for k in range(frames):
-        joints = {name: np.asarray(xyz, dtype=float) for name, xyz in STANDING.items()}
-        joints["hand_right"] = joints["hand_right"] + [0.1 * np.sin(k / 4), 0.1 * np.cos(k / 4), 0.0]
+        # A body 2 m away, its joints down a line from the head, the right hand raised and circling at 1.5 m.
+        joints = {name: np.array([0.02 * (i % 4) - 0.03, -0.6 + 0.08 * i, 2.0]) for i, name in enumerate(JOINT_NAMES)}
+        joints["hand_right"] = np.array([-0.22 + 0.1 * np.sin(k / 4), -0.14 + 0.1 * np.cos(k / 4), 1.5])
         depth = np.full((480, 640), 3000, dtype=np.uint16)
-        depth[40:420, 250:390] = 2000  # the body
-        u = int(580 * joints["hand_right"][0] / 1.5 + 319.5)
-        v = int(580 * joints["hand_right"][1] / 1.5 + 239.5)
-        depth[v - 12:v + 12, u - 10:u + 10] = 1500  # the raised hand
+        depth[40:420, 250:390] = 2000
+        u, v = (int(580 * joints["hand_right"][i] / 1.5 + c) for i, c in ((0, 319.5), (1, 239.5)))
+        depth[v - 12:v + 12, u - 10:u + 10] = 1500
         run_lockstep([_frame_steps(stages, _Actions(), Frame(
             sensor_id="warm-up", seq=k, stamp_ns=k * 33_333_333, recv_ns=0, now_s=0.0, bodies={1: joints},
-            depth=depth, intrinsics=INTRINSICS, body_id=1)) for stages in spare])
+            depth=depth, intrinsics=intrinsics, body_id=1)) for stages in spare])
 
 
 def _frame_steps(stages: list, actions: _Actions, frame: Frame):
