@@ -208,7 +208,7 @@ class Config:
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     status_period_s: float = 1.0
     # The recognition stages (hand, gripper, gesture) of every binding run in one worker thread, so the
-    # command path (user, arm) never waits for a CNN and torch, which releases the GIL, uses a second core.
+    # command path (user, arm) never waits for a CNN and the ONNX runtime, which releases the GIL, uses a second core.
     recognition_thread: bool = True
     # The hand and gesture stages of every binding run in a child process (teleopd.recognition) instead: the
     # daemon's interpreter keeps the command path and the child's Python uses the second core. Takes precedence
