@@ -61,7 +61,7 @@ class RemoteError(Exception):
 
 @dataclass(frozen=True)
 class Hand:
-    """What the gripper takes from the hand stage (teleopd.stages.hand.HandResult, without importing torch)."""
+    """What the gripper takes from the hand stage (teleopd.stages.hand.HandResult, without importing its models)."""
 
     filtered: str
     p_closed: float
@@ -320,8 +320,8 @@ def _build(config: Config, index: int, actions: _Actions) -> list:
 
 
 def _warm_up(config: Config, frames: int = 75) -> None:
-    """Run throwaway copies of the stages on synthetic frames, two bindings in lockstep: the first calls into
-    torch (and the trace of a batched pass) are slow, and should not be the first real frames' delay."""
+    """Run throwaway copies of the stages on synthetic frames, two bindings in lockstep: the first calls into the
+    inference runtime (one frame's and a batched pass) are slow, and should not be the first real frames' delay."""
     from .batching import run_lockstep
 
     intrinsics = {"fx": 580.0, "fy": 580.0, "cx": 319.5, "cy": 239.5}

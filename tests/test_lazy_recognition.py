@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from harness import process_tree
 from teleopd import daemon as daemon_module
 from teleopd import messages
 from teleopd.config import BindingConfig, GestureConfig, HandConfig, from_dict
@@ -149,8 +150,9 @@ def test_the_running_daemon_classifies_without_torch(daemon):
         run_sim("pick_and_place", 0, d.endpoint, timeout=120)  # a rendered person: real hand crops
         classified = [h for h in hands if h["raw"] in ("open", "closed") or h.get("reason") == "uncertain"]
         assert classified, hands[-3:]
-        libs = {line.split()[-1] for line in open(f"/proc/{d.proc.pid}/maps").read().splitlines()
-                if len(line.split()) >= 6}
+        # The daemon and its recognition process (which runs the models by default) together.
+        libs = {line.split()[-1] for pid in process_tree(d.proc.pid)
+                for line in open(f"/proc/{pid}/maps").read().splitlines() if len(line.split()) >= 6}
     finally:
         sub.undeclare()
         s.close()

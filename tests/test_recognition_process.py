@@ -232,32 +232,45 @@ def test_the_child_recognizes_what_the_stages_recognize_in_process():
 
 
 def test_a_model_the_child_cannot_load_ends_the_daemon_naming_why(daemon, tmp_path):
-    """Hand weights whose header is sound but whose tensors are cut short pass the check before READY; the child
-    then fails to load them, and the daemon ends with an error that says so (it does not restart a child that
-    never loaded)."""
+    """Hand weights whose files pass the check before READY (safetensors header, ONNX graph derived from them)
+    but whose graph is corrupt: the child fails to load it and the daemon ends with an error that says so (it
+    does not restart a child that never loaded)."""
+    import shutil
+
+    from teleopd.onnxnet import _fields, onnx_path
     from teleopd.stages.loading import HAND_DEFAULT
 
-    cut = tmp_path / "cut.safetensors"
-    data = HAND_DEFAULT.read_bytes()
-    cut.write_bytes(data[: len(data) - 4096])
-    d = daemon(f'[[bindings]]\n[bindings.hand]\nmodel = "{cut}"\n')
+    weights = tmp_path / "hand.safetensors"
+    shutil.copy(HAND_DEFAULT, weights)
+    graph = bytearray(onnx_path(HAND_DEFAULT).read_bytes())
+    body = next(bytes(v[:64]) for field, v in _fields(memoryview(bytes(graph))) if field == 7)  # ModelProto.graph
+    start = graph.find(body)
+    graph[start:start + 64] = b"\xff" * 64  # its first node no longer parses; the file's fields and metadata do
+    onnx_path(weights).write_bytes(bytes(graph))
+    d = daemon(f'[[bindings]]\n[bindings.hand]\nmodel = "{weights}"\n')
     d.proc.wait(timeout=120)
     assert d.proc.returncode != 0
-    assert "recognition models failed to load" in d.log.read_text(), d.tail()
+    log = d.log.read_text()
+    assert "ready:" in log and "recognition models failed to load" in log, d.tail()
 
 
-def test_the_daemon_itself_never_imports_torch(daemon):
-    """With the recognition process, the daemon's own interpreter holds no torch (the child does)."""
+def test_the_inference_runtime_lives_in_the_recognition_process_only(daemon):
+    """With the recognition process, the daemon's own interpreter maps no inference runtime (OpenCV, onnxruntime):
+    the child, which classifies, does; Pinocchio is the daemon's."""
+    from teleopd.onnxnet import default_runtime
+
+    runtime_lib = "onnxruntime_pybind11_state" if default_runtime() == "onnxruntime" else "cv2"
     d = daemon()
     s = client_session(d.endpoint)
     try:
         d.wait_ready(s)
         child = status(s)["counters"]["recognition_process_pid"]
-        maps = Path(f"/proc/{d.proc.pid}/maps").read_text()
-        assert "libtorch" not in maps
-        assert "libtorch" in Path(f"/proc/{child}/maps").read_text()
+        daemon_maps = Path(f"/proc/{d.proc.pid}/maps").read_text()
+        child_maps = Path(f"/proc/{child}/maps").read_text()
     finally:
         s.close()
+    assert runtime_lib not in daemon_maps and "libpinocchio" in daemon_maps
+    assert runtime_lib in child_maps
 
 
 def test_a_recognition_process_that_answers_nothing_is_killed_and_started_again(daemon):
