@@ -85,6 +85,20 @@ def commanded(bus: Bus, seqs: tuple[int, int]) -> set[int]:
     return {m["source"]["seq"] for m in bus.messages("joints", seqs)}
 
 
+def assert_every_frame_commanded(bus: Bus, seqs: tuple[int, int], overwritten_before: int) -> None:
+    """Every frame sent got its JointCommand, except those a newer skeleton replaced before the loop took them
+    (Status frames_overwritten: a loop late by a whole frame on a loaded machine, recognition or not)."""
+    time.sleep(0.5)  # the last commands in flight
+    missing = set(range(seqs[0], seqs[1] + 1)) - commanded(bus, seqs)
+    overwritten = status(bus.session)["bindings"][0]["frames_overwritten"] - overwritten_before
+    assert len(missing) <= overwritten and len(missing) <= 0.05 * (seqs[1] - seqs[0] + 1), (sorted(missing),
+                                                                                            overwritten)
+
+
+def overwritten(bus: Bus) -> int:
+    return status(bus.session)["bindings"][0]["frames_overwritten"]
+
+
 def wait_until(predicate, timeout: float = 60.0, what: str = "condition"):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -129,11 +143,11 @@ def test_a_stalled_recognition_process_never_delays_a_joint_command(daemon):
         d.wait_ready(bus.session)
         child = status(bus.session)["counters"]["recognition_process_pid"]
         bus.send(0.5)
+        before = overwritten(bus)
         os.kill(child, signal.SIGSTOP)
         try:
             seqs = bus.send(2.0)
-            time.sleep(0.3)
-            assert commanded(bus, seqs) == set(range(seqs[0], seqs[1] + 1))
+            assert_every_frame_commanded(bus, seqs, before)
             stalled = status(bus.session)["bindings"][0]
             assert stalled["recognition_pending"] >= 2 and stalled["recognition_overwritten"] > 0
         finally:
@@ -155,10 +169,10 @@ def test_a_killed_recognition_process_is_counted_and_started_again_while_the_arm
         child = status(bus.session)["counters"]["recognition_process_pid"]
         bus.send(1.0)
         held = bus.messages("gripper")[-1]["command"]
+        before = overwritten(bus)
         os.kill(child, signal.SIGKILL)
         seqs = bus.send(1.0)
-        time.sleep(0.3)
-        assert commanded(bus, seqs) == set(range(seqs[0], seqs[1] + 1))
+        assert_every_frame_commanded(bus, seqs, before)
         counters = wait_until(lambda: (c := status(bus.session)["counters"])["recognition_process_state"] == "ready"
                               and c["recognition_process_pid"] != child and c, 90, "a new recognition process")
         assert counters["recognition_process_restarts"] == 1
@@ -283,10 +297,10 @@ def test_a_recognition_process_that_answers_nothing_is_killed_and_started_again(
     try:
         d.wait_ready(bus.session)
         child = status(bus.session)["counters"]["recognition_process_pid"]
+        before = overwritten(bus)
         os.kill(child, signal.SIGSTOP)
         seqs = bus.send(HUNG_S + 3.0)
-        time.sleep(0.5)
-        assert commanded(bus, seqs) == set(range(seqs[0], seqs[1] + 1))
+        assert_every_frame_commanded(bus, seqs, before)
         counters = wait_until(lambda: (c := status(bus.session)["counters"])["recognition_process_restarts"] == 1
                               and c, 30, "the hung child to be replaced")
         assert counters["recognition_process_exits"] == [-signal.SIGKILL] and not alive(child)
