@@ -31,6 +31,7 @@ from .stages import build_recognition, build_stages
 
 log = logging.getLogger("teleopd")
 
+PAIRER_KEEP = 4  # depth frames kept for pairing
 RESTART_PAUSE_S = 0.2  # between a binding's failure and its restart: a failing restart cannot spin the loop
 
 # Output name (as stages emit it) -> (key function, schema, is a robot command).
@@ -83,10 +84,11 @@ class BindingRuntime:
         self._running = False  # the binding's task runs (not while it restarts)
         # Frames whose command went out and whose depth is still to be paired for recognition (newest last).
         self._unpaired: deque[tuple[Frame, dict, int]] = deque(maxlen=config.recognition_queue_frames + 1)
-        self.pairer = Pairer(int(config.pairing.tolerance_ms * 1e6))
+        self.pairer = Pairer(int(config.pairing.tolerance_ms * 1e6), keep=PAIRER_KEEP)
         self.wait_depth_s = config.pairing.wait_depth_ms / 1e3
         self._depth_arrived = asyncio.Event()
         self._depth_in: deque[dict] = deque()  # decoded in Zenoh's thread, paired on the loop
+        self._depth_dropped = 0  # queued depth frames a newer one pushed out before the loop took them
         self._want_depth = False  # the loop waits for a depth frame: wake it when one comes
         self.depth_received = 0
         self._last_depth_s: float | None = None
@@ -130,14 +132,20 @@ class BindingRuntime:
     def _offer_depth(self, msg: dict, recv_ns: int) -> None:
         """In Zenoh's thread: queue the decoded frame; the loop is woken only while it waits for one (one hop less
         per frame: depth usually comes before its skeleton, which wakes the loop anyway)."""
+        if len(self._depth_in) >= 2 * PAIRER_KEEP:  # the loop is late: the pairer would evict it unpaired anyway
+            self._depth_in.popleft()
+            self._depth_dropped += 1
         self._depth_in.append(msg)
         if self._want_depth:
             self._loop.call_soon_threadsafe(self._depth_arrived.set)
 
     def _take_depth(self) -> None:
         """On the loop: the depth frames queued since, into the pairer."""
-        while self._depth_in:
-            msg = self._depth_in.popleft()
+        while True:
+            try:
+                msg = self._depth_in.popleft()
+            except IndexError:  # empty (Zenoh's thread may take the last one out at the same time)
+                return
             if msg["sensor_id"] != self.cfg.sensor_id:
                 self.rejected["sensor_id_mismatch"] += 1
                 continue
@@ -461,9 +469,9 @@ class BindingRuntime:
         age_ms = None if self.last_recv_ns is None else round((time.monotonic_ns() - self.last_recv_ns) / 1e6, 1)
         return {
             "sensor_id": self.cfg.sensor_id, "robot_id": self.cfg.robot_id,
-            "skeletons_in": self.skeletons.received, "depth_in": self.depth_received,
+            "skeletons_in": self.skeletons.received, "depth_in": self.depth_received + self._depth_dropped,
             "frames_processed": self.processed, "frames_overwritten": self.skeletons.overwritten,
-            "depth_unpaired": self.pairer.unpaired_depth, "frames_rejected": dict(self.rejected),
+            "depth_unpaired": self.pairer.unpaired_depth + self._depth_dropped, "frames_rejected": dict(self.rejected),
             "last_seq": self.last_seq, "input_age_ms": age_ms,
             "stage_errors": dict(self.failures.by_kind), "degraded": self.failures.degraded,
             "restarts": self.failures.restarts, "recognition_models": "loading" if self.loading else "loaded",
