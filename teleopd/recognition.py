@@ -48,6 +48,7 @@ log = logging.getLogger("teleopd.recognition")
 
 STOP_WAIT_S = 5.0  # a child that does not exit this long after being told is killed
 HUNG_S = 5.0  # a child that answers no frame for this long while frames wait for it is killed (and restarted)
+NICE = 5  # the child's niceness above the daemon's: on a busy host the command path gets the core first
 STAGES = ("hand", "gesture")  # what runs in the child
 
 
@@ -444,6 +445,7 @@ def main() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the daemon stops this process, in order
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(int(sys.argv[2]))
+    os.nice(NICE)  # recognition falls behind (frames skipped, counted) before a JointCommand waits for a core
     conn = Connection(int(sys.argv[1]))
     try:
         serve(conn)

@@ -307,3 +307,18 @@ def test_a_recognition_process_that_answers_nothing_is_killed_and_started_again(
         assert "answered no frame" in d.log.read_text()
     finally:
         bus.close()
+
+
+def test_the_recognition_process_yields_the_cpu_to_the_daemon(daemon):
+    """The child runs at a higher niceness than the daemon (recognition falls behind before a command waits)."""
+    from teleopd.recognition import NICE
+
+    d = daemon()
+    s = client_session(d.endpoint)
+    try:
+        d.wait_ready(s)
+        child = status(s)["counters"]["recognition_process_pid"]
+        nice = [int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16]) for pid in (d.proc.pid, child)]
+    finally:
+        s.close()
+    assert nice[1] == min(nice[0] + NICE, 19), nice
