@@ -10,9 +10,11 @@ Variants, interleaved start by start: the lazy path (the default), the eager pat
 torch"` (spawn to exit) as the baseline every ratio is against. Then, in one process, where RSS goes:
 the interpreter, numpy, a Zenoh session, Pinocchio + the shipped URDF (the arm stage), OpenCV, the ONNX
 runtime, the models; and, as the memory baseline, the same steps with torch and the models' torch networks
-loaded from the same safetensors files (what the daemon ran before its models were ONNX graphs).
+loaded from the same safetensors files (what the daemon ran before its models were ONNX graphs). Last, RSS
+while streaming: each binding count again, every binding fed a 30-fps stream (tools/harness.py's rendered
+person) for `--stream-s` s; the largest RSS sampled each second, the median over `--stream-repeat` daemons.
 
-    .venv/bin/python tools/bench_start.py [--starts 5] [--bindings 1,8] [--markdown FILE]
+    .venv/bin/python tools/bench_start.py [--starts 5] [--bindings 1,8] [--stream-s 20] [--markdown FILE]
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+import harness
 from teleopd import loopback
 from teleopd.onnxnet import default_runtime
 
@@ -156,11 +159,40 @@ def memory_steps(steps: list[tuple[str, str]]) -> list[tuple[str, float]]:
     return [(label, values[i]) for i, (label, _) in enumerate(steps)]
 
 
+def streaming_rss(bindings: int, seconds: float) -> dict:
+    """RSS of a daemon with `bindings` bindings, idle and (largest of 1-s samples) while each gets 30 fps."""
+    config = "".join(harness.binding_toml(f"kinect{i}", f"arm{i}") for i in range(bindings))
+    daemon = harness.Daemon(config)
+    sess = loopback.open_session(connect=[daemon.endpoint])
+    try:
+        daemon.wait_ready(sess)
+        idle = rss_mib(daemon.proc.pid)
+        streams = [harness.Stream(f"kinect{i}", phase=i * 0.7, fps=30.0, source="sim") for i in range(bindings)]
+        sensor = harness.Sensor(sess, streams)
+        feeding = threading.Thread(target=sensor.run, args=(seconds, 1))
+        feeding.start()
+        samples = []
+        while feeding.is_alive():
+            time.sleep(1.0)
+            samples.append(rss_mib(daemon.proc.pid))
+        status = daemon.status(sess)
+        sensor.close()
+    finally:
+        sess.close()
+        daemon.stop()
+    processed = sum(b["frames_processed"] for b in status["bindings"])
+    skipped = sum(b.get("recognition_overwritten", 0) for b in status["bindings"])
+    return {"idle": idle, "max": max(samples), "last": samples[-1], "processed": processed,
+            "skipped": skipped / processed if processed else 0.0}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, default=5, help="starts per variant (medians are over these)")
     parser.add_argument("--bindings", default="1,8", help="comma-separated binding counts to start with")
     parser.add_argument("--settle", type=float, default=1.0, help="seconds after the models are loaded before RSS")
+    parser.add_argument("--stream-s", type=float, default=20.0, help="seconds of 30-fps streams per RSS point (0: off)")
+    parser.add_argument("--stream-repeat", type=int, default=2, help="daemons per streaming point (median)")
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
     args = parser.parse_args(argv)
     counts = [int(n) for n in args.bindings.split(",")]
@@ -179,10 +211,17 @@ def main(argv: list[str] | None = None) -> None:
                           f"token {r['token_s']:.3f} s, models {r['models_s']:.3f} s, RSS {r['rss_mib']:.0f} MiB",
                           flush=True)
     steps, torch_steps = memory_steps(MEMORY_STEPS), memory_steps(TORCH_STEPS)
+    streaming: dict[int, list[dict]] = {n: [] for n in counts} if args.stream_s > 0 else {}
+    for _ in range(args.stream_repeat if streaming else 0):
+        for n in counts:
+            streaming[n].append(streaming_rss(n, args.stream_s))
+            print(f"streaming bindings={n}: {streaming[n][-1]}", flush=True)
     load1 = os.getloadavg()
     base = float(np.median(torch_s))
     shown = "python tools/bench_start.py" + (f" --starts {args.starts}" if args.starts != 5 else "") \
-        + (f" --bindings {args.bindings}" if args.bindings != "1,8" else "")
+        + (f" --bindings {args.bindings}" if args.bindings != "1,8" else "") \
+        + (f" --stream-s {args.stream_s:g}" if args.stream_s != 20.0 else "") \
+        + (f" --stream-repeat {args.stream_repeat}" if args.stream_repeat != 2 else "")
     torch_list = ", ".join(f"{t:.2f}" for t in torch_s)
     md = [f"Command: `.venv/bin/python {shown.removeprefix('python ')}` — {args.starts} starts per variant, "
           f"interleaved; medians. Load average {load0[0]:.1f} at start, {load1[0]:.1f} at the end. Baseline: "
@@ -214,6 +253,20 @@ def main(argv: list[str] | None = None) -> None:
     one = steps[-2][1]
     md += ["", f"One binding's stages with their models: **{one:.0f} MiB**, {one / torch_steps[-1][1]:.2f}× the torch "
            f"networks' {torch_steps[-1][1]:.0f} MiB; 7 more bindings' stages add {steps[-1][1] - one:+.1f} MiB."]
+    if streaming:
+        md += ["", f"RSS while streaming ({args.stream_s:g} s of 30 fps into every binding, every stage on; "
+               f"median over {args.stream_repeat} daemons of the largest 1-s sample):", "",
+               "| bindings streaming | RSS idle MiB | RSS streaming MiB | per daemon | recognition skipped % |",
+               "|---|---|---|---|---|"]
+        peak = {n: float(np.median([r["max"] for r in rs])) for n, rs in streaming.items()}
+        for n, rs in streaming.items():
+            each = ", ".join(f"{r['max']:.0f}" for r in rs)
+            md.append(f"| {n} | {np.median([r['idle'] for r in rs]):.0f} | **{peak[n]:.0f}** | {each} | "
+                      f"{100 * np.median([r['skipped'] for r in rs]):.1f} |")
+        lo, hi = min(peak), max(peak)
+        if hi > lo:
+            md += ["", f"Per extra streaming binding: **{(peak[hi] - peak[lo]) / (hi - lo):+.1f} MiB** "
+                   f"(({peak[hi]:.0f} − {peak[lo]:.0f}) / {hi - lo})."]
     text = "\n".join(md) + "\n"
     print(text)
     if args.markdown:
