@@ -89,6 +89,7 @@ def versions_table() -> str:
         ("numpy", ver("numpy")),
         ("msgpack", ver("msgpack")),
         ("opencv-python-headless", ver("opencv-python-headless")),
+        ("onnxruntime", ver("onnxruntime")),
         ("teleopd", f"{ver('teleopd')} at commit {commit}{' (+ uncommitted changes)' if dirty else ''}"),
         ("Measured", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")),
     ]
