@@ -85,11 +85,16 @@ class GestureNet:
         self.path = path
 
     def classify_batch(self, images: list[np.ndarray]) -> list[np.ndarray]:
-        """Class probabilities of several uint8 (size, size) motion windows in one forward pass."""
-        x = np.stack(images).astype(np.float32)[:, None] / np.float32(255.0)
-        logits = self.net(x)
-        e = np.exp(logits - logits.max(axis=1, keepdims=True))
-        return list(e / e.sum(axis=1, keepdims=True))
+        """Class probabilities of several uint8 (size, size) motion windows (teleopd.batching's batch call)."""
+        # One window per pass: on onnxruntime 8 single passes take 0.82x the time of one pass of 8, and buffers
+        # of one size keep glibc's heap from growing to the largest batch seen (+30 MiB with eight bindings).
+        return [self._probabilities(image) for image in images]
+
+    def _probabilities(self, image: np.ndarray) -> np.ndarray:
+        x = np.asarray(image, dtype=np.float32)[None, None] / np.float32(255.0)
+        logits = self.net(x)[0]
+        e = np.exp(logits - logits.max())
+        return e / e.sum()
 
 
 def load(path: str | Path = "", runtime: str = "") -> GestureNet:

@@ -206,6 +206,6 @@ class GestureRecognizer:
 
 @lru_cache(maxsize=None)
 def batch_classifier(model: network.GestureNet):
-    """Class probabilities of several uint8 motion windows in one forward pass of `model`: the same callable
-    per model, so recognizers sharing it batch together (teleopd.batching)."""
+    """Class probabilities of several uint8 motion windows in one call of `model`: the same callable per model,
+    so recognizers sharing it batch together (teleopd.batching)."""
     return model.classify_batch
