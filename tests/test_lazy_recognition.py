@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from harness import process_tree
 from teleopd import daemon as daemon_module
 from teleopd import messages
 from teleopd.config import BindingConfig, GestureConfig, HandConfig, from_dict
@@ -29,7 +30,8 @@ async def _ready_before_models(monkeypatch) -> None:
 
     monkeypatch.setattr(daemon_module, "build_recognition", held_back)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cfg = from_dict({"zenoh": {"listen": [endpoint]}})
+    # The models load in the daemon's own thread here (the recognition process has its own test file).
+    cfg = from_dict({"recognition_process": False, "zenoh": {"listen": [endpoint]}})
     d = daemon_module.Daemon(cfg)
     at_ready: list[dict] = []
     task = asyncio.create_task(d.run(on_ready=lambda: at_ready.append(d.status())))
@@ -89,7 +91,7 @@ async def _load_failure(monkeypatch) -> None:
         raise ValueError("tensors do not fit")
 
     monkeypatch.setattr(daemon_module, "build_recognition", broken)
-    cfg = from_dict({"zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]}})
+    cfg = from_dict({"recognition_process": False, "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]}})
     with pytest.raises(RuntimeError, match="recognition models failed to load: ValueError: tensors do not fit"):
         await asyncio.wait_for(daemon_module.Daemon(cfg).run(), 60)
 
@@ -148,8 +150,9 @@ def test_the_running_daemon_classifies_without_torch(daemon):
         run_sim("pick_and_place", 0, d.endpoint, timeout=120)  # a rendered person: real hand crops
         classified = [h for h in hands if h["raw"] in ("open", "closed") or h.get("reason") == "uncertain"]
         assert classified, hands[-3:]
-        libs = {line.split()[-1] for line in open(f"/proc/{d.proc.pid}/maps").read().splitlines()
-                if len(line.split()) >= 6}
+        # The daemon and its recognition process (which runs the models by default) together.
+        libs = {line.split()[-1] for pid in process_tree(d.proc.pid)
+                for line in open(f"/proc/{pid}/maps").read().splitlines() if len(line.split()) >= 6}
     finally:
         sub.undeclare()
         s.close()
