@@ -56,6 +56,7 @@ class HandConfig:
     min_depth_m: float = 0.5  # hand nearer than this (or no depth reading): state "unknown"
     max_depth_m: float = 4.5  # hand further than this: "unknown" (Kinect v1 reads 0.8-4.0 m)
     representation: Literal["binarized", "segmented"] = "segmented"  # must match the model; shipped: segmented
+    orient: Literal["none", "forearm"] = "none"  # rotate the crop so the forearm points up; must match the model
     model: str = ""  # path to .safetensors; "" = the shipped model
     filter: Literal["consecutive", "llr"] = "llr"
     consecutive_q: int = 15  # paper 1's Q

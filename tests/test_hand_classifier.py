@@ -63,6 +63,19 @@ def test_representation_must_match_the_config(tmp_path):
         clf.check(HandConfig(representation="segmented", surface_step_mm=0.0))
 
 
+def test_orient_must_match_the_config(tmp_path):
+    """A model trained on forearm-oriented crops refuses a config that does not orient them, and back."""
+    save_weights(HandNet(SMALL), tmp_path / "f.safetensors", "segmented", SETTINGS, orient="forearm")
+    clf = HandClassifier.load(tmp_path / "f.safetensors")
+    assert clf.orient == "forearm"
+    clf.check(HandConfig(representation="segmented", orient="forearm"))
+    with pytest.raises(HandModelError, match="orient = 'forearm'"):
+        clf.check(HandConfig(representation="segmented", orient="none"))
+    save_weights(HandNet(SMALL), tmp_path / "n.safetensors", "segmented", SETTINGS)
+    with pytest.raises(HandModelError, match="orient = 'none'"):
+        HandClassifier.load(tmp_path / "n.safetensors").check(HandConfig(representation="segmented", orient="forearm"))
+
+
 def test_files_without_occluder_settings_mean_the_papers_segmentation(tmp_path):
     save_weights(HandNet(SMALL), tmp_path / "m.safetensors", "segmented", SETTINGS)
     meta = HandClassifier.load(tmp_path / "m.safetensors").metadata
@@ -96,7 +109,7 @@ def test_shipped_model_accuracy_on_fresh_subjects(tmp_path):
     data = generate(subjects=5, per_subject=40, seed=12345, progress=False)
     np.savez(tmp_path / "fresh.npz", **data)
     clf = HandClassifier.load()
-    d = dataset.load(tmp_path / "fresh.npz", HandConfig(representation=clf.representation))
+    d = dataset.load(tmp_path / "fresh.npz", HandConfig(representation=clf.representation, orient=clf.orient))
     p = clf.predict_batch(d["image"][d["ok"]])
     acc = float(((p >= 0.5) == d["label"][d["ok"]]).mean())
     assert acc >= FLOOR, f"shipped model: {acc:.3f} on 200 fresh crops"

@@ -211,3 +211,53 @@ def test_an_absurd_focal_length_is_bad_intrinsics():
     depth = np.full((48, 64), 1500, np.uint16)
     crop = crop_hand(depth, {"fx": 1e308, "fy": 1e308, "cx": 32.0, "cy": 24.0}, (0.0, 0.0, 1.5))
     assert not crop.ok and crop.reason == "bad_intrinsics"
+
+
+FOREARM = HandConfig(representation="binarized", orient="forearm")
+
+
+def finger_scene(direction):
+    """A 20×20 px palm at (400, 200) with a 6 px wide finger 25 px long pointing along `direction`."""
+    d = scene(half=10)
+    du, dv = direction
+    for t in range(10, 26):
+        u, v = 400 + du * t, 200 + dv * t
+        d[v - 3: v + 3, u - 3: u + 3] = 2000
+    return d
+
+
+@pytest.mark.parametrize("direction", [(1, 0), (0, 1), (-1, 0)])
+def test_forearm_orientation_points_the_forearm_up(direction):
+    """With hand.orient = forearm, a finger along the forearm lands at the crop's top whatever its image direction."""
+    du, dv = direction
+    elbow = joint_at(400 - 100 * du, 200 - 100 * dv, 2.0)  # elbow behind the hand, opposite the finger
+    crop = crop_hand(finger_scene(direction), K, joint_at(400, 200, 2.0), FOREARM, elbow)
+    top, bottom = crop.image[:SIDE // 2 - 12], crop.image[SIDE // 2 + 10:]  # palm: rows 17-33
+    assert top.sum() > 20 and bottom.sum() == 0.0
+
+
+def test_forearm_orientation_agrees_across_rotations():
+    """The oriented crops of one scene rotated by 90° in the image agree up to a pixel at the edges."""
+    right = crop_hand(finger_scene((1, 0)), K, joint_at(400, 200, 2.0), FOREARM, joint_at(300, 200, 2.0))
+    down = crop_hand(finger_scene((0, 1)), K, joint_at(400, 200, 2.0), FOREARM, joint_at(400, 100, 2.0))
+    plain_right = crop_hand(finger_scene((1, 0)), K, joint_at(400, 200, 2.0), BIN)
+    plain_down = crop_hand(finger_scene((0, 1)), K, joint_at(400, 200, 2.0), BIN)
+    oriented = np.abs(right.image - down.image).mean()  # not 0: the scene's squares are not pixel-symmetric
+    assert oriented < 0.03 and np.abs(plain_right.image - plain_down.image).mean() > 2 * oriented
+
+
+def test_forearm_orientation_without_an_elbow_leaves_the_crop_unrotated():
+    """No elbow, or one projecting onto the hand, gives exactly the unrotated crop."""
+    d = finger_scene((1, 0))
+    plain = crop_hand(d, K, joint_at(400, 200, 2.0), BIN)
+    assert np.array_equal(crop_hand(d, K, joint_at(400, 200, 2.0), FOREARM).image, plain.image)
+    on_hand = joint_at(400.5, 200, 1.5)
+    assert np.array_equal(crop_hand(d, K, joint_at(400, 200, 2.0), FOREARM, on_hand).image, plain.image)
+
+
+def test_orient_none_ignores_the_elbow():
+    """The paper's crop (hand.orient = none) is unchanged by an elbow."""
+    d = finger_scene((1, 0))
+    a = crop_hand(d, K, joint_at(400, 200, 2.0), BIN)
+    b = crop_hand(d, K, joint_at(400, 200, 2.0), BIN, joint_at(300, 250, 2.0))
+    assert np.array_equal(a.image, b.image)

@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from teleopd.config import HandConfig
 from teleopd.hand.classifier import HandClassifier
-from teleopd.hand.crop import SIDE, crop_hand, crop_settings
+from teleopd.hand.crop import ORIENTS, SIDE, crop_hand, crop_settings
 from teleopd.hand.filters import ConsecutiveFilter, LlrFilter, PerFrameFilter, run
 from teleopd_train.hand.scoring import score_sequence
 
@@ -41,6 +41,11 @@ def parse_seeds(text: str) -> list[int]:
     return [int(s) for s in text.split(",") if s]
 
 
+def variant_key(representation: str, orient: str) -> str:
+    """Cache key of one crop variant: "segmented", "binarized_forearm", ..."""
+    return representation if orient == "none" else f"{representation}_{orient}"
+
+
 def render_sequence(cfg: HandConfig, seed: int, sensor_profile: str = "kinect_v1") -> dict[str, np.ndarray]:
     """Render pick_and_place(seed) and crop every frame with the daemon's crop (both representations)."""
     from teleopd.sim.profiles import profile
@@ -48,23 +53,23 @@ def render_sequence(cfg: HandConfig, seed: int, sensor_profile: str = "kinect_v1
 
     sensor = profile(sensor_profile)
     intrinsics = sensor.intrinsics
-    reps = ("binarized", "segmented")
-    cfgs = {rep: dataclasses.replace(cfg, representation=rep) for rep in reps}
-    images = {rep: [] for rep in reps}
+    cfgs = {variant_key(rep, orient): dataclasses.replace(cfg, representation=rep, orient=orient)
+            for rep in ("binarized", "segmented") for orient in ORIENTS}
+    images = {key: [] for key in cfgs}
     ok, truth, transition, kinds = [], [], [], []
     for frame, gt, _step in play("pick_and_place", seed=seed, sensor=sensor):
         body = next((b for b in frame.bodies if b["body_id"] == gt["body_id"]), None)
         joint = body["joints"][f"hand_{cfg.side}"] if body else None
-        for rep in reps:
-            crop = crop_hand(frame.depth, intrinsics, joint, cfgs[rep])
-            images[rep].append(crop.image if crop.ok else np.zeros((SIDE, SIDE), np.float32))
+        elbow = body["joints"].get(f"elbow_{cfg.side}") if body else None
+        for key, c in cfgs.items():
+            crop = crop_hand(frame.depth, intrinsics, joint, c, elbow)
+            images[key].append(crop.image if crop.ok else np.zeros((SIDE, SIDE), np.float32))
         ok.append(crop.ok)
         truth.append({"open": 0, "closed": 1}.get(gt["hand"], -1))
         transition.append(bool(gt["transition"]))
         kinds.append(gt["hand_pose"])
     closed_kind = "thumb_straight" if "thumb_straight" in kinds else "fist"
-    return {"binarized": np.array(images["binarized"], np.float16),
-            "segmented": np.array(images["segmented"], np.float16), "ok": np.array(ok),
+    return {**{key: np.array(v, np.float16) for key, v in images.items()}, "ok": np.array(ok),
             "truth": np.array(truth, np.int8), "transition": np.array(transition, bool),
             "closed_kind": np.array(closed_kind)}
 
@@ -76,7 +81,7 @@ def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig,
     outside the model's training range)."""
     store: dict[str, np.ndarray] = dict(np.load(cache, allow_pickle=False)) if cache.exists() else {}
     # crops of another preprocessing (K, T, occluder margin) are stale: render again
-    preprocessing = json.dumps({**crop_settings(cfg), "profile": sensor_profile})
+    preprocessing = json.dumps({**crop_settings(cfg), "profile": sensor_profile, "orients": list(ORIENTS)})
     if str(store.get("preprocessing", "")) != preprocessing:
         store = {"preprocessing": np.array(preprocessing)}
     missing = [s for s in seeds if f"{s}|ok" not in store]
@@ -90,7 +95,7 @@ def load_sequences(seeds: list[int], cache: Path, model: str, cfg: HandConfig,
     out = {}
     for s in seeds:
         d = {k: store[f"{s}|{k}"] for k in ("ok", "truth", "transition", "closed_kind")}
-        images = store[f"{s}|{clf.representation}"].astype(np.float32)
+        images = store[f"{s}|{variant_key(clf.representation, clf.orient)}"].astype(np.float32)
         p = clf.predict_batch(images)
         conf = np.array([max(c, 1 - c) for c in map(clf.calibrated, p.tolist())])
         keep = d["ok"] & (conf >= cfg.uncertain_below) & np.array([clf.in_distribution(im) for im in images])

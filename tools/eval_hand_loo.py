@@ -31,9 +31,10 @@ import torch
 
 from teleopd.config import HandConfig
 from teleopd.hand.classifier import HandClassifier, save_weights
-from teleopd.hand.crop import crop_settings
+from teleopd.hand.crop import ORIENTS, crop_settings
 from teleopd.hand.model import count_weights
 from teleopd_train.hand import calibration, dataset
+from teleopd_train.hand.randomize import DepthRandomization
 from teleopd_train.hand.train import TrainBudget, accuracy, predict, train_model
 
 ARCH_DEFAULT = "2/(3,5)/16/2/(160,80)"
@@ -62,6 +63,23 @@ def load_files(paths: list[str], cfg: HandConfig) -> list[dict]:
         d["path"], d["renderer"], d["profile"] = p, str(d["renderer"]), str(d["profile"])
         out.append(d)
     return out
+
+
+def randomized_copies(files: list[dict], pick, cfg: HandConfig, copies: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """`copies` domain-randomized crops of every train-split window of the picked files."""
+    xs, ys = [np.zeros((0, 50, 50), np.float32)], [np.zeros(0, np.uint8)]
+    for fi, d in enumerate(files):
+        if not pick(d):
+            continue
+        m = d["split"] == 0
+        part = {k: d[k][m] for k in ("crops", "scale", "origin", "hand_depth_m", "hand_uv", "elbow_uv") if k in d}
+        part["sensor"] = d["sensor"]
+        for c in range(copies):
+            images, ok, _ = dataset.crop_all(part, cfg, progress=True, randomization=DepthRandomization(),
+                                             seed=seed * 1_000_003 + 1000 * fi + c)
+            xs.append(images[ok])
+            ys.append(d["label"][m][ok])
+    return np.concatenate(xs), np.concatenate(ys)
 
 
 def gather(files: list[dict], pick, split: int | None) -> tuple[np.ndarray, np.ndarray]:
@@ -98,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hold-profile", default="")
     ap.add_argument("--arch", default=ARCH_DEFAULT)
     ap.add_argument("--representation", choices=("binarized", "segmented"), default="segmented")
+    ap.add_argument("--orient", choices=ORIENTS, default="none", help="hand.orient of the crops")
+    ap.add_argument("--randomize", type=int, default=0,
+                    help="add this many domain-randomized copies of every training window (0: none)")
     ap.add_argument("--epochs", type=int, default=12)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0)
@@ -112,17 +133,20 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    cfg = HandConfig(representation=args.representation)
+    cfg = HandConfig(representation=args.representation, orient=args.orient)
     files = load_files(args.data, cfg)
     hr, hp = args.hold_renderer, args.hold_profile
     trained_on = lambda d: d["renderer"] != hr and d["profile"] != hp  # noqa: E731
     x, y = gather(files, trained_on, 0)
+    if args.randomize and not args.model:
+        xr, yr = randomized_copies(files, trained_on, cfg, args.randomize, args.seed)
+        x, y = np.concatenate([x, xr]), np.concatenate([y, yr])
     for path in args.extra:
         with np.load(path) as z:
             stored = {k: float(z[k]) for k in crop_settings(cfg)}
             if stored != crop_settings(cfg):
                 raise SystemExit(f"--extra {path}: cropped with {stored}, this run uses {crop_settings(cfg)}")
-            x = np.concatenate([x, z[f"image_{cfg.representation}"].astype(np.float32)])
+            x = np.concatenate([x, z[f"image_{cfg.representation}" + ("" if cfg.orient == "none" else f"_{cfg.orient}")].astype(np.float32)])
             y = np.concatenate([y, z["label"]])
     sets = {
         "test_subjects": gather(files, trained_on, 1),
@@ -132,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.model:
         loaded = HandClassifier.load(args.model)
+        if (loaded.representation, loaded.orient) != (args.representation, args.orient):
+            raise SystemExit(f"--model {args.model}: {loaded.representation}/{loaded.orient} crops, "
+                             f"this run {args.representation}/{args.orient}")
         model, arch, temperature, fg = loaded.model, loaded.config, loaded.temperature, loaded.fg_range
     else:
         arch = parse_arch(args.arch)
@@ -141,9 +168,17 @@ def main(argv: list[str] | None = None) -> int:
         p_cal = predict(model, sets["test_subjects"][0])
         temperature = calibration.fit_temperature(p_cal, sets["test_subjects"][1])
     compare = HandClassifier.load(args.compare or None)
-    if compare.representation != args.representation:
-        raise SystemExit(f"--compare is {compare.representation}, this run {args.representation}")
+    ccfg = HandConfig(representation=compare.representation, orient=compare.orient)
+    # the compared model sees the same windows, cropped as it was trained to see them
+    cfiles = files if ccfg == cfg else load_files(args.data, ccfg)
+    csets = {
+        "test_subjects": gather(cfiles, trained_on, 1),
+        "held_out_renderer": gather(cfiles, lambda d: d["renderer"] == hr and d["profile"] != hp, None),
+        "held_out_profile": gather(cfiles, lambda d: d["renderer"] != hr and d["profile"] == hp, None),
+        "held_out_both": gather(cfiles, lambda d: d["renderer"] == hr and d["profile"] == hp, None),
+    }
     result = {"arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
+              "orient": args.orient, "randomized_copies": args.randomize,
               "hold_renderer": hr, "hold_profile": hp, "train_crops": int(len(y)), "epochs": args.epochs,
               "temperature": temperature, "fg_range": fg, "uncertain_below": args.uncertain_below,
               "data": args.data, "trained_on": [d["path"] for d in files if trained_on(d)] + args.extra,
@@ -153,15 +188,16 @@ def main(argv: list[str] | None = None) -> int:
             continue
         result["sets"][name] = {
             "model": report(predict(model, xs), ys, temperature, fg, xs, args.uncertain_below),
-            "compare": report(compare.predict_batch(xs), ys, compare.temperature, compare.fg_range, xs,
-                              args.uncertain_below),
+            "compare": report(compare.predict_batch(csets[name][0]), csets[name][1], compare.temperature,
+                              compare.fg_range, csets[name][0], args.uncertain_below),
         }
     per_file = {}
-    for d in files:
+    for d, cd in zip(files, cfiles):
         m = d["ok"] & ((d["split"] == 1) if trained_on(d) else True)
-        images, labels = d["image"][m], d["label"][m]
-        per_file[Path(d["path"]).name] = {"crops": int(m.sum()), "model": accuracy(predict(model, images), labels),
-                                         "compare": accuracy(compare.predict_batch(images), labels),
+        cm = cd["ok"] & ((cd["split"] == 1) if trained_on(cd) else True)
+        per_file[Path(d["path"]).name] = {"crops": int(m.sum()),
+                                         "model": accuracy(predict(model, d["image"][m]), d["label"][m]),
+                                         "compare": accuracy(compare.predict_batch(cd["image"][cm]), cd["label"][cm]),
                                          "held_out": not trained_on(d)}
     result["per_file"] = per_file
     result["seconds"] = round(time.perf_counter() - t0, 1)
@@ -179,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out and not args.model:
         save_weights(model, args.out, args.representation, crop_settings(cfg),
                      {"temperature": repr(temperature), "fg_range": json.dumps(list(fg)),
-                      "metrics": {k: v for k, v in result.items() if k != "sets"}})
+                      "metrics": {k: v for k, v in result.items() if k != "sets"}}, orient=args.orient)
         print(f"wrote {args.out}")
     return 0
 

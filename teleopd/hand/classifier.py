@@ -16,7 +16,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from teleopd.config import HandConfig
-from teleopd.hand.crop import PREPROCESSING, SIDE, HandCrop, crop_hand, crop_settings
+from teleopd.hand.crop import ORIENTS, PREPROCESSING, SIDE, HandCrop, crop_hand, crop_settings
 from teleopd.hand.model import HandNet, HandNetConfig
 
 FORMAT = "teleopd.hand/1"
@@ -29,15 +29,18 @@ class HandModelError(ValueError):
 
 
 def save_weights(model: HandNet, path: str | Path, representation: str, preprocessing: Mapping[str, float],
-                 extra: Mapping[str, Any] | None = None) -> None:
+                 extra: Mapping[str, Any] | None = None, orient: str = "none") -> None:
     """Write a model as .safetensors; the architecture and preprocessing go in the metadata."""
     if representation not in ("binarized", "segmented"):
         raise ValueError(f"representation {representation!r}")
+    if orient not in ORIENTS:
+        raise ValueError(f"orient {orient!r}")
     meta = {
         "format": FORMAT,
         "architecture": json.dumps(model.config.to_dict()),
         "classes": json.dumps(list(CLASSES)),
         "representation": representation,
+        "orient": orient,
         **{k: repr(float(preprocessing[k])) for k in PREPROCESSING},
         "saved": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
@@ -59,6 +62,7 @@ class HandClassifier:
         self.preprocessing = {k: float(preprocessing[k]) for k in PREPROCESSING}
         self.metadata = dict(metadata or {})
         self.path = path
+        self.orient = self.metadata.get("orient", "none")  # files from before hand.orient: unrotated crops
         # Temperature scaling (Guo et al. 2017) fitted after training; 1 = the raw softmax.
         self.temperature = float(self.metadata.get("temperature", "1.0"))
         # Foreground share of the training crops (0.5 and 99.5 percentiles); [0, 1] = no check.
@@ -88,6 +92,8 @@ class HandClassifier:
                              for k in PREPROCESSING}
         except (KeyError, ValueError, TypeError) as e:
             raise HandModelError(f"{path}: bad or missing architecture metadata ({e})") from None
+        if meta.get("orient", "none") not in ORIENTS:
+            raise HandModelError(f"{path}: orient {meta.get('orient')!r} is not one of {list(ORIENTS)}")
         if json.loads(meta.get("classes", "[]")) != list(CLASSES):
             raise HandModelError(f"{path}: classes {meta.get('classes')} are not {list(CLASSES)}")
         model = HandNet(config)
@@ -114,6 +120,9 @@ class HandClassifier:
         if cfg.representation != self.representation:
             raise HandModelError(f"{self.path}: model was trained on {self.representation} crops, "
                                  f"hand.representation is {cfg.representation!r}")
+        if cfg.orient != self.orient:
+            raise HandModelError(f"{self.path}: model was trained on crops with orient = {self.orient!r}, "
+                                 f"hand.orient is {cfg.orient!r}")
         # K, T and the occluder measures change what a crop looks like: a silent mismatch would
         # only show as a worse accuracy, so it is an error too.
         for key, configured in crop_settings(cfg).items():

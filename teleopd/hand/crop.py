@@ -26,6 +26,14 @@ near chance (`tools/hand_errors.py`, docs/results/hand.md). Two measures, both o
   pixel (within a quarter of L), through neighbour steps of at most this depth (a flood fill); a
   disconnected nearer object is not a candidate for D_min. 100 mm: curled fingers in front of the
   palm step by up to ~10 cm between neighbouring pixels; an occluder's edge is a larger jump.
+
+Canonical orientation (ours, `hand.orient = "forearm"`). The window is rotated about the hand pixel
+so that the forearm (skeleton elbow → hand, projected in the image) points up. The network then no
+longer has to learn every in-plane roll of the hand, which a model trained on one simulator's pose
+sampler otherwise latches onto. The rotation is a nearest-neighbour warp of the raw depth (no depth
+is interpolated across an edge), done before segmentation. When the elbow is unknown, or its
+projection lies within 2 px of the hand's (a forearm pointing at the sensor has no image
+direction), the window is not rotated.
 """
 
 from __future__ import annotations
@@ -45,7 +53,8 @@ PREPROCESSING = (
     "threshold_mm",
     "occluder_margin_mm",
     "surface_step_mm",
-)  # the HandConfig fields that change a crop
+)  # the HandConfig fields that change a crop (numbers; hand.orient is checked beside them)
+ORIENTS = ("none", "forearm")
 
 
 @dataclass(frozen=True)
@@ -108,6 +117,31 @@ def hand_depth_mm(depth: np.ndarray, u: int, v: int, radius: int) -> int:
     # The nearest, not the median: the hand is the closest surface, and a missing reading at the
     # joint is usually an edge hole or shadow between the hand and what is behind it.
     return int(valid.min()) if valid.size else 0
+
+
+def forearm_axis(hand_uv: tuple[float, float], elbow_uv: tuple[float, float] | None) -> tuple[float, float] | None:
+    """Unit image vector elbow → hand, or None when it is unknown or shorter than 2 px."""
+    if elbow_uv is None:
+        return None
+    du, dv = hand_uv[0] - elbow_uv[0], hand_uv[1] - elbow_uv[1]
+    n = math.hypot(du, dv)
+    if not (math.isfinite(n) and n >= 2.0):
+        return None
+    return du / n, dv / n
+
+
+def cut_rotated(depth: np.ndarray, u: int, v: int, half: int, axis: tuple[float, float]) -> np.ndarray:
+    """The 2·half window around (u, v), rotated so that `axis` points up (−v); zero outside the image."""
+    big = int(math.ceil(half * math.sqrt(2.0))) + 1  # the rotated window's corners stay inside
+    src = cut_window(depth, u - big, v - big, 2 * big)
+    # Output (x, y) relative to its centre reads src at centre + x·e1 + y·e2: e2 (down) = −axis, e1 its
+    # right-hand perpendicular, a proper rotation (no mirror).
+    e2x, e2y = -axis[0], -axis[1]
+    e1x, e1y = e2y, -e2x
+    m = np.array([[e1x, e2x, big - half * (e1x + e2x)],
+                  [e1y, e2y, big - half * (e1y + e2y)]], np.float64)
+    return cv2.warpAffine(src, m, (2 * half, 2 * half), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
 def cut_window(depth: np.ndarray, x0: int, y0: int, size: int) -> np.ndarray:
@@ -177,8 +211,12 @@ def crop_hand(
     intrinsics: Mapping[str, float],
     joint: Sequence[float] | None,
     cfg: HandConfig = HandConfig(),
+    elbow: Sequence[float] | None = None,
 ) -> HandCrop:
-    """The 50×50 CNN input for the hand at `joint`, or the reason its state is unknown."""
+    """The 50×50 CNN input for the hand at `joint`, or the reason its state is unknown.
+
+    `elbow` (the same arm's elbow joint) orients the window when hand.orient is "forearm".
+    """
     if joint is None:
         return HandCrop(None, "no_body", None, 0.0)
     uv = project(joint, intrinsics)
@@ -207,7 +245,10 @@ def crop_hand(
     x0, y0 = u - half, v - half
     box = (x0, y0, x0 + 2 * half, y0 + 2 * half)
     near_limit = min(d_mm, float(joint[2]) * 1000.0) - cfg.occluder_margin_mm if cfg.occluder_margin_mm > 0 else 0.0
-    image = represent(cut_window(depth, x0, y0, 2 * half), cfg.threshold_mm, cfg.representation, near_limit,
+    axis = forearm_axis(uv, project(elbow, intrinsics) if elbow is not None else None) \
+        if cfg.orient == "forearm" else None
+    window = cut_window(depth, x0, y0, 2 * half) if axis is None else cut_rotated(depth, u, v, half, axis)
+    image = represent(window, cfg.threshold_mm, cfg.representation, near_limit,
                       radius, cfg.surface_step_mm)
     if image is None:
         return HandCrop(None, "empty_crop", box, d, (u, v))

@@ -43,6 +43,7 @@ class HandStage:
         self.filter = make_filter(self.cfg.filter, q=self.cfg.consecutive_q, threshold=self.cfg.llr_threshold,
                                   clip=self.cfg.llr_clip)
         self.joint = f"hand_{self.cfg.side}"
+        self.elbow = f"elbow_{self.cfg.side}"
         self._body_id: int | None = None
         self._last_p = 0.0
 
@@ -56,11 +57,12 @@ class HandStage:
         if frame.body_id != self._body_id:
             self.filter.reset()  # a new user starts open: nobody's grip is inherited
             self._body_id = frame.body_id
-        joint = frame.bodies[frame.body_id][self.joint]
+        body = frame.bodies[frame.body_id]
+        joint = body[self.joint]
         if frame.depth is None:
             crop, p = None, None
         else:
-            crop = crop_hand(frame.depth, frame.intrinsics, joint, self.cfg)
+            crop = crop_hand(frame.depth, frame.intrinsics, joint, self.cfg, body.get(self.elbow))
             p = (yield Infer(self.classifier.predict_many, crop.image)) if crop.ok else None
         calibrated = None if p is None else self.classifier.calibrated(p)
         uncertain = calibrated is not None and (

@@ -10,18 +10,20 @@ from tqdm import tqdm
 
 from teleopd.config import HandConfig
 from teleopd.hand.crop import SIDE, crop_hand
+from teleopd_train.hand.randomize import DepthRandomization, randomize
+
+__all__ = ["crop_all", "load"]
 
 
-def load(path: str | Path, cfg: HandConfig = HandConfig(), progress: bool = False) -> dict[str, np.ndarray]:
-    """Arrays of the dataset plus "image" (N, 50, 50) float32 and "ok" (crop succeeded) and "reason".
+def crop_all(data: dict[str, np.ndarray], cfg: HandConfig = HandConfig(), progress: bool = False,
+             randomization: DepthRandomization | None = None, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(images (N, 50, 50) float32, ok, reason) of every stored window, cropped as the daemon crops.
 
     Each stored window is a nearest-neighbour resample of the full frame around the SKELETON hand
     joint; a crop-space camera (fx·scale, (cx − u0)·scale) makes `crop_hand` (whose window is
     L = fx·S/d) see the window as it would see the full frame, so training and the daemon share one
-    preprocessing.
+    preprocessing. With `randomization`, window i is first randomized by the generator [seed, i].
     """
-    with np.load(path, allow_pickle=False) as z:
-        data = {k: z[k] for k in z.files}
     sensor = json.loads(str(data["sensor"]))
     crops = data["crops"]
     n = len(crops)
@@ -29,16 +31,33 @@ def load(path: str | Path, cfg: HandConfig = HandConfig(), progress: bool = Fals
     ok = np.zeros(n, bool)
     reasons = np.empty(n, dtype=object)
     fx, fy, cx, cy = sensor["fx"], sensor["fy"], sensor["cx"], sensor["cy"]
+    elbows = data.get("elbow_uv")
+    if cfg.orient == "forearm" and elbows is None:
+        raise ValueError("hand.orient = 'forearm' needs a dataset with elbow_uv (tools/make_hand_dataset.py)")
     for i in tqdm(range(n), desc="crop", disable=not progress, leave=False, unit="img"):
+        window, f = crops[i], 1.0
+        if randomization is not None:
+            window, f = randomize(window, np.random.default_rng([seed, i]), randomization)
         s = float(data["scale"][i])
         u0, v0 = (float(c) for c in data["origin"][i])
-        u, v = (float(c) for c in data["hand_uv"][i])
+        k = {"fx": fx * s * f, "fy": fy * s * f, "cx": (cx - u0) * s, "cy": (cy - v0) * s}
         z = float(data["hand_depth_m"][i])
-        k = {"fx": fx * s, "fy": fy * s, "cx": (cx - u0) * s, "cy": (cy - v0) * s}
-        joint = ((u - cx) * z / fx, (v - cy) * z / fy, z)
-        crop = crop_hand(crops[i], k, joint, cfg)
+
+        def joint(uv):  # the point at depth z that projects to uv's crop pixel in the crop camera
+            uc, vc = (uv[0] - u0) * s, (uv[1] - v0) * s
+            return ((uc - k["cx"]) * z / k["fx"], (vc - k["cy"]) * z / k["fy"], z)
+
+        elbow = joint(elbows[i]) if elbows is not None else None
+        crop = crop_hand(window, k, joint(data["hand_uv"][i]), cfg, elbow)
         reasons[i] = crop.reason
         if crop.ok:
             images[i], ok[i] = crop.image, True
-    data["image"], data["ok"], data["reason"] = images, ok, reasons.astype(str)
+    return images, ok, reasons.astype(str)
+
+
+def load(path: str | Path, cfg: HandConfig = HandConfig(), progress: bool = False) -> dict[str, np.ndarray]:
+    """Arrays of the dataset plus "image" (N, 50, 50) float32, "ok" (crop succeeded) and "reason"."""
+    with np.load(path, allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files}
+    data["image"], data["ok"], data["reason"] = crop_all(data, cfg, progress)
     return data

@@ -10,6 +10,7 @@ Format (one compressed .npz; N samples; balanced open/closed within every subjec
   split          (N,) uint8        0 = train, 1 = test (split_names); test = the last --test-subjects subjects
   hand_uv        (N, 2) float32    projected SKELETON hand joint (u, v), full-frame px
   hand_depth_m   (N,) float32      skeleton hand joint z (m) = the d of L = K/d
+  elbow_uv       (N, 2) float32    projected SKELETON elbow joint of the same arm (forearm direction)
   true_uv        (N, 2) float32    projected true hand centre; true_depth_m (N,) its z
   origin         (N, 2) int32      (u0, v0) of the window in the full frame (may be < 0: zero padding)
   half           (N,) int16        h = ceil(1.5 · fx · S / d) px, S = 62 / 580 m (window side 2h)
@@ -98,9 +99,11 @@ def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor
     crop = cv2.resize(frame.depth, (size, size), interpolation=cv2.INTER_NEAREST)
     shape = scene.people[0].pose.right.shape
     tu, tv = sensor.project(true_joints["hand_right"])
+    e = reported["elbow_right"]
+    eu, ev = sensor.project(np.array(e)) if e[2] > 1e-6 else (u, v)
     return crop, {
         "label": int(shape.label == "closed"), "kind": KINDS.index(shape.kind), "curl": float(np.mean(shape.curl)),
-        "hand_uv": (u, v), "hand_depth_m": d, "true_uv": (tu, tv), "true_depth_m": float(true_joints["hand_right"][2]),
+        "hand_uv": (u, v), "hand_depth_m": d, "elbow_uv": (eu, ev), "true_uv": (tu, tv), "true_depth_m": float(true_joints["hand_right"][2]),
         "origin": (u0, v0), "half": h, "scale": size / (2 * h), "hand_error": hand_error,
         "orientation": ORIENTATIONS.index(meta["orientation"]), "fingers_view_deg": meta["fingers_view_deg"],
         "palm_view_deg": meta["palm_view_deg"], "body_distance_m": meta["body_distance"],
@@ -140,7 +143,7 @@ def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_su
     bar.close()
     out: dict[str, np.ndarray] = {"crops": crops}
     types = {"label": np.uint8, "kind": np.uint8, "curl": np.float32, "subject": np.int16, "split": np.uint8,
-             "hand_uv": np.float32, "hand_depth_m": np.float32, "true_uv": np.float32, "true_depth_m": np.float32,
+             "hand_uv": np.float32, "hand_depth_m": np.float32, "elbow_uv": np.float32, "true_uv": np.float32, "true_depth_m": np.float32,
              "origin": np.int32, "half": np.int16, "scale": np.float32, "hand_error": bool,
              "orientation": np.uint8, "fingers_view_deg": np.float32, "palm_view_deg": np.float32,
              "body_distance_m": np.float32, "yaw_deg": np.float32, "visible_px": np.int32,
