@@ -5,7 +5,7 @@ before it is cropped, effects whose strengths are drawn per window from ranges w
 every sensor profile in `teleopd.sim.profiles` and more (ranges from the data sheets the profiles
 cite, not from any held-out data):
 
-  depth noise      σ(z) = σ0 + k·z² (z in m), σ0 up to 4 mm, k up to 12 mm/m² (D435 ≈ 4, Kinect v1
+  depth noise      σ(z) = σ0 + k·z² (z in m), σ0 up to 4 mm, k up to 7 mm/m² (D435 ≈ 4, Kinect v1
                    ≈ 2.8, Azure ≈ 1), spatially correlated over up to 2 px
   quantization     depth steps of c·z² mm, c up to 3 (Kinect v1's disparity steps ≈ 2.6 at 1 m)
   dropouts, holes  single pixels (up to 3 %) and up to 3 blobs of 1–4 px radius
@@ -36,7 +36,7 @@ class DepthRandomization:
 
     p_each: float = 0.5
     noise_sigma0_mm: tuple[float, float] = (0.0, 4.0)
-    noise_k_mm: tuple[float, float] = (0.0, 12.0)
+    noise_k_mm: tuple[float, float] = (0.0, 7.0)
     noise_corr_px: tuple[float, float] = (0.0, 2.0)
     quant_c: tuple[float, float] = (0.0, 3.0)
     dropout_p: tuple[float, float] = (0.0, 0.03)
