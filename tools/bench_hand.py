@@ -4,7 +4,8 @@
 
 Frames are rendered by teleopd.sim (pick_and_place, seed 0), so the crop sees real geometry. The
 baseline, timed in the same loop, is the paper's crop (D_min over the whole window: occluder margin
-and surface step off). Each --compare model ("" = the shipped one) is timed in the same loop, so
+and surface step off); the crop rotated to the forearm (hand.orient = forearm) and the unrotated one
+are timed in the same loop too. Each --compare model ("" = the shipped one) is timed in the same loop, so
 two models are compared under the same machine load.
 """
 
@@ -41,39 +42,48 @@ def main() -> None:
     from teleopd.sim.scenarios import play
 
     clf = HandClassifier.load(args.model or None, threads=args.threads)
-    cfg = dataclasses.replace(HandConfig(), representation=clf.representation, **clf.preprocessing)
-    paper = dataclasses.replace(cfg, occluder_margin_mm=0.0, surface_step_mm=0.0)
+    cfg = dataclasses.replace(HandConfig(), representation=clf.representation, orient=clf.orient,
+                              **clf.preprocessing)
+    paper = dataclasses.replace(cfg, occluder_margin_mm=0.0, surface_step_mm=0.0, orient="none")
+    oriented = {o: dataclasses.replace(cfg, orient=o) for o in ("none", "forearm")}
     others = []  # (label, classifier, its crop config, crop + CNN times, CNN times)
     for path in args.compare:
         o = HandClassifier.load(path or None, threads=args.threads)
-        o_cfg = dataclasses.replace(HandConfig(), representation=o.representation, **o.preprocessing)
+        o_cfg = dataclasses.replace(HandConfig(), representation=o.representation, orient=o.orient,
+                                    **o.preprocessing)
         others.append((f"{o.config.label()} ({path or 'shipped'})", o, o_cfg, [], []))
     intr = Sensor().intrinsics
     scenes = []
     for i, (frame, gt, _) in enumerate(play("pick_and_place", seed=0)):
         body = next((b for b in frame.bodies if b["body_id"] == gt["body_id"]), None)
         if body and i % 10 == 0:
-            scenes.append((frame.depth, body["joints"]["hand_right"]))
+            scenes.append((frame.depth, body["joints"]["hand_right"], body["joints"]["elbow_right"]))
     full, full_cpu, crop_t, cnn_t, paper_t = [], [], [], [], []
+    orient_t = {o: [] for o in oriented}
     load0 = os.getloadavg()
     for k in range(args.frames + 100):
-        depth, joint = scenes[k % len(scenes)]
+        depth, joint, elbow = scenes[k % len(scenes)]
         c0 = time.thread_time()
         t0 = time.perf_counter()
-        crop, p = classify_hand(clf, depth, intr, joint, cfg)
+        crop, p = classify_hand(clf, depth, intr, joint, cfg, elbow)
         t1 = time.perf_counter()
         c1 = time.thread_time()
         c1b = time.thread_time()
-        c = crop_hand(depth, intr, joint, cfg)
+        c = crop_hand(depth, intr, joint, cfg, elbow)
         c2 = time.thread_time()
         if c.ok:
             clf.predict(c.image)
         c3 = time.thread_time()
         crop_hand(depth, intr, joint, paper)
         c4 = time.thread_time()
+        for o, o_cfg in oriented.items():
+            e0 = time.thread_time()
+            crop_hand(depth, intr, joint, o_cfg, elbow)
+            if k >= 100:
+                orient_t[o].append(time.thread_time() - e0)
         for _, o, o_cfg, o_full, o_cnn in others:
             d0 = time.thread_time()
-            oc, _ = classify_hand(o, depth, intr, joint, o_cfg)
+            oc, _ = classify_hand(o, depth, intr, joint, o_cfg, elbow)
             d1 = time.thread_time()
             if oc.ok:
                 o.predict(oc.image)
@@ -90,7 +100,8 @@ def main() -> None:
             if c.ok:
                 cnn_t.append(c3 - c2)
     print(f"CPU: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
-          f"model {clf.config.label()} ({clf.representation}), {len(scenes)} distinct 640×480 frames")
+          f"model {clf.config.label()} ({clf.representation}, orient {clf.orient}), "
+          f"{len(scenes)} distinct 640×480 frames")
     print(f"load average {load0[0]:.2f} at start, {os.getloadavg()[0]:.2f} at the end "
           f"({os.cpu_count()} cores, shared with other jobs)")
     print(f"crop + CNN (classify_hand), wall: {stats(full)}")
@@ -99,6 +110,10 @@ def main() -> None:
     print(f"baseline: paper's crop (occluder measures off), thread CPU time: {stats(paper_t)}; "
           f"crop / baseline median ratio {np.median(crop_t) / np.median(paper_t):.2f}")
     print(f"CNN only (predict), thread CPU time: {stats(cnn_t)}")
+    print(f"crop, orient none, thread CPU time: {stats(orient_t['none'])}")
+    print(f"crop, orient forearm, thread CPU time: {stats(orient_t['forearm'])}; forearm / none median ratio "
+          f"{np.median(orient_t['forearm']) / np.median(orient_t['none']):.2f}, added "
+          f"{1e3 * (np.median(orient_t['forearm']) - np.median(orient_t['none'])):.3f} ms")
     for label, _, _, o_full, o_cnn in others:
         print(f"compared, same loop: {label}: crop + CNN thread CPU time: {stats(o_full)}; "
               f"CNN only: {stats(o_cnn)}")

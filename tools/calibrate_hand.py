@@ -35,7 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     clf = HandClassifier.load(args.model or None)
-    cfg = HandConfig(**{**{k: v for k, v in clf.preprocessing.items()}, "representation": clf.representation})
+    cfg = HandConfig(**{**{k: v for k, v in clf.preprocessing.items()}, "representation": clf.representation,
+                        "orient": clf.orient})
     fit_p, fit_y, train_x = [], [], []
     for path in args.data:
         d = dataset.load(path, cfg, progress=True)

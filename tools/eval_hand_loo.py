@@ -65,7 +65,8 @@ def load_files(paths: list[str], cfg: HandConfig) -> list[dict]:
     return out
 
 
-def randomized_copies(files: list[dict], pick, cfg: HandConfig, copies: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def randomized_copies(files: list[dict], pick, cfg: HandConfig, copies: int,
+                      seed: int) -> tuple[np.ndarray, np.ndarray]:
     """`copies` domain-randomized crops of every train-split window of the picked files."""
     xs, ys = [np.zeros((0, 50, 50), np.float32)], [np.zeros(0, np.uint8)]
     for fi, d in enumerate(files):
@@ -146,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
             stored = {k: float(z[k]) for k in crop_settings(cfg)}
             if stored != crop_settings(cfg):
                 raise SystemExit(f"--extra {path}: cropped with {stored}, this run uses {crop_settings(cfg)}")
-            x = np.concatenate([x, z[f"image_{cfg.representation}" + ("" if cfg.orient == "none" else f"_{cfg.orient}")].astype(np.float32)])
+            key = f"image_{cfg.representation}" + ("" if cfg.orient == "none" else f"_{cfg.orient}")
+            x = np.concatenate([x, z[key].astype(np.float32)])
             y = np.concatenate([y, z["label"]])
     sets = {
         "test_subjects": gather(files, trained_on, 1),

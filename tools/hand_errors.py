@@ -72,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     clf = HandClassifier.load(args.model or None)
-    cfg = dataclasses.replace(HandConfig(), representation=clf.representation, **clf.preprocessing)
+    cfg = dataclasses.replace(HandConfig(), representation=clf.representation, orient=clf.orient,
+                              **clf.preprocessing)
     data = dataset.load(args.data, cfg, progress=True)
     test = (data["split"] == 1) & data["ok"]
     data["occluder_gap_m"] = occluder_gap(data)

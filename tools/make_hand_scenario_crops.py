@@ -8,7 +8,8 @@ the carried box, the hand resting against the thigh. Seeds here must not overlap
 seeds of tools/eval_hand_filters.py (0-9, tuning 100-109): every seed is a new random subject.
 Transition frames (truth kind "half") and frames without a crop are dropped.
 
-Format: image_binarized, image_segmented (N, 50, 50) float16; label (N,) uint8 (0 open, 1 closed);
+Format: image_binarized, image_segmented, and the forearm-oriented image_binarized_forearm,
+image_segmented_forearm (N, 50, 50) float16; label (N,) uint8 (0 open, 1 closed);
 kind (N,) str; seq (N,) int32 = seed; scenario (N,) str; frame (N,) int32; one scalar per crop
 setting (`teleopd.hand.crop.crop_settings`), checked by tools/train_hand.py.
 """
@@ -24,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from teleopd.config import HandConfig
-from teleopd.hand.crop import crop_hand, crop_settings
+from teleopd.hand.crop import ORIENTS, crop_hand, crop_settings
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,8 +47,10 @@ def main(argv: list[str] | None = None) -> int:
     sensor = profile(args.sensor_profile)
     intr = sensor.intrinsics
     base = HandConfig(occluder_margin_mm=args.occluder_margin_mm, surface_step_mm=args.surface_step_mm)
-    cfgs = {rep: dataclasses.replace(base, representation=rep) for rep in ("binarized", "segmented")}
-    rows: dict[str, list] = {k: [] for k in ("image_binarized", "image_segmented", "label", "kind", "seq", "frame")}
+    cfgs = {rep + ("" if orient == "none" else f"_{orient}"):
+            dataclasses.replace(base, representation=rep, orient=orient)
+            for rep in ("binarized", "segmented") for orient in ORIENTS}
+    rows: dict[str, list] = {k: [] for k in [f"image_{key}" for key in cfgs] + ["label", "kind", "seq", "frame"]}
     for seed in tqdm(range(a, b + 1), desc=args.scenario, unit="seq"):
         for i, (frame, gt, _step) in enumerate(play(args.scenario, seed=seed, sensor=sensor)):
             if i % args.every or gt["transition"] or gt["hand"] not in ("open", "closed"):
@@ -55,11 +58,13 @@ def main(argv: list[str] | None = None) -> int:
             body = next((x for x in frame.bodies if x["body_id"] == gt["body_id"]), None)
             if body is None:
                 continue
-            crops = {rep: crop_hand(frame.depth, intr, body["joints"]["hand_right"], c) for rep, c in cfgs.items()}
+            joints = body["joints"]
+            crops = {key: crop_hand(frame.depth, intr, joints["hand_right"], c, joints.get("elbow_right"))
+                     for key, c in cfgs.items()}
             if not crops["binarized"].ok:
                 continue
-            for rep, c in crops.items():
-                rows[f"image_{rep}"].append(c.image.astype(np.float16))
+            for key, c in crops.items():
+                rows[f"image_{key}"].append(c.image.astype(np.float16))
             rows["label"].append(int(gt["hand"] == "closed"))
             rows["kind"].append(gt["hand_pose"])
             rows["seq"].append(seed)

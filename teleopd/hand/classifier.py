@@ -204,7 +204,8 @@ def classify_hand(
     intrinsics: Mapping[str, float],
     joint: Sequence[float] | None,
     cfg: HandConfig = HandConfig(),
+    elbow: Sequence[float] | None = None,
 ) -> tuple[HandCrop, float | None]:
     """Crop + CNN for one frame: (crop, p_closed), p_closed None when the state is unknown."""
-    crop = crop_hand(depth, intrinsics, joint, cfg)
+    crop = crop_hand(depth, intrinsics, joint, cfg, elbow)
     return crop, (classifier.predict(crop.image) if crop.ok else None)

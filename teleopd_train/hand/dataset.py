@@ -15,8 +15,15 @@ from teleopd_train.hand.randomize import DepthRandomization, randomize
 __all__ = ["crop_all", "load"]
 
 
+def _crop_point(uv, origin, scale: float, k: dict, z: float) -> tuple[float, float, float]:
+    """The point at depth z that the crop camera k projects to full-frame pixel uv's crop pixel."""
+    uc, vc = (uv[0] - origin[0]) * scale, (uv[1] - origin[1]) * scale
+    return (uc - k["cx"]) * z / k["fx"], (vc - k["cy"]) * z / k["fy"], z
+
+
 def crop_all(data: dict[str, np.ndarray], cfg: HandConfig = HandConfig(), progress: bool = False,
-             randomization: DepthRandomization | None = None, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             randomization: DepthRandomization | None = None,
+             seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(images (N, 50, 50) float32, ok, reason) of every stored window, cropped as the daemon crops.
 
     Each stored window is a nearest-neighbour resample of the full frame around the SKELETON hand
@@ -42,13 +49,8 @@ def crop_all(data: dict[str, np.ndarray], cfg: HandConfig = HandConfig(), progre
         u0, v0 = (float(c) for c in data["origin"][i])
         k = {"fx": fx * s * f, "fy": fy * s * f, "cx": (cx - u0) * s, "cy": (cy - v0) * s}
         z = float(data["hand_depth_m"][i])
-
-        def joint(uv):  # the point at depth z that projects to uv's crop pixel in the crop camera
-            uc, vc = (uv[0] - u0) * s, (uv[1] - v0) * s
-            return ((uc - k["cx"]) * z / k["fx"], (vc - k["cy"]) * z / k["fy"], z)
-
-        elbow = joint(elbows[i]) if elbows is not None else None
-        crop = crop_hand(window, k, joint(data["hand_uv"][i]), cfg, elbow)
+        elbow = _crop_point(elbows[i], (u0, v0), s, k, z) if elbows is not None else None
+        crop = crop_hand(window, k, _crop_point(data["hand_uv"][i], (u0, v0), s, k, z), cfg, elbow)
         reasons[i] = crop.reason
         if crop.ok:
             images[i], ok[i] = crop.image, True

@@ -103,7 +103,8 @@ def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor
     eu, ev = sensor.project(np.array(e)) if e[2] > 1e-6 else (u, v)
     return crop, {
         "label": int(shape.label == "closed"), "kind": KINDS.index(shape.kind), "curl": float(np.mean(shape.curl)),
-        "hand_uv": (u, v), "hand_depth_m": d, "elbow_uv": (eu, ev), "true_uv": (tu, tv), "true_depth_m": float(true_joints["hand_right"][2]),
+        "hand_uv": (u, v), "hand_depth_m": d,
+        "elbow_uv": (eu, ev), "true_uv": (tu, tv), "true_depth_m": float(true_joints["hand_right"][2]),
         "origin": (u0, v0), "half": h, "scale": size / (2 * h), "hand_error": hand_error,
         "orientation": ORIENTATIONS.index(meta["orientation"]), "fingers_view_deg": meta["fingers_view_deg"],
         "palm_view_deg": meta["palm_view_deg"], "body_distance_m": meta["body_distance"],
@@ -143,7 +144,8 @@ def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_su
     bar.close()
     out: dict[str, np.ndarray] = {"crops": crops}
     types = {"label": np.uint8, "kind": np.uint8, "curl": np.float32, "subject": np.int16, "split": np.uint8,
-             "hand_uv": np.float32, "hand_depth_m": np.float32, "elbow_uv": np.float32, "true_uv": np.float32, "true_depth_m": np.float32,
+             "hand_uv": np.float32, "hand_depth_m": np.float32,
+             "elbow_uv": np.float32, "true_uv": np.float32, "true_depth_m": np.float32,
              "origin": np.int32, "half": np.int16, "scale": np.float32, "hand_error": bool,
              "orientation": np.uint8, "fingers_view_deg": np.float32, "palm_view_deg": np.float32,
              "body_distance_m": np.float32, "yaw_deg": np.float32, "visible_px": np.int32,
