@@ -33,7 +33,7 @@ def _frames(closed: bool, n: int, seed: int) -> list[Frame]:
         if (frame.labels == person_label(0, RIGHT_HAND)).sum() < 300:
             continue  # hidden: nothing to classify
         out.append(Frame("kinect0", len(out), 0, 0, 0.0, {1: {k: np.asarray(v) for k, v in joints.items()}},
-                         frame.depth, sensor.intrinsics, body_id=1))
+                         depth=frame.depth, intrinsics=sensor.intrinsics, body_id=1))
     return out
 
 
