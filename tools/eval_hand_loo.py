@@ -156,8 +156,12 @@ def main(argv: list[str] | None = None) -> int:
         "held_out_profile": gather(files, lambda d: d["renderer"] != hr and d["profile"] == hp, None),
         "held_out_both": gather(files, lambda d: d["renderer"] == hr and d["profile"] == hp, None),
     }
+    trained = {"train_crops": int(len(y)), "epochs": args.epochs, "randomized_copies": args.randomize}
     if args.model:
         loaded = HandClassifier.load(args.model)
+        # how the scored model was trained: the figures its training run wrote into its metadata
+        metrics = json.loads(loaded.metadata.get("metrics", "{}"))
+        trained = {k: metrics.get(k, trained[k]) for k in trained}
         if (loaded.representation, loaded.orient) != (args.representation, args.orient):
             raise SystemExit(f"--model {args.model}: {loaded.representation}/{loaded.orient} crops, "
                              f"this run {args.representation}/{args.orient}")
@@ -180,8 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         "held_out_both": gather(cfiles, lambda d: d["renderer"] == hr and d["profile"] == hp, None),
     }
     result = {"arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
-              "orient": args.orient, "randomized_copies": args.randomize,
-              "hold_renderer": hr, "hold_profile": hp, "train_crops": int(len(y)), "epochs": args.epochs,
+              "orient": args.orient, **trained, "hold_renderer": hr, "hold_profile": hp,
               "temperature": temperature, "fg_range": fg, "uncertain_below": args.uncertain_below,
               "data": args.data, "trained_on": [d["path"] for d in files if trained_on(d)] + args.extra,
               "compare": compare.path, "model": args.model, "sets": {}}

@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/hand_errors.py --data data/hand20k_v2.npz
     .venv/bin/python tools/hand_errors.py --data data/hand20k_v2.npz --model other.safetensors
+    .venv/bin/python tools/hand_errors.py --data data/hand20k_v2.npz --split train   # how well it fits its own people
 
 The crops are cut with the model's own settings (K, T, occluder measures: its metadata).
 
@@ -69,16 +70,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, help="a tools/make_hand_dataset.py file; its test split is used")
     ap.add_argument("--model", default="", help=".safetensors (default: the shipped model)")
+    ap.add_argument("--split", choices=("test", "train"), default="test",
+                    help="the people scored: the held-out test split, or the train split (how well the model fits)")
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     clf = HandClassifier.load(args.model or None)
     cfg = dataclasses.replace(HandConfig(), representation=clf.representation, orient=clf.orient,
                               **clf.preprocessing)
     data = dataset.load(args.data, cfg, progress=True)
-    test = (data["split"] == 1) & data["ok"]
+    test = (data["split"] == (1 if args.split == "test" else 0)) & data["ok"]
     data["occluder_gap_m"] = occluder_gap(data)
     correct = (clf.predict_batch(data["image"][test]) >= 0.5) == data["label"][test]
-    lines = [f"{args.data}: {int(test.sum())} held-out crops, accuracy {correct.mean():.2%} "
+    lines = [f"{args.data}: {int(test.sum())} {args.split}-split crops, accuracy {correct.mean():.2%} "
              f"({clf.config.label()}, {clf.representation}, {clf.preprocessing})", ""]
     for name, (field, edges) in FACTORS.items():
         lines += table(name, data[field][test], correct, edges) + [""]
