@@ -134,6 +134,7 @@ class IKConfig:
     damping: float = 1e-4  # base damping of the least-squares step, m^2
     posture_gain: float = 0.1  # redundant arms: null-space push away from the joint limits (0 = none)
     cold_restarts: int = 30  # random restarts when a cold start from the neutral posture fails
+    branch_switch: bool = True  # tracking stuck (e.g. at a joint limit): move over to the nearest other solution
 
 
 @dataclass(frozen=True)
@@ -209,7 +210,7 @@ class Config:
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     status_period_s: float = 1.0
     # The recognition stages (hand, gripper, gesture) of every binding run in one worker thread, so the
-    # command path (user, arm) never waits for a CNN and torch, which releases the GIL, uses a second core.
+    # command path (user, arm) never waits for a CNN and the ONNX runtime, which releases the GIL, uses a second core.
     recognition_thread: bool = True
     # Frames of one binding that may wait for the worker; beyond, the oldest waiting one is skipped
     # (Status recognition_overwritten). 3 frames = 100 ms of lag at 30 fps before any is lost.
