@@ -34,7 +34,9 @@ class Notifier:
         elif address.startswith("/"):
             self._address = address
         if self._address:
-            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            # Non-blocking: the sends come from the event loop, and a listener that stops reading (a full
+            # receive queue) must cost a dropped notification, not a frozen loop.
+            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC | socket.SOCK_NONBLOCK)
         self.watchdog_s = _watchdog_seconds(env)
 
     @property
@@ -47,7 +49,7 @@ class Notifier:
             return False
         try:
             self._sock.sendto("\n".join(fields).encode(), self._address)
-        except OSError as e:  # systemd restarted or the socket vanished: never take the daemon down for it
+        except OSError as e:  # systemd restarted, the socket vanished or its queue is full: never stall for it
             log.debug("notify failed: %s", e)
             return False
         return True

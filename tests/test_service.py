@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -79,6 +80,26 @@ def test_abstract_socket_and_watchdog_pid():
     # A vanished socket is not fatal.
     gone = Notifier(env={"NOTIFY_SOCKET": "@" + name + "-gone"})
     assert gone.enabled and not gone.ready()
+
+
+def test_a_listener_that_stops_reading_never_blocks_the_sender(tmp_path):
+    """Once the notify socket's queue is full, sends fail at once instead of blocking the event loop."""
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    listener.bind(str(tmp_path / "notify"))
+    try:
+        n = Notifier(env={"NOTIFY_SOCKET": str(tmp_path / "notify")})
+        results: list[bool] = []
+        # Far more than a datagram queue holds; in a thread so that a blocking send fails the test, not hangs it.
+        sender = threading.Thread(target=lambda: results.extend(n.status("x" * 200) for _ in range(10_000)),
+                                  daemon=True)
+        sender.start()
+        sender.join(timeout=60)
+        assert not sender.is_alive(), "a send blocked on the full notify socket"
+        assert results[0] and not results[-1]
+        assert listener.recv(4096) == b"STATUS=" + b"x" * 200
+        assert n.watchdog()  # room again after one was read
+    finally:
+        listener.close()
 
 
 def test_config_changes_name_the_keys():

@@ -350,6 +350,22 @@ def rss_mb(pid: int) -> float:
     return total * PAGE / 2**20
 
 
+def pss_mb(pid: int) -> float:
+    """Proportional set size in MiB of a process and its descendants, summed.
+
+    Unlike summed RSS, a page shared by the daemon and its recognition child (shared libraries, the
+    interpreter) counts once in the total, so this is the memory the tree costs the host.
+    """
+    total_kb = 0
+    for p in process_tree(pid):
+        try:
+            rollup = Path(f"/proc/{p}/smaps_rollup").read_text()
+        except OSError:
+            continue
+        total_kb += next(int(line.split()[1]) for line in rollup.splitlines() if line.startswith("Pss:"))
+    return total_kb / 1024
+
+
 # --- the bare-Zenoh floor: a trivial subscriber that echoes the skeleton payload back ---
 
 

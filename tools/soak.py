@@ -84,6 +84,7 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
             sample = {
                 "t_s": round(time.monotonic() - t_start, 1),
                 "rss_mb": round(harness.rss_mb(daemon.proc.pid), 2),
+                "pss_mb": round(harness.pss_mb(daemon.proc.pid), 2),
                 "cpu_pct": round(100 * (cpu - cpu_prev) / ((now_ns - t_cpu_ns) / 1e9), 1),
                 "frames": len(window),
                 "unanswered": missing,
@@ -95,7 +96,8 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
                 "load1": round(os.getloadavg()[0], 2),
             }
             samples.append(sample)
-            log(f"t={sample['t_s']:6.1f}s rss {sample['rss_mb']:.1f} MiB cpu {sample['cpu_pct']:.0f}% "
+            log(f"t={sample['t_s']:6.1f}s rss {sample['rss_mb']:.1f} MiB pss {sample['pss_mb']:.1f} MiB "
+                f"cpu {sample['cpu_pct']:.0f}% "
                 f"frames {sample['frames']} unanswered {sample['unanswered']} p50 {sample['p50']:.2f} ms "
                 f"p99 {sample['p99']:.2f} ms max {sample['max']:.2f} ms overwritten {sample['overwritten']}")
             t_prev_ns, t_cpu_ns, cpu_prev = cutoff, now_ns, cpu
@@ -148,6 +150,7 @@ def trends(samples: list[dict]) -> dict:
     rss = np.array([x["rss_mb"] for x in s])
     slope = float(np.polyfit(t, rss, 1)[0])
     third = max(len(s) // 3, 1)
+    pss = np.array([x.get("pss_mb", np.nan) for x in s])
     p50 = np.array([x["p50"] for x in s])
     p99 = np.array([x["p99"] for x in s])
     return {
@@ -156,6 +159,8 @@ def trends(samples: list[dict]) -> dict:
         # Medians of the first and last thirds: a transient allocation spike does not read as a trend.
         "rss_first_third_mb": round(float(np.median(rss[:third])), 2),
         "rss_last_third_mb": round(float(np.median(rss[-third:])), 2),
+        "pss_first_third_mb": round(float(np.median(pss[:third])), 2),
+        "pss_last_third_mb": round(float(np.median(pss[-third:])), 2),
         "p50_first_third_ms": round(float(np.median(p50[:third])), 3),
         "p50_last_third_ms": round(float(np.median(p50[-third:])), 3),
         "p99_first_third_ms": round(float(np.median(p99[:third])), 3),
@@ -188,8 +193,10 @@ def plot(r: dict, path: Path) -> None:
 
     t = [s["t_s"] / 60 for s in r["samples"]]
     fig, (a, b) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    a.plot(t, [s["rss_mb"] for s in r["samples"]], "o-", ms=3)
-    a.set_ylabel("daemon RSS (MiB)")
+    a.plot(t, [s["rss_mb"] for s in r["samples"]], "o-", ms=3, label="RSS, summed")
+    a.plot(t, [s.get("pss_mb") for s in r["samples"]], "s-", ms=3, label="PSS, summed")
+    a.set_ylabel("daemon + child (MiB)")
+    a.legend()
     a.grid(alpha=0.3)
     b.plot(t, [s["p50"] for s in r["samples"]], "o-", ms=3, label="p50")
     b.plot(t, [s["p99"] for s in r["samples"]], "s-", ms=3, label="p99")
@@ -208,7 +215,8 @@ def plot(r: dict, path: Path) -> None:
 def markdown(r: dict, command: str, plot_rel: str) -> str:
     checks = verdict(r)
     lat = r["latency_ms"]
-    rows = "\n".join(f"| {s['t_s']:.0f} | {s['rss_mb']:.1f} | {s['cpu_pct']:.0f} | {s['frames']} | {s['unanswered']} | "
+    rows = "\n".join(f"| {s['t_s']:.0f} | {s['rss_mb']:.1f} | {s.get('pss_mb', float('nan')):.1f} | "
+                     f"{s['cpu_pct']:.0f} | {s['frames']} | {s['unanswered']} | "
                      f"{s['p50']:.2f} | {s['p99']:.2f} | {s['max']:.2f} | {s.get('load1', '')} |" for s in r["samples"])
     streams = "\n".join(
         f"| {k} | {v['sent']} | {v['received']} | {v['processed']} | {v['overwritten']} | {v['answered']} |"
@@ -222,7 +230,8 @@ process, the daemon a subprocess{f"; plus a consumer subscribed to `{r['stalled_
 
 Whole run: {lat["n"]} frames, p50 {lat["p50"]:.2f} ms, p99 {lat["p99"]:.2f} ms, max {lat["max"]:.2f} ms (sensor put → JointCommand).
 RSS {r["rss_first_mb"]} → {r["rss_last_mb"]} MiB (max {r.get("rss_max_mb")}); medians of the first and last thirds
-{r["rss_first_third_mb"]} → {r["rss_last_third_mb"]} MiB; least-squares slope {r["rss_slope_mb_per_min"]} MiB/min (first sample
+{r["rss_first_third_mb"]} → {r["rss_last_third_mb"]} MiB (PSS, shared pages counted once: {r.get("pss_first_third_mb")} →
+{r.get("pss_last_third_mb")} MiB); least-squares slope {r["rss_slope_mb_per_min"]} MiB/min (first sample
 excluded; one transient sample moves it). p50 first third {r["p50_first_third_ms"]} ms → last third {r["p50_last_third_ms"]} ms;
 p99 {r["p99_first_third_ms"]} → {r["p99_last_third_ms"]} ms. Decode errors {r["decode_errors"]}; sensor slots missed by the
 sensor itself {r["sensor_late"]}.
@@ -236,8 +245,8 @@ sensor itself {r["sensor_late"]}.
 {"".join(f"Note: {n}.{chr(10)}" for n in r.get("notes", []))}
 <details><summary>Samples</summary>
 
-| t (s) | RSS MiB | daemon CPU % | frames | unanswered | p50 ms | p99 ms | max ms | load avg (1 min) |
-|---|---|---|---|---|---|---|---|---|
+| t (s) | RSS MiB | PSS MiB | daemon CPU % | frames | unanswered | p50 ms | p99 ms | max ms | load avg (1 min) |
+|---|---|---|---|---|---|---|---|---|---|
 {rows}
 
 </details>
