@@ -270,7 +270,7 @@ def test_a_model_the_child_cannot_load_ends_the_daemon_naming_why(daemon, tmp_pa
 
 def test_the_inference_runtime_lives_in_the_recognition_process_only(daemon):
     """With the recognition process, the daemon's own interpreter maps no inference runtime (OpenCV, onnxruntime):
-    the child, which classifies, does; Pinocchio is the daemon's."""
+    the child, which classifies, does; Pinocchio (some 60 MiB mapped) is the daemon's alone."""
     from teleopd.onnxnet import default_runtime
 
     runtime_lib = "onnxruntime_pybind11_state" if default_runtime() == "onnxruntime" else "cv2"
@@ -284,7 +284,7 @@ def test_the_inference_runtime_lives_in_the_recognition_process_only(daemon):
     finally:
         s.close()
     assert runtime_lib not in daemon_maps and "libpinocchio" in daemon_maps
-    assert runtime_lib in child_maps
+    assert runtime_lib in child_maps and "libpinocchio" not in child_maps
 
 
 def test_a_recognition_process_that_answers_nothing_is_killed_and_started_again(daemon):

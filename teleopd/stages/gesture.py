@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 from .. import messages
 from ..batching import drive
@@ -10,7 +11,9 @@ from ..config import BindingConfig
 from ..gesture import network
 from ..gesture.recognizer import GestureRecognizer
 from ..pipeline import Frame
-from .arm import ArmStage
+
+if TYPE_CHECKING:  # only for the annotation: the recognition process runs this stage without Pinocchio
+    from .arm import ArmStage
 
 
 @lru_cache(maxsize=None)
