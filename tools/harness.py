@@ -350,20 +350,35 @@ def rss_mb(pid: int) -> float:
     return total * PAGE / 2**20
 
 
-def pss_mb(pid: int) -> float:
-    """Proportional set size in MiB of a process and its descendants, summed.
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory in MiB of a process and its descendants with each mapped file counted once.
 
-    Unlike summed RSS, a page shared by the daemon and its recognition child (shared libraries, the
-    interpreter) counts once in the total, so this is the memory the tree costs the host.
+    Summed RSS counts a library that the daemon and its recognition child both map (numpy, libpython,
+    libstdc++...) twice; PSS depends on unrelated processes mapping the same files. This takes each file's
+    largest resident size in the tree plus every process's anonymous memory.
     """
-    total_kb = 0
+    anon_kb = 0
+    file_kb: dict[str, int] = {}
     for p in process_tree(pid):
         try:
-            rollup = Path(f"/proc/{p}/smaps_rollup").read_text()
+            smaps = Path(f"/proc/{p}/smaps").read_text()
         except OSError:
             continue
-        total_kb += next(int(line.split()[1]) for line in rollup.splitlines() if line.startswith("Pss:"))
-    return total_kb / 1024
+        per_file: dict[str, int] = {}
+        path = None
+        for line in smaps.splitlines():
+            if line[0] in "0123456789abcdef" and "-" in line.split(" ", 1)[0]:  # a mapping's header line
+                fields = line.split(maxsplit=5)
+                path = fields[5] if len(fields) > 5 and fields[5].startswith("/") else None
+            elif line.startswith("Rss:"):
+                kb = int(line.split()[1])
+                if path is None:
+                    anon_kb += kb
+                else:
+                    per_file[path] = per_file.get(path, 0) + kb
+        for f, kb in per_file.items():
+            file_kb[f] = max(file_kb.get(f, 0), kb)
+    return (anon_kb + sum(file_kb.values())) / 1024
 
 
 # --- the bare-Zenoh floor: a trivial subscriber that echoes the skeleton payload back ---

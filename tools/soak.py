@@ -84,7 +84,7 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
             sample = {
                 "t_s": round(time.monotonic() - t_start, 1),
                 "rss_mb": round(harness.rss_mb(daemon.proc.pid), 2),
-                "pss_mb": round(harness.pss_mb(daemon.proc.pid), 2),
+                "tree_rss_mb": round(harness.tree_rss_mb(daemon.proc.pid), 2),
                 "cpu_pct": round(100 * (cpu - cpu_prev) / ((now_ns - t_cpu_ns) / 1e9), 1),
                 "frames": len(window),
                 "unanswered": missing,
@@ -96,7 +96,7 @@ def run_soak(streams: int = 4, seconds: float = 600.0, sample_s: float = 10.0, e
                 "load1": round(os.getloadavg()[0], 2),
             }
             samples.append(sample)
-            log(f"t={sample['t_s']:6.1f}s rss {sample['rss_mb']:.1f} MiB pss {sample['pss_mb']:.1f} MiB "
+            log(f"t={sample['t_s']:6.1f}s rss {sample['rss_mb']:.1f} MiB files once {sample['tree_rss_mb']:.1f} MiB "
                 f"cpu {sample['cpu_pct']:.0f}% "
                 f"frames {sample['frames']} unanswered {sample['unanswered']} p50 {sample['p50']:.2f} ms "
                 f"p99 {sample['p99']:.2f} ms max {sample['max']:.2f} ms overwritten {sample['overwritten']}")
@@ -150,7 +150,7 @@ def trends(samples: list[dict]) -> dict:
     rss = np.array([x["rss_mb"] for x in s])
     slope = float(np.polyfit(t, rss, 1)[0])
     third = max(len(s) // 3, 1)
-    pss = np.array([x.get("pss_mb", np.nan) for x in s])
+    tree = np.array([x.get("tree_rss_mb", np.nan) for x in s])
     p50 = np.array([x["p50"] for x in s])
     p99 = np.array([x["p99"] for x in s])
     return {
@@ -159,8 +159,8 @@ def trends(samples: list[dict]) -> dict:
         # Medians of the first and last thirds: a transient allocation spike does not read as a trend.
         "rss_first_third_mb": round(float(np.median(rss[:third])), 2),
         "rss_last_third_mb": round(float(np.median(rss[-third:])), 2),
-        "pss_first_third_mb": round(float(np.median(pss[:third])), 2),
-        "pss_last_third_mb": round(float(np.median(pss[-third:])), 2),
+        "tree_rss_first_third_mb": round(float(np.median(tree[:third])), 2),
+        "tree_rss_last_third_mb": round(float(np.median(tree[-third:])), 2),
         "p50_first_third_ms": round(float(np.median(p50[:third])), 3),
         "p50_last_third_ms": round(float(np.median(p50[-third:])), 3),
         "p99_first_third_ms": round(float(np.median(p99[:third])), 3),
@@ -194,7 +194,7 @@ def plot(r: dict, path: Path) -> None:
     t = [s["t_s"] / 60 for s in r["samples"]]
     fig, (a, b) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     a.plot(t, [s["rss_mb"] for s in r["samples"]], "o-", ms=3, label="RSS, summed")
-    a.plot(t, [s.get("pss_mb") for s in r["samples"]], "s-", ms=3, label="PSS, summed")
+    a.plot(t, [s.get("tree_rss_mb") for s in r["samples"]], "s-", ms=3, label="RSS, each file once")
     a.set_ylabel("daemon + child (MiB)")
     a.legend()
     a.grid(alpha=0.3)
@@ -215,7 +215,7 @@ def plot(r: dict, path: Path) -> None:
 def markdown(r: dict, command: str, plot_rel: str) -> str:
     checks = verdict(r)
     lat = r["latency_ms"]
-    rows = "\n".join(f"| {s['t_s']:.0f} | {s['rss_mb']:.1f} | {s.get('pss_mb', float('nan')):.1f} | "
+    rows = "\n".join(f"| {s['t_s']:.0f} | {s['rss_mb']:.1f} | {s.get('tree_rss_mb', float('nan')):.1f} | "
                      f"{s['cpu_pct']:.0f} | {s['frames']} | {s['unanswered']} | "
                      f"{s['p50']:.2f} | {s['p99']:.2f} | {s['max']:.2f} | {s.get('load1', '')} |" for s in r["samples"])
     streams = "\n".join(
@@ -230,8 +230,8 @@ process, the daemon a subprocess{f"; plus a consumer subscribed to `{r['stalled_
 
 Whole run: {lat["n"]} frames, p50 {lat["p50"]:.2f} ms, p99 {lat["p99"]:.2f} ms, max {lat["max"]:.2f} ms (sensor put → JointCommand).
 RSS {r["rss_first_mb"]} → {r["rss_last_mb"]} MiB (max {r.get("rss_max_mb")}); medians of the first and last thirds
-{r["rss_first_third_mb"]} → {r["rss_last_third_mb"]} MiB (PSS, shared pages counted once: {r.get("pss_first_third_mb")} →
-{r.get("pss_last_third_mb")} MiB); least-squares slope {r["rss_slope_mb_per_min"]} MiB/min (first sample
+{r["rss_first_third_mb"]} → {r["rss_last_third_mb"]} MiB (each mapped file counted once: {r.get("tree_rss_first_third_mb")} →
+{r.get("tree_rss_last_third_mb")} MiB); least-squares slope {r["rss_slope_mb_per_min"]} MiB/min (first sample
 excluded; one transient sample moves it). p50 first third {r["p50_first_third_ms"]} ms → last third {r["p50_last_third_ms"]} ms;
 p99 {r["p99_first_third_ms"]} → {r["p99_last_third_ms"]} ms. Decode errors {r["decode_errors"]}; sensor slots missed by the
 sensor itself {r["sensor_late"]}.
@@ -245,7 +245,7 @@ sensor itself {r["sensor_late"]}.
 {"".join(f"Note: {n}.{chr(10)}" for n in r.get("notes", []))}
 <details><summary>Samples</summary>
 
-| t (s) | RSS MiB | PSS MiB | daemon CPU % | frames | unanswered | p50 ms | p99 ms | max ms | load avg (1 min) |
+| t (s) | RSS MiB | RSS, files once, MiB | daemon CPU % | frames | unanswered | p50 ms | p99 ms | max ms | load avg (1 min) |
 |---|---|---|---|---|---|---|---|---|---|
 {rows}
 
