@@ -104,7 +104,7 @@ def start_once(workdir: Path, bindings: int, lazy: bool, settle_s: float) -> dic
     def read_log() -> None:
         for line in proc.stdout:
             lines.append(line)
-            if "recognition models loaded" in line:
+            if "models loaded" in line:  # in a thread of the daemon, or its recognition process ready
                 loaded_at.append(time.monotonic())
 
     reader = threading.Thread(target=read_log, daemon=True)
@@ -128,7 +128,11 @@ def start_once(workdir: Path, bindings: int, lazy: bool, settle_s: float) -> dic
         raise RuntimeError(f"daemon did not start ({e}):\n{''.join(lines)}") from None
     finally:
         proc.terminate()
-        proc.wait(timeout=30)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:  # reported, but not left running to skew the next start
+            proc.kill()
+            raise
         reader.join(timeout=5)
         sub.undeclare()
         session.close()
