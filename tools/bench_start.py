@@ -176,10 +176,11 @@ def streaming_rss(bindings: int, seconds: float) -> dict:
         sensor = harness.Sensor(sess, streams)
         feeding = threading.Thread(target=sensor.run, args=(seconds, 1))
         feeding.start()
-        samples = []
+        samples, once = [], []
         while feeding.is_alive():
             time.sleep(1.0)
             samples.append(rss_mib(daemon.proc.pid))
+            once.append(harness.tree_rss_mb(daemon.proc.pid))
         status = daemon.status(sess)
         sensor.close()
     finally:
@@ -187,7 +188,7 @@ def streaming_rss(bindings: int, seconds: float) -> dict:
         daemon.stop()
     processed = sum(b["frames_processed"] for b in status["bindings"])
     skipped = sum(b.get("recognition_overwritten", 0) for b in status["bindings"])
-    return {"idle": idle, "max": max(samples), "last": samples[-1], "processed": processed,
+    return {"idle": idle, "max": max(samples), "max_once": max(once), "last": samples[-1], "processed": processed,
             "skipped": skipped / processed if processed else 0.0}
 
 
@@ -233,7 +234,7 @@ def main(argv: list[str] | None = None) -> None:
           f"`python -c \"import torch\"`, spawn to exit, **{base:.2f} s** median ({torch_list}).",
           "",
           "| bindings | models load | READY s | token seen s | ratio READY / import torch | models loaded s "
-          "| RSS MiB (models loaded) | peak RSS MiB | READY per start s |",
+          "| RSS MiB (models loaded) | peak RSS MiB, daemon process | READY per start s |",
           "|---|---|---|---|---|---|---|---|---|"]
     for n in counts:
         for lazy in (True, False):
@@ -261,12 +262,14 @@ def main(argv: list[str] | None = None) -> None:
     if streaming:
         md += ["", f"RSS while streaming ({args.stream_s:g} s of 30 fps into every binding, every stage on; "
                f"median over {args.stream_repeat} daemons of the largest 1-s sample):", "",
-               "| bindings streaming | RSS idle MiB | RSS streaming MiB | per daemon | recognition skipped % |",
-               "|---|---|---|---|---|"]
+               "| bindings streaming | RSS idle MiB | RSS streaming MiB | per daemon "
+               "| RSS streaming, each file once, MiB | recognition skipped % |",
+               "|---|---|---|---|---|---|"]
         peak = {n: float(np.median([r["max"] for r in rs])) for n, rs in streaming.items()}
         for n, rs in streaming.items():
             each = ", ".join(f"{r['max']:.0f}" for r in rs)
             md.append(f"| {n} | {np.median([r['idle'] for r in rs]):.0f} | **{peak[n]:.0f}** | {each} | "
+                      f"{np.median([r['max_once'] for r in rs]):.0f} | "
                       f"{100 * np.median([r['skipped'] for r in rs]):.1f} |")
         lo, hi = min(peak), max(peak)
         if hi > lo:
