@@ -132,10 +132,14 @@ def describe_daemon(daemon) -> str:
 
 
 def prepare_stages(config: Config) -> list:
-    """Each binding's stages; raises when one cannot be built (a model or URDF file that does not load)."""
+    """Each binding's stages; raises when one cannot be built (a model or URDF file that does not load).
+
+    With the recognition process the hand and gesture models are its to load: here they are checked from their
+    weights' headers, as at start, so a reload does not put the inference runtime into the daemon's interpreter.
+    """
     from .stages import build_stages
 
-    return [build_stages(binding) for binding in config.bindings]
+    return [build_stages(binding, lazy=config.recognition_process) for binding in config.bindings]
 
 
 def config_changes(old: Config, new: Config) -> list[str]:
@@ -288,7 +292,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"teleopd: bad config: {e}", file=sys.stderr)
         return 2
     logs.setup(config.log_level)
-    code = asyncio.run(serve(config, configure if args.config else None))
+    from .ik.model import RobotModelError
+    from .stages.loading import ModelFileError
+
+    try:
+        code = asyncio.run(serve(config, configure if args.config else None))
+    except (ModelFileError, RobotModelError) as e:  # a configured model or URDF that cannot be used, before READY
+        log.error("cannot start: %s", e)
+        code = 2
     exit_process(code)  # ends the process: interpreter teardown after torch takes seconds
     return code
 

@@ -122,6 +122,31 @@ def test_a_weights_file_of_another_architecture_fails_the_lazy_start(tmp_path):
         build_stages(binding, lazy=True)
 
 
+@pytest.mark.parametrize("setting", [{"threshold_mm": 123.0}, {"orient": "forearm"}, {"crop_half_m": 0.2},
+                                     {"representation": "binarized"}])
+def test_crop_settings_other_than_the_models_fail_the_lazy_start(setting):
+    """A hand section that would crop differently from the model's training is refused from the weights' header,
+    before READY, naming the setting: the recognition process would otherwise refuse the model after READY."""
+    binding = BindingConfig(hand=HandConfig(**setting))
+    with pytest.raises(ModelFileError, match=next(iter(setting)).replace("crop_half_m", "crop_k")):
+        build_stages(binding, lazy=True)
+
+
+@pytest.mark.slow
+def test_a_daemon_whose_hand_settings_do_not_match_its_model_exits_before_ready(tmp_path):
+    """`teleopd run` with such a config: exit status 2 and one error line naming the setting, no traceback."""
+    import subprocess
+
+    config = tmp_path / "teleopd.toml"
+    config.write_text("[[bindings]]\n[bindings.hand]\nthreshold_mm = 123.0\n")
+    run = subprocess.run([sys.executable, "-m", "teleopd", "run", "--config", str(config),
+                          "-l", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=120)
+    out = run.stdout + run.stderr
+    assert run.returncode == 2, out
+    assert "cannot start" in out and "hand.threshold_mm is 123" in out and "Traceback" not in out, out
+    assert "ready:" not in out, out
+
+
 @pytest.mark.slow
 def test_lazy_stages_leave_torch_unimported():
     """Building a binding's stages lazily imports neither torch nor OpenCV (their start-up comes after READY)."""

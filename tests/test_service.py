@@ -168,6 +168,8 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         assert int(reloading["MONOTONIC_USEC"]) > 0
         _wait_served(s, "status_period_s", 0.5)
         assert "reload: 1 change(s): status_period_s" in log.read_text()
+        # The reloaded models are the recognition process's again: none was loaded into the daemon to check it.
+        assert "onnxruntime" not in Path(f"/proc/{proc.pid}/maps").read_text()
 
         # SIGHUP with the same file again: nothing restarts.
         proc.send_signal(signal.SIGHUP)
@@ -183,6 +185,13 @@ def test_notify_watchdog_reload_and_stop(tmp_path):
         assert "/nonexistent/arm.urdf" in log.read_text()
         assert _served_config(s)["status_period_s"] == 0.5
         assert notify.count("RELOADING") == reloadings
+        assert proc.poll() is None
+
+        # SIGHUP with hand settings the model was not trained with: refused from the weights' header.
+        config.write_text(good + "[bindings.hand]\nthreshold_mm = 123.0\n")
+        proc.send_signal(signal.SIGHUP)
+        _wait_log(log, "hand.threshold_mm is 123")
+        assert _served_config(s)["bindings"][0]["hand"]["threshold_mm"] == 150.0
         assert proc.poll() is None
         config.write_text(good)
 

@@ -1,19 +1,19 @@
 """Hand state (paper 1): the depth crop around the skeleton's hand, the open/closed CNN, temporal filters."""
 
-from .architecture import HandNetConfig
-from .classifier import HandClassifier, HandModelError, classify_hand
-from .crop import HandCrop, crop_hand
-from .filters import ConsecutiveFilter, HandFilter, LlrFilter, PerFrameFilter, make_filter
+from importlib import import_module
 
-__all__ = [
-    "ConsecutiveFilter", "HandClassifier", "HandCrop", "HandFilter", "HandModelError", "HandNet", "HandNetConfig",
-    "LlrFilter", "PerFrameFilter", "classify_hand", "crop_hand", "make_filter",
-]
+# Names resolve on first use, so importing one light module (teleopd.hand.settings, in the daemon before READY)
+# loads neither OpenCV nor the inference runtime, and the torch model (HandNet) only for training and export.
+_WHERE = {
+    "HandNetConfig": "architecture", "HandClassifier": "classifier", "HandModelError": "classifier",
+    "classify_hand": "classifier", "HandCrop": "crop", "crop_hand": "crop", "ConsecutiveFilter": "filters",
+    "HandFilter": "filters", "LlrFilter": "filters", "PerFrameFilter": "filters", "make_filter": "filters",
+    "HandNet": "model",
+}
+__all__ = sorted(_WHERE)
 
 
 def __getattr__(name: str):
-    if name == "HandNet":  # the torch model: training and export only, so importing the package needs no torch
-        from .model import HandNet
-
-        return HandNet
+    if name in _WHERE:
+        return getattr(import_module(f".{_WHERE[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

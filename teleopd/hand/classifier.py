@@ -12,7 +12,8 @@ import numpy as np
 
 from teleopd.config import HandConfig
 from teleopd.hand.architecture import HandNetConfig, tensor_shapes
-from teleopd.hand.crop import ORIENTS, PREPROCESSING, SIDE, HandCrop, crop_hand, crop_settings
+from teleopd.hand.crop import SIDE, HandCrop, crop_hand
+from teleopd.hand.settings import ORIENTS, PREPROCESSING, mismatch, trained_settings
 from teleopd.onnxnet import OnnxModelError, OnnxNet
 from teleopd.stages.loading import ModelFileError, read_header
 
@@ -109,9 +110,7 @@ class HandClassifier:
         """Load a model ("" / None: the shipped one) on `runtime` (teleopd.onnxnet); HandModelError on any mismatch."""
         path = Path(path) if path else DEFAULT_WEIGHTS
         config, meta = read_weights(path)
-        # files from before the occluder measures were trained on the paper's D_min (0 = off)
-        preprocessing = {k: float(meta[k] if k in ("crop_k", "threshold_mm") else meta.get(k, "0"))
-                         for k in PREPROCESSING}
+        preprocessing = trained_settings(meta)
         try:
             net = OnnxNet(path, runtime)
         except OnnxModelError as e:
@@ -120,18 +119,9 @@ class HandClassifier:
 
     def check(self, cfg: HandConfig) -> None:
         """Raise HandModelError when the stage config preprocesses differently from training."""
-        if cfg.representation != self.representation:
-            raise HandModelError(f"{self.path}: model was trained on {self.representation} crops, "
-                                 f"hand.representation is {cfg.representation!r}")
-        if cfg.orient != self.orient:
-            raise HandModelError(f"{self.path}: model was trained on crops with orient = {self.orient!r}, "
-                                 f"hand.orient is {cfg.orient!r}")
-        # K, T and the occluder measures change what a crop looks like: a silent mismatch would
-        # only show as a worse accuracy, so it is an error too.
-        for key, configured in crop_settings(cfg).items():
-            if abs(self.preprocessing[key] - configured) > 1e-6:
-                raise HandModelError(f"{self.path}: model was trained with {key} = {self.preprocessing[key]:g}, "
-                                     f"hand.{key} is {configured:g} (retrain, or point hand.model elsewhere)")
+        problem = mismatch(self.representation, self.orient, self.preprocessing, cfg)
+        if problem is not None:
+            raise HandModelError(f"{self.path}: {problem}")
 
     def predict(self, image: np.ndarray) -> float:
         """p_closed of one (50, 50) float32 crop."""

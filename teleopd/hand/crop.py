@@ -46,15 +46,11 @@ import cv2
 import numpy as np
 
 from teleopd.config import HandConfig
+from teleopd.hand.settings import KINECT_V1_FX, ORIENTS, PREPROCESSING, crop_settings
+
+__all__ = ["KINECT_V1_FX", "ORIENTS", "PREPROCESSING", "SIDE", "HandCrop", "crop_hand", "crop_settings"]
 
 SIDE = 50  # CNN input side, paper 1 §3.3
-PREPROCESSING = (
-    "crop_k",
-    "threshold_mm",
-    "occluder_margin_mm",
-    "surface_step_mm",
-)  # the HandConfig fields that change a crop (numbers; hand.orient is checked beside them)
-ORIENTS = ("none", "forearm")
 
 
 @dataclass(frozen=True)
@@ -77,9 +73,6 @@ class HandCrop:
         return None if self.image is None else (self.image * 255.0 + 0.5).astype(np.uint8)
 
 
-KINECT_V1_FX = 580.0  # px: the focal length paper 1's K = 62 belongs to
-
-
 def crop_half_m(cfg: HandConfig) -> float:
     """S of L = fx·S/d (metres): hand.crop_half_m, or hand.crop_k at Kinect v1's focal length."""
     return cfg.crop_half_m if cfg.crop_half_m > 0 else cfg.crop_k / KINECT_V1_FX
@@ -88,14 +81,6 @@ def crop_half_m(cfg: HandConfig) -> float:
 def window_k(cfg: HandConfig, fx: float) -> float:
     """fx·S (px·m): the K of L = K / d for a camera of focal length fx (= crop_k at f = 580 px)."""
     return fx * cfg.crop_half_m if cfg.crop_half_m > 0 else fx * cfg.crop_k / KINECT_V1_FX
-
-
-def crop_settings(cfg: HandConfig) -> dict[str, float]:
-    """The crop settings a model is trained with and must be run with (crop_k: the Kinect v1 K of S)."""
-    out = {k: float(getattr(cfg, k)) for k in PREPROCESSING}
-    if cfg.crop_half_m > 0:
-        out["crop_k"] = cfg.crop_half_m * KINECT_V1_FX
-    return out
 
 
 def project(joint: Sequence[float], intrinsics: Mapping[str, float]) -> tuple[float, float] | None:

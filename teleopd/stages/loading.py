@@ -16,6 +16,7 @@ from pathlib import Path
 
 from .. import messages
 from ..config import BindingConfig, GestureConfig, HandConfig
+from ..hand.settings import mismatch, trained_settings
 from ..onnxnet import OnnxModelError, check_onnx
 from ..pipeline import Frame
 
@@ -74,9 +75,9 @@ def check_hand(cfg: HandConfig) -> None:
         representation = meta["representation"]
     except (KeyError, ValueError) as e:
         raise ModelFileError(f"hand.model {path}: bad or missing architecture metadata ({e})") from None
-    if representation != cfg.representation:
-        raise ModelFileError(f"hand.model {path}: model was trained on {representation} crops, "
-                             f"hand.representation is {cfg.representation!r}")
+    problem = mismatch(representation, meta.get("orient", "none"), trained_settings(meta), cfg)
+    if problem is not None:
+        raise ModelFileError(f"hand.model {path}: {problem}")
     _check_graph("hand.model", path)
 
 
