@@ -134,41 +134,49 @@ class LatestSlot:
         await self._event.wait()
 
 
+def decode_checked(payload: bytes, key: str, schema: str, counters: DecodeCounters,
+                   check: Callable[[dict], Iterable[messages.MessageError]] | None = None,
+                   rejected: DecodeCounters | None = None) -> dict | None:
+    """Decode and validate one payload received on `key`: the message, or None once it is counted as bad.
+
+    `check` may refuse a decoded message by raising MessageError; it is then counted in `rejected` (by default
+    `counters`) instead of returned. It returns the errors of the parts it took out of a message it lets
+    through (implausible bodies), each counted the same way.
+    """
+    try:
+        msg = messages.decode(payload, expect=schema)
+    except messages.MessageError as e:
+        counters.count(key, e)
+        return None
+    except Exception as e:  # a decoder bug: still counted (kind "invalid"), never escapes into the caller's thread
+        counters.count(key, messages.MessageError("invalid", f"undecodable payload ({type(e).__name__}: {e})"))
+        return None
+    if check is not None:
+        try:
+            for e in check(msg):
+                (rejected or counters).count(key, e)
+        except messages.MessageError as e:
+            (rejected or counters).count(key, e)
+            return None
+        except Exception as e:  # a checker bug: counted, never escapes into the caller's thread
+            error = messages.MessageError("invalid", f"check failed ({type(e).__name__}: {e})")
+            (rejected or counters).count(key, error)
+            return None
+    return msg
+
+
 def subscribe_decoded(session: zenoh.Session, key: str, schema: str, counters: DecodeCounters,
                       deliver: Callable[[dict, int], None],
                       check: Callable[[dict], Iterable[messages.MessageError]] | None = None,
                       rejected: DecodeCounters | None = None) -> zenoh.Subscriber:
-    """Subscribe to `key`; every payload is validated in Zenoh's thread, bad ones counted, good ones delivered.
-
-    `check` may refuse a decoded message by raising MessageError; it is then counted in `rejected` (by default
-    `counters`) instead of delivered. It returns the errors of the parts it took out of a message it lets
-    through (implausible bodies), each counted the same way.
-    """
+    """Subscribe to `key`; every payload is validated in Zenoh's thread (`decode_checked`), bad ones counted,
+    good ones delivered with their monotonic arrival time."""
 
     def on_sample(sample: zenoh.Sample) -> None:
         recv_ns = time.monotonic_ns()
-        try:
-            msg = messages.decode(sample.payload.to_bytes(), expect=schema)
-        except messages.MessageError as e:
-            counters.count(str(sample.key_expr), e)
-            return
-        except Exception as e:  # a decoder bug: still counted (kind "invalid"), never escapes into Zenoh's thread
-            counters.count(str(sample.key_expr),
-                           messages.MessageError("invalid", f"undecodable payload ({type(e).__name__}: {e})"))
-            return
-        if check is not None:
-            try:
-                for e in check(msg):
-                    (rejected or counters).count(str(sample.key_expr), e)
-            except messages.MessageError as e:
-                (rejected or counters).count(str(sample.key_expr), e)
-                return
-            except Exception as e:  # a checker bug: counted, never escapes into Zenoh's thread
-                (rejected or counters).count(
-                    str(sample.key_expr), messages.MessageError("invalid", f"check failed ({type(e).__name__}: {e})")
-                )
-                return
-        deliver(msg, recv_ns)
+        msg = decode_checked(sample.payload.to_bytes(), str(sample.key_expr), schema, counters, check, rejected)
+        if msg is not None:
+            deliver(msg, recv_ns)
 
     return session.declare_subscriber(key, on_sample)
 

@@ -18,7 +18,7 @@ import zenoh
 
 from . import keys, messages, plausibility
 from .batching import RecognitionWorker
-from .bus import DecodeCounters, LatestSlot, Publisher, open_session, reply_msg, subscribe_decoded
+from .bus import DecodeCounters, LatestSlot, Publisher, decode_checked, open_session, reply_msg, subscribe_decoded
 from .config import BindingConfig, Config, to_dict
 from .feedback import subscribe_joint_states
 from .isolation import StageError, StageFailures
@@ -87,7 +87,7 @@ class BindingRuntime:
         self.pairer = Pairer(int(config.pairing.tolerance_ms * 1e6), keep=PAIRER_KEEP)
         self.wait_depth_s = config.pairing.wait_depth_ms / 1e3
         self._depth_arrived = asyncio.Event()
-        self._depth_in: deque[dict] = deque()  # decoded in Zenoh's thread, paired on the loop
+        self._depth_in: deque[zenoh.ZBytes] = deque()  # payloads from Zenoh's thread, decoded and paired on the loop
         self._depth_dropped = 0  # queued depth frames a newer one pushed out before the loop took them
         self._want_depth = False  # the loop waits for a depth frame: wake it when one comes
         self.depth_received = 0
@@ -104,13 +104,15 @@ class BindingRuntime:
         for name, (key_of, schema, command) in OUTPUTS.items():
             ident = binding.robot_id if key_of in (keys.joints, keys.gripper) else binding.sensor_id
             self.publishers[name] = Publisher(session, key_of(prefix, ident), schema, command=command)
-        # Physically absurd messages are refused here, in Zenoh's thread, before the slot or the pairer sees them.
-        plausible = dict(check=lambda msg: plausibility.check(msg, config.plausibility), rejected=implausible)
+        # Physically absurd messages are refused before the slot or the pairer sees them: skeletons in Zenoh's
+        # thread, depth frames on the loop as it takes them (see _offer_depth).
+        self._plausible = plausible = dict(check=lambda msg: plausibility.check(msg, config.plausibility),
+                                           rejected=implausible)
+        self._depth_key = keys.depth(prefix, binding.sensor_id)
         self._subs = [
             subscribe_decoded(session, keys.skeleton(prefix, binding.sensor_id), "teleop.SkeletonFrame",
                               counters, self.skeletons.offer, **plausible),
-            subscribe_decoded(session, keys.depth(prefix, binding.sensor_id), "teleop.DepthFrame", counters,
-                              self._offer_depth, **plausible),
+            session.declare_subscriber(self._depth_key, self._offer_depth),
         ]
         self._counters = counters
         self._queryables: list = []  # the stages' own queryables and subscriptions, declared again on a restart
@@ -129,23 +131,32 @@ class BindingRuntime:
                 self._queryables.append(subscribe_decoded(self._session, f"{self._prefix}/{key_suffix}", schema,
                                                           self._counters, deliver))
 
-    def _offer_depth(self, msg: dict, recv_ns: int) -> None:
-        """In Zenoh's thread: queue the decoded frame; the loop is woken only while it waits for one (one hop less
-        per frame: depth usually comes before its skeleton, which wakes the loop anyway)."""
+    def _offer_depth(self, sample: zenoh.Sample) -> None:
+        """In Zenoh's thread: queue the payload; the loop decodes it when it pairs (a skeleton, which comes right
+        after its depth frame on the same link, would otherwise wait behind the depth frame's decode in this
+        thread). The loop is woken only while it waits for a depth frame (one hop less per frame: the skeleton
+        wakes it anyway)."""
         if len(self._depth_in) >= 2 * PAIRER_KEEP:  # the loop is late: the pairer would evict it unpaired anyway
-            self._depth_in.popleft()
-            self._depth_dropped += 1
-        self._depth_in.append(msg)
+            if self._decode_depth(self._depth_in.popleft()) is not None:  # (a bad one still counts as such)
+                self._depth_dropped += 1
+        self._depth_in.append(sample.payload)
         if self._want_depth:
             self._loop.call_soon_threadsafe(self._depth_arrived.set)
 
+    def _decode_depth(self, payload: zenoh.ZBytes) -> dict | None:
+        return decode_checked(payload.to_bytes(), self._depth_key, "teleop.DepthFrame", self._counters,
+                              **self._plausible)
+
     def _take_depth(self) -> None:
-        """On the loop: the depth frames queued since, into the pairer."""
+        """On the loop: the depth frames queued since, decoded (bad ones counted), into the pairer."""
         while True:
             try:
-                msg = self._depth_in.popleft()
+                payload = self._depth_in.popleft()
             except IndexError:  # empty (Zenoh's thread may take the last one out at the same time)
                 return
+            msg = self._decode_depth(payload)
+            if msg is None:
+                continue
             if msg["sensor_id"] != self.cfg.sensor_id:
                 self.rejected["sensor_id_mismatch"] += 1
                 continue
