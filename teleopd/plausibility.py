@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .config import PlausibilityConfig
 from .messages import JOINT_NAMES, MessageError
 
@@ -36,9 +34,8 @@ BONES = (
     ("ankle_right", "foot_right", 0.25),
 )  # fmt: skip
 _INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
-_PARENT = np.array([_INDEX[p] for p, _, _ in BONES])
-_CHILD = np.array([_INDEX[c] for _, c, _ in BONES])
-_MAX_BONE = np.array([m for _, _, m in BONES])
+_BONE_INDEX = tuple((_INDEX[p], _INDEX[c], m) for p, c, m in BONES)  # (parent, child, longest)
+_MAX_BONE = tuple(m for _, _, m in BONES)
 _HIP_CENTER, _SHOULDER_CENTER = _INDEX["hip_center"], _INDEX["shoulder_center"]
 WITHHELD = "withheld_body_ids"  # key the check adds to a SkeletonFrame it took implausible bodies out of
 
@@ -77,18 +74,29 @@ def check_skeleton(msg: dict, cfg: PlausibilityConfig) -> list[Implausible]:
 
 def check_body(body: dict, where: str, cfg: PlausibilityConfig) -> None:
     """One body: joints within the sensor's range, bones of human length, not collapsed."""
-    longest = _MAX_BONE + cfg.bone_margin_m
-    p = np.array([body["joints"][name] for name in JOINT_NAMES], dtype=np.float64)  # (20, 3), finite
+    # Plain floats, not numpy: this runs on every skeleton before its JointCommand, and on 20 joints a loop costs
+    # a fraction of the dozen small-array calls it replaces (each a few microseconds on a cold cache).
+    joints = body["joints"]
+    p = [joints[name] for name in JOINT_NAMES]  # 20 finite [x, y, z]
     _check_range(p, where, cfg)
-    d = p[_CHILD] - p[_PARENT]  # joints are within range by now: no overflow
-    bones = np.sqrt(np.einsum("ij,ij->i", d, d))
-    j = int(np.argmax(bones - longest))
-    if not bones[j] <= longest[j]:
-        raise Implausible("bone_length", f"{where}: {_bone(j)} is {bones[j]:.3g} m, longer than a human's "
-                                         f"{longest[j]:.2f} m")
-    j = int(np.argmin(bones))
-    if bones[j] < cfg.min_bone_m:
-        raise Implausible("degenerate_body", f"{where}: {_bone(j)} is {bones[j]:.3g} m long "
+    margin = cfg.bone_margin_m
+    bones = []
+    worst, worst_excess = 0, -math.inf  # the bone furthest over its bound (the first of equals)
+    for j, (parent, child, longest) in enumerate(_BONE_INDEX):
+        (px, py, pz), (cx, cy, cz) = p[parent], p[child]
+        dx, dy, dz = cx - px, cy - py, cz - pz  # joints are within range by now: no overflow
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        bones.append(length)
+        if length - (longest + margin) > worst_excess:
+            worst, worst_excess = j, length - (longest + margin)
+    longest = _MAX_BONE[worst] + margin
+    if not bones[worst] <= longest:
+        raise Implausible("bone_length", f"{where}: {_bone(worst)} is {bones[worst]:.3g} m, longer than a human's "
+                                         f"{longest:.2f} m")
+    shortest = min(bones)
+    if shortest < cfg.min_bone_m:
+        j = bones.index(shortest)
+        raise Implausible("degenerate_body", f"{where}: {_bone(j)} is {shortest:.3g} m long "
                                              f"(< {cfg.min_bone_m} m: coincident joints)")
     torso = math.dist(p[_SHOULDER_CENTER], p[_HIP_CENTER])
     if torso < cfg.min_torso_m:
@@ -96,17 +104,18 @@ def check_body(body: dict, where: str, cfg: PlausibilityConfig) -> None:
                                              f"(< {cfg.min_torso_m} m: not a human torso)")
 
 
-def _check_range(p: np.ndarray, where: str, cfg: PlausibilityConfig) -> None:
-    z = p[:, 2]
-    if z.min() < cfg.min_depth_m or z.max() > cfg.max_depth_m:
-        j = int(np.flatnonzero((z < cfg.min_depth_m) | (z > cfg.max_depth_m))[0])
-        raise Implausible("joint_range", f"{where}.{JOINT_NAMES[j]}: z = {z[j]:.6g} m outside the sensor's range "
-                                         f"[{cfg.min_depth_m}, {cfg.max_depth_m}] m")
-    lateral = np.abs(p[:, :2])
-    if lateral.max() > cfg.max_lateral_m:
-        j, axis = (int(v) for v in np.argwhere(lateral > cfg.max_lateral_m)[0])
-        raise Implausible("joint_range", f"{where}.{JOINT_NAMES[j]}: {'xy'[axis]} = {p[j, axis]:.6g} m beyond "
-                                         f"±{cfg.max_lateral_m} m of the optical axis")
+def _check_range(p: list, where: str, cfg: PlausibilityConfig) -> None:
+    lo, hi = cfg.min_depth_m, cfg.max_depth_m
+    for j, (_, _, z) in enumerate(p):
+        if z < lo or z > hi:
+            raise Implausible("joint_range", f"{where}.{JOINT_NAMES[j]}: z = {z:.6g} m outside the sensor's range "
+                                             f"[{lo}, {hi}] m")
+    lateral = cfg.max_lateral_m
+    for j, xyz in enumerate(p):
+        for axis in (0, 1):
+            if abs(xyz[axis]) > lateral:
+                raise Implausible("joint_range", f"{where}.{JOINT_NAMES[j]}: {'xy'[axis]} = {xyz[axis]:.6g} m beyond "
+                                                 f"±{lateral} m of the optical axis")
 
 
 def _bone(j: int) -> str:
