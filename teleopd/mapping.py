@@ -48,6 +48,8 @@ ARM_JOINTS = {
 }
 TORSO_JOINTS = ("spine", "shoulder_center", "shoulder_left", "shoulder_right")
 
+Vec = tuple[float, float, float]
+
 
 class DegenerateSkeleton(ValueError):
     """This frame's skeleton cannot define the mapping (NaN, missing or coincident joints)."""
@@ -59,38 +61,49 @@ class DegenerateSkeleton(ValueError):
 
 def torso_basis(joints: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(n, h, v): the user's forward, left and up unit vectors (paper 1 §3.2)."""
-    sp, sc, ls, rs = (_joint(joints, name) for name in TORSO_JOINTS)
-    v = _unit(sc - sp, "spine and shoulder_center coincide")
-    h = _unit(ls - rs, "shoulder_left and shoulder_right coincide")
-    normal = _cross(h, v)
-    norm = math.sqrt(normal @ normal)
-    if not norm >= MIN_SINE:
-        raise DegenerateSkeleton("shoulders are aligned with the spine: no torso plane")
-    return normal / norm, h, v
+    return tuple(np.array(x) for x in _torso_basis(joints))
 
 
 def hand_coordinates(joints: dict[str, np.ndarray], side: str = "right") -> np.ndarray:
     """(u1, u2, u3): the arm-length-normalized hand vector in the torso basis (mirrored for the left)."""
     if side not in ARM_JOINTS:
         raise ValueError(f"side must be 'right' or 'left', got {side!r}")
-    with np.errstate(all="ignore"):  # absurd inputs overflow; they are rejected below, not warned about
-        return _hand_coordinates(joints, side)
+    return np.array(_hand_coordinates(joints, side))
 
 
-def _hand_coordinates(joints: dict[str, np.ndarray], side: str) -> np.ndarray:
-    n, h, v = torso_basis(joints)
+# The mapping runs on every frame before its JointCommand, on 3-vectors: as Python floats it costs a fraction of
+# the numpy calls (each a few microseconds on a cold cache) and gives the same numbers (x . y summed left to
+# right, as numpy does on three elements). Absurd inputs overflow to inf or NaN, which the checks below reject.
+
+
+def _torso_basis(joints: dict[str, np.ndarray]) -> tuple[Vec, Vec, Vec]:
+    sp, sc, ls, rs = (_joint(joints, name) for name in TORSO_JOINTS)
+    v = _unit(_sub(sc, sp), "spine and shoulder_center coincide")
+    h = _unit(_sub(ls, rs), "shoulder_left and shoulder_right coincide")
+    normal = _cross(h, v)
+    norm = math.sqrt(_dot(normal, normal))
+    if not norm >= MIN_SINE:
+        raise DegenerateSkeleton("shoulders are aligned with the spine: no torso plane")
+    return (normal[0] / norm, normal[1] / norm, normal[2] / norm), h, v
+
+
+def _hand_coordinates(joints: dict[str, np.ndarray], side: str) -> Vec:
+    n, h, v = _torso_basis(joints)
     shoulder, elbow, hand = (_joint(joints, name) for name in ARM_JOINTS[side])
     arm = math.dist(elbow, shoulder) + math.dist(hand, elbow)
     if not arm >= MIN_SEGMENT_M:
         raise DegenerateSkeleton(f"{side} shoulder, elbow and hand coincide")
-    u = (hand - shoulder) / arm
-    medial = h if side == "right" else -h
+    d = _sub(hand, shoulder)
+    u = (d[0] / arm, d[1] / arm, d[2] / arm)
+    medial = h if side == "right" else (-h[0], -h[1], -h[2])
     # u = [n medial v] coords, by Cramer's rule: the basis is near orthonormal, and this costs ~5 us where
     # numpy.linalg.solve's per-call overhead is ~30 us on the command path.
     mv = _cross(medial, v)
-    det = n @ mv
-    coords = np.array([u @ mv, n @ _cross(u, v), n @ _cross(medial, u)]) / det
-    if not np.isfinite(coords).all():
+    det = _dot(n, mv)
+    if det == 0.0:  # (numpy gave inf or NaN here, rejected below)
+        raise DegenerateSkeleton("joint coordinates are too large")
+    coords = (_dot(u, mv) / det, _dot(n, _cross(u, v)) / det, _dot(n, _cross(medial, u)) / det)
+    if not all(map(math.isfinite, coords)):
         raise DegenerateSkeleton("joint coordinates are too large")  # overflow of absurd inputs
     return coords
 
@@ -99,7 +112,9 @@ def hand_goal(
     joints: dict[str, np.ndarray], cfg: MappingConfig, side: str = "right", mode: str | None = None
 ) -> np.ndarray:
     """P_G (3,) in the robot base frame for this skeleton (eq. 1); `mode` overrides cfg.mode."""
-    u1, u2, u3 = hand_coordinates(joints, side)
+    if side not in ARM_JOINTS:
+        raise ValueError(f"side must be 'right' or 'left', got {side!r}")
+    u1, u2, u3 = _hand_coordinates(joints, side)
     mode = mode or cfg.mode
     if mode not in ("direct", "mirror"):
         raise ValueError(f"mode must be 'direct' or 'mirror', got {mode!r}")
@@ -109,27 +124,40 @@ def hand_goal(
     )
 
 
-def _joint(joints: dict[str, np.ndarray], name: str) -> np.ndarray:
+def _joint(joints: dict[str, np.ndarray], name: str) -> Vec:
     try:
-        x = np.asarray(joints[name], dtype=float)
+        x = joints[name]
     except KeyError:
         raise DegenerateSkeleton(f"joint {name} is missing") from None
-    if x.shape != (3,) or not np.isfinite(x).all():
+    if type(x) is not np.ndarray or x.dtype != np.float64:  # (the stages pass float64 arrays)
+        x = np.asarray(x, dtype=float)
+    if x.shape != (3,):
         raise DegenerateSkeleton(f"joint {name} is not a finite 3-vector")
-    return x
+    a, b, c = x.tolist()
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        raise DegenerateSkeleton(f"joint {name} is not a finite 3-vector")
+    return a, b, c
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b of two 3-vectors (numpy.cross's formula, without its axis handling: ~10x faster on one pair)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+def _sub(a: Vec, b: Vec) -> Vec:
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
 
 
-def _unit(x: np.ndarray, reason: str) -> np.ndarray:
-    norm = math.sqrt(x @ x)
+def _dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: Vec, b: Vec) -> Vec:
+    """a × b of two 3-vectors (numpy.cross's formula)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+def _unit(x: Vec, reason: str) -> Vec:
+    norm = math.sqrt(_dot(x, x))
     if norm < MIN_SEGMENT_M:
         raise DegenerateSkeleton(reason)
     if not math.isfinite(norm):
         raise DegenerateSkeleton("joint coordinates are too large")
-    return x / norm
+    return x[0] / norm, x[1] / norm, x[2] / norm
