@@ -182,18 +182,29 @@ class MotionLimiter:
     def _advance(self, dt: float) -> None:
         if dt < MIN_DT_S:
             return  # the same instant: nothing moves (dividing by a tiny dt would only amplify roundoff)
-        a, vmax = self.max_acceleration, self.max_velocity
-        # Track the goal's own motion plus a closing speed that can still stop at the goal:
-        # no lag at constant goal speed, no overshoot when the goal stops.
-        error = self.goal - self.q - self._goal_velocity * dt
-        closing = np.sign(error) * np.minimum(np.abs(error) / dt, _stoppable(np.abs(error), a, dt))
-        v = np.minimum(np.maximum(self._goal_velocity + closing, -vmax), vmax)
-        v = np.minimum(np.maximum(v, self.qd - a * dt), self.qd + a * dt)
-        # Never faster towards a joint limit than lets the joint stop before it (a goal moving into
-        # the limit would otherwise be followed into it, and the clamp would brake beyond `a`).
-        v = np.minimum(np.maximum(v, -_stoppable(self.q - self.lower, a, dt)), _stoppable(self.upper - self.q, a, dt))
-        q = self._clamp(self.q + v * dt)
-        qd = np.minimum(np.maximum((q - self.q) / dt, -vmax), vmax)  # (the clip only removes float roundoff)
+        # Joint by joint in Python floats: this runs on every frame before its JointCommand, and on 6-7 joints it
+        # costs a fraction of the ~60 small-array numpy calls it replaces, with the same operations in the same
+        # order (so the same numbers; _min/_max break ties as numpy.minimum/maximum do).
+        q_next, qd_next = [], []
+        for q, qd, goal, goal_v, a, vmax, lower, upper in zip(
+            self.q.tolist(), self.qd.tolist(), self.goal.tolist(), self._goal_velocity.tolist(),
+            self.max_acceleration.tolist(), self.max_velocity.tolist(), self.lower.tolist(), self.upper.tolist(),
+        ):
+            a_dt = a * dt
+            # Track the goal's own motion plus a closing speed that can still stop at the goal:
+            # no lag at constant goal speed, no overshoot when the goal stops.
+            error = goal - q - goal_v * dt
+            distance = abs(error)
+            closing = _sign(error) * _min(distance / dt, _stoppable(distance, a, a_dt))
+            v = _min(_max(goal_v + closing, -vmax), vmax)
+            v = _min(_max(v, qd - a_dt), qd + a_dt)
+            # Never faster towards a joint limit than lets the joint stop before it (a goal moving into
+            # the limit would otherwise be followed into it, and the clamp would brake beyond `a`).
+            v = _min(_max(v, -_stoppable(q - lower, a, a_dt)), _stoppable(upper - q, a, a_dt))
+            q_new = _min(_max(q + v * dt, lower), upper)
+            q_next.append(q_new)
+            qd_next.append(_min(_max((q_new - q) / dt, -vmax), vmax))  # (the clip only removes float roundoff)
+        q, qd = np.array(q_next), np.array(qd_next)
         if not (np.isfinite(q).all() and np.isfinite(qd).all()):  # pragma: no cover - defensive
             q, qd = self.q, np.zeros_like(self.q)
         self.q, self.qd = q, qd
@@ -204,11 +215,25 @@ class MotionLimiter:
         return np.minimum(np.maximum(q, self.lower), self.upper)
 
 
-def _stoppable(distance: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
-    """Largest speed at which moving one step of dt still leaves room to stop within `distance`.
+def _stoppable(distance: float, a: float, a_dt: float) -> float:
+    """Largest speed at which moving one step of dt (a_dt = a dt) still leaves room to stop within `distance`.
 
     v dt + v^2 / (2a) <= d: the discrete-time braking bound (the continuous sqrt(2 a d) overshoots
     by up to v dt at long frames).
     """
-    a_dt = a * dt
-    return np.sqrt(a_dt * a_dt + 2.0 * a * np.maximum(distance, 0.0)) - a_dt
+    return math.sqrt(a_dt * a_dt + 2.0 * a * _max(distance, 0.0)) - a_dt
+
+
+def _min(a: float, b: float) -> float:
+    """numpy.minimum of two finite floats (of equals, b: the sign of a zero comes out the same)."""
+    return a if a < b else b
+
+
+def _max(a: float, b: float) -> float:
+    """numpy.maximum of two finite floats (of equals, b)."""
+    return a if a > b else b
+
+
+def _sign(x: float) -> float:
+    """numpy.sign of a finite float."""
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
