@@ -152,8 +152,8 @@ class ArmStage:
         joints = messages.make(
             "teleop.JointCommand", robot_id=self.binding.robot_id, seq=self.seq, stamp_ns=self._stamp_ns,
             source=self.source,
-            names=self.robot.joint_names, positions=[float(x) for x in cmd.q], velocities=[float(x) for x in cmd.qd],
-            target=[float(x) for x in self.target], reachable=bool(self.ik.reachable) if self.ik else False,
+            names=self.robot.joint_names, positions=cmd.q.tolist(), velocities=cmd.qd.tolist(),
+            target=self.target.tolist(), reachable=bool(self.ik.reachable) if self.ik else False,
             ik_error_m=float(self.ik.error_m) if self.ik else 0.0, mode=self.mode, state=cmd.state,
             body_id=self.body_id)
         if cmd.state == "hold":
