@@ -146,19 +146,19 @@ class MotionLimiter:
         return min(max(now_s - last, 0.0), MAX_DT_S)
 
     def _accept(self, q_goal: np.ndarray, hand: np.ndarray | None) -> bool:
-        if not np.isfinite(q_goal).all():
+        if not _finite(q_goal):
             return False
         if hand is None:
             return True
         hand = np.asarray(hand, dtype=float)
-        if not np.isfinite(hand).all():
+        if not _finite(hand):
             return False
-        if self._hand is None or np.linalg.norm(hand - self._hand) <= self.cfg.max_hand_jump_m:
+        if self._hand is None or _norm(hand - self._hand) <= self.cfg.max_hand_jump_m:
             self._hand, self._jumped, self._jumped_frames = hand, None, 0
             return True
         # A jump: hold unless the hand stays at its new place for a few frames (then it really moved).
         self.glitches += 1
-        if self._jumped is not None and np.linalg.norm(hand - self._jumped) <= self.cfg.max_hand_jump_m:
+        if self._jumped is not None and _norm(hand - self._jumped) <= self.cfg.max_hand_jump_m:
             self._jumped_frames += 1
         else:
             self._jumped_frames = 1
@@ -222,6 +222,16 @@ def _stoppable(distance: float, a: float, a_dt: float) -> float:
     by up to v dt at long frames).
     """
     return math.sqrt(a_dt * a_dt + 2.0 * a * _max(distance, 0.0)) - a_dt
+
+
+def _finite(x: np.ndarray) -> bool:
+    """np.isfinite(x).all() of a small array, without its two numpy calls."""
+    return all(map(math.isfinite, np.asarray(x, dtype=float).ravel().tolist()))
+
+
+def _norm(x: np.ndarray) -> float:
+    """np.linalg.norm of a vector (which is sqrt(x . x) too), without its overhead."""
+    return math.sqrt(x.dot(x))
 
 
 def _min(a: float, b: float) -> float:
