@@ -366,9 +366,10 @@ def run_echo(listen: str, shared_memory: bool = True) -> None:
             pub = pubs.get(sensor_id)
             if pub is None:
                 robot_id = "arm" + sensor_id.removeprefix("kinect")
+                # The daemon's command QoS (teleopd.bus.Publisher with command=True), DROP included.
                 pub = pubs[sensor_id] = sess.declare_publisher(
                     f"{FLOOR_PREFIX}/robot/{robot_id}/joints", priority=zenoh.Priority.REAL_TIME,
-                    congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
+                    congestion_control=zenoh.CongestionControl.DROP, reliability=zenoh.Reliability.RELIABLE,
                     express=True)
         pub.put(sample.payload.to_bytes())
 
