@@ -135,7 +135,8 @@ class BindingRuntime:
         """In Zenoh's thread: queue the payload; the loop decodes it when it pairs (a skeleton, which comes right
         after its depth frame on the same link, would otherwise wait behind the depth frame's decode in this
         thread). The loop is woken only while it waits for a depth frame (one hop less per frame: the skeleton
-        wakes it anyway)."""
+        wakes it anyway). A payload in the sensor's shared memory stays there until decoded: at most
+        2 x PAIRER_KEEP per binding, normally the one whose skeleton is on its way."""
         if len(self._depth_in) >= 2 * PAIRER_KEEP:  # the loop is late: the pairer would evict it unpaired anyway
             if self._decode_depth(self._depth_in.popleft()) is not None:  # (a bad one still counts as such)
                 self._depth_dropped += 1
