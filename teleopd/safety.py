@@ -169,15 +169,19 @@ class MotionLimiter:
         return False
 
     def _update_goal(self, q_goal: np.ndarray, dt: float, fresh: bool) -> None:
-        q_goal = self._clamp(q_goal)
         if fresh:
             # (Re-)engaging: no filter history, no goal velocity; the limiter ramps from rest.
-            self.goal = q_goal
+            self.goal = self._clamp(q_goal)
             self._goal_velocity[:] = 0.0
             return
-        previous = self.goal
-        self.goal = previous + self.alpha * (q_goal - previous)
-        self._goal_velocity = (self.goal - previous) / dt if dt > 0 else np.zeros_like(previous)
+        # (Python floats, as in _advance: the clamp, then the EMA step and its velocity)
+        goal, velocity = [], []
+        for target, previous, lower, upper in zip(q_goal.tolist(), self.goal.tolist(), self.lower.tolist(),
+                                                  self.upper.tolist()):
+            x = previous + self.alpha * (_min(_max(target, lower), upper) - previous)
+            goal.append(x)
+            velocity.append((x - previous) / dt if dt > 0 else 0.0)
+        self.goal, self._goal_velocity = np.array(goal), np.array(velocity)
 
     def _advance(self, dt: float) -> None:
         if dt < MIN_DT_S:
@@ -204,12 +208,12 @@ class MotionLimiter:
             q_new = _min(_max(q + v * dt, lower), upper)
             q_next.append(q_new)
             qd_next.append(_min(_max((q_new - q) / dt, -vmax), vmax))  # (the clip only removes float roundoff)
-        q, qd = np.array(q_next), np.array(qd_next)
-        if not (np.isfinite(q).all() and np.isfinite(qd).all()):  # pragma: no cover - defensive
-            q, qd = self.q, np.zeros_like(self.q)
-        self.q, self.qd = q, qd
-        if self.state != "tracking" and (np.abs(self.q - self.goal) < 1e-9).all() and (np.abs(qd) < 1e-9).all():
-            self.qd = np.zeros_like(qd)
+        if all(map(math.isfinite, q_next)) and all(map(math.isfinite, qd_next)):
+            self.q, self.qd = np.array(q_next), np.array(qd_next)
+        else:  # pragma: no cover - defensive
+            self.qd = np.zeros_like(self.q)
+        if self.state != "tracking" and (np.abs(self.q - self.goal) < 1e-9).all() and (np.abs(self.qd) < 1e-9).all():
+            self.qd = np.zeros_like(self.qd)
 
     def _clamp(self, q: np.ndarray) -> np.ndarray:
         return np.minimum(np.maximum(q, self.lower), self.upper)
