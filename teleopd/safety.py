@@ -188,7 +188,7 @@ class MotionLimiter:
             return  # the same instant: nothing moves (dividing by a tiny dt would only amplify roundoff)
         # Joint by joint in Python floats: this runs on every frame before its JointCommand, and on 6-7 joints it
         # costs a fraction of the ~60 small-array numpy calls it replaces, with the same operations in the same
-        # order (so the same numbers; _min/_max break ties as numpy.minimum/maximum do).
+        # order (so the same numbers; _min/_max break ties and pass NaN on as numpy.minimum/maximum do).
         q_next, qd_next = [], []
         for q, qd, goal, goal_v, a, vmax, lower, upper in zip(
             self.q.tolist(), self.qd.tolist(), self.goal.tolist(), self._goal_velocity.tolist(),
@@ -239,15 +239,15 @@ def _norm(x: np.ndarray) -> float:
 
 
 def _min(a: float, b: float) -> float:
-    """numpy.minimum of two finite floats (of equals, b: the sign of a zero comes out the same)."""
-    return a if a < b else b
+    """numpy.minimum of two floats: NaN if either is; of equals, b (so the sign of a zero comes out the same)."""
+    return a if a < b or a != a else b
 
 
 def _max(a: float, b: float) -> float:
-    """numpy.maximum of two finite floats (of equals, b)."""
-    return a if a > b else b
+    """numpy.maximum of two floats: NaN if either is; of equals, b."""
+    return a if a > b or a != a else b
 
 
 def _sign(x: float) -> float:
-    """numpy.sign of a finite float."""
-    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
+    """numpy.sign of a float (NaN stays NaN)."""
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0 if x == 0.0 else x
