@@ -146,19 +146,19 @@ class MotionLimiter:
         return min(max(now_s - last, 0.0), MAX_DT_S)
 
     def _accept(self, q_goal: np.ndarray, hand: np.ndarray | None) -> bool:
-        if not np.isfinite(q_goal).all():
+        if not _finite(q_goal):
             return False
         if hand is None:
             return True
         hand = np.asarray(hand, dtype=float)
-        if not np.isfinite(hand).all():
+        if not _finite(hand):
             return False
-        if self._hand is None or np.linalg.norm(hand - self._hand) <= self.cfg.max_hand_jump_m:
+        if self._hand is None or _norm(hand - self._hand) <= self.cfg.max_hand_jump_m:
             self._hand, self._jumped, self._jumped_frames = hand, None, 0
             return True
         # A jump: hold unless the hand stays at its new place for a few frames (then it really moved).
         self.glitches += 1
-        if self._jumped is not None and np.linalg.norm(hand - self._jumped) <= self.cfg.max_hand_jump_m:
+        if self._jumped is not None and _norm(hand - self._jumped) <= self.cfg.max_hand_jump_m:
             self._jumped_frames += 1
         else:
             self._jumped_frames = 1
@@ -169,46 +169,85 @@ class MotionLimiter:
         return False
 
     def _update_goal(self, q_goal: np.ndarray, dt: float, fresh: bool) -> None:
-        q_goal = self._clamp(q_goal)
         if fresh:
             # (Re-)engaging: no filter history, no goal velocity; the limiter ramps from rest.
-            self.goal = q_goal
+            self.goal = self._clamp(q_goal)
             self._goal_velocity[:] = 0.0
             return
-        previous = self.goal
-        self.goal = previous + self.alpha * (q_goal - previous)
-        self._goal_velocity = (self.goal - previous) / dt if dt > 0 else np.zeros_like(previous)
+        # (Python floats, as in _advance: the clamp, then the EMA step and its velocity)
+        goal, velocity = [], []
+        for target, previous, lower, upper in zip(q_goal.tolist(), self.goal.tolist(), self.lower.tolist(),
+                                                  self.upper.tolist()):
+            x = previous + self.alpha * (_min(_max(target, lower), upper) - previous)
+            goal.append(x)
+            velocity.append((x - previous) / dt if dt > 0 else 0.0)
+        self.goal, self._goal_velocity = np.array(goal), np.array(velocity)
 
     def _advance(self, dt: float) -> None:
         if dt < MIN_DT_S:
             return  # the same instant: nothing moves (dividing by a tiny dt would only amplify roundoff)
-        a, vmax = self.max_acceleration, self.max_velocity
-        # Track the goal's own motion plus a closing speed that can still stop at the goal:
-        # no lag at constant goal speed, no overshoot when the goal stops.
-        error = self.goal - self.q - self._goal_velocity * dt
-        closing = np.sign(error) * np.minimum(np.abs(error) / dt, _stoppable(np.abs(error), a, dt))
-        v = np.minimum(np.maximum(self._goal_velocity + closing, -vmax), vmax)
-        v = np.minimum(np.maximum(v, self.qd - a * dt), self.qd + a * dt)
-        # Never faster towards a joint limit than lets the joint stop before it (a goal moving into
-        # the limit would otherwise be followed into it, and the clamp would brake beyond `a`).
-        v = np.minimum(np.maximum(v, -_stoppable(self.q - self.lower, a, dt)), _stoppable(self.upper - self.q, a, dt))
-        q = self._clamp(self.q + v * dt)
-        qd = np.minimum(np.maximum((q - self.q) / dt, -vmax), vmax)  # (the clip only removes float roundoff)
-        if not (np.isfinite(q).all() and np.isfinite(qd).all()):  # pragma: no cover - defensive
-            q, qd = self.q, np.zeros_like(self.q)
-        self.q, self.qd = q, qd
-        if self.state != "tracking" and (np.abs(self.q - self.goal) < 1e-9).all() and (np.abs(qd) < 1e-9).all():
-            self.qd = np.zeros_like(qd)
+        # Joint by joint in Python floats: this runs on every frame before its JointCommand, and on 6-7 joints it
+        # costs a fraction of the ~60 small-array numpy calls it replaces, with the same operations in the same
+        # order (so the same numbers; _min/_max break ties and pass NaN on as numpy.minimum/maximum do).
+        q_next, qd_next = [], []
+        for q, qd, goal, goal_v, a, vmax, lower, upper in zip(
+            self.q.tolist(), self.qd.tolist(), self.goal.tolist(), self._goal_velocity.tolist(),
+            self.max_acceleration.tolist(), self.max_velocity.tolist(), self.lower.tolist(), self.upper.tolist(),
+        ):
+            a_dt = a * dt
+            # Track the goal's own motion plus a closing speed that can still stop at the goal:
+            # no lag at constant goal speed, no overshoot when the goal stops.
+            error = goal - q - goal_v * dt
+            distance = abs(error)
+            closing = _sign(error) * _min(distance / dt, _stoppable(distance, a, a_dt))
+            v = _min(_max(goal_v + closing, -vmax), vmax)
+            v = _min(_max(v, qd - a_dt), qd + a_dt)
+            # Never faster towards a joint limit than lets the joint stop before it (a goal moving into
+            # the limit would otherwise be followed into it, and the clamp would brake beyond `a`).
+            v = _min(_max(v, -_stoppable(q - lower, a, a_dt)), _stoppable(upper - q, a, a_dt))
+            q_new = _min(_max(q + v * dt, lower), upper)
+            q_next.append(q_new)
+            qd_next.append(_min(_max((q_new - q) / dt, -vmax), vmax))  # (the clip only removes float roundoff)
+        if all(map(math.isfinite, q_next)) and all(map(math.isfinite, qd_next)):
+            self.q, self.qd = np.array(q_next), np.array(qd_next)
+        else:  # pragma: no cover - defensive
+            self.qd = np.zeros_like(self.q)
+        if self.state != "tracking" and (np.abs(self.q - self.goal) < 1e-9).all() and (np.abs(self.qd) < 1e-9).all():
+            self.qd = np.zeros_like(self.qd)
 
     def _clamp(self, q: np.ndarray) -> np.ndarray:
         return np.minimum(np.maximum(q, self.lower), self.upper)
 
 
-def _stoppable(distance: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
-    """Largest speed at which moving one step of dt still leaves room to stop within `distance`.
+def _stoppable(distance: float, a: float, a_dt: float) -> float:
+    """Largest speed at which moving one step of dt (a_dt = a dt) still leaves room to stop within `distance`.
 
     v dt + v^2 / (2a) <= d: the discrete-time braking bound (the continuous sqrt(2 a d) overshoots
     by up to v dt at long frames).
     """
-    a_dt = a * dt
-    return np.sqrt(a_dt * a_dt + 2.0 * a * np.maximum(distance, 0.0)) - a_dt
+    return math.sqrt(a_dt * a_dt + 2.0 * a * _max(distance, 0.0)) - a_dt
+
+
+def _finite(x: np.ndarray) -> bool:
+    """np.isfinite(x).all() of a small array, without its two numpy calls."""
+    return all(map(math.isfinite, np.asarray(x, dtype=float).ravel().tolist()))
+
+
+def _norm(x: np.ndarray) -> float:
+    """np.linalg.norm of a vector (which is sqrt(x . x) too), without its overhead."""
+    return math.sqrt(x.dot(x))
+
+
+def _min(a: float, b: float) -> float:
+    """numpy.minimum of two floats: NaN if either is; of equals, b (so the sign of a zero comes out the same)."""
+    return a if a < b or a != a else b
+
+
+def _max(a: float, b: float) -> float:
+    """numpy.maximum of two floats: NaN if either is; of equals, b."""
+    return a if a > b or a != a else b
+
+
+def _sign(x: float) -> float:
+    """numpy.sign of a float (NaN stays NaN)."""
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0 if x == 0.0 else x
