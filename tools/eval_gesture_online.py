@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from collections import Counter
@@ -33,6 +34,7 @@ import torch
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
 from teleopd.gesture.calibration import expected_calibration_error
+from teleopd.gesture.motion import body_box
 from teleopd.gesture.recognizer import TRACE_LEVELS, GestureRecognizer
 from teleopd.sim import Sensor
 from teleopd.sim.profiles import profile
@@ -54,12 +56,29 @@ def _push_all(recs, events, spent, depth, intrinsics, joints, stamp, log, truth)
                 log(f"  [{k}] {stamp:7.2f}s event {r.label} ({r.confidence:.2f}); truth now {truth}")
 
 
-def run_stream(recs: list[GestureRecognizer], plan: StreamPlan, seed: int, step: int, log=None, sensor=None):
+MIRROR_LABELS = {"point_left": "point_right", "point_right": "point_left"}
+
+
+def mirrored(depth: np.ndarray, joints: dict | None, sensor) -> tuple[np.ndarray, dict | None]:
+    """A frame seen in a mirror (left and right swapped in the image and the skeleton): a left-handed user."""
+    flip = depth[:, ::-1].copy()
+    if joints is None:
+        return flip, None
+    k = (sensor.width - 1 - 2 * sensor.cx) / sensor.fx  # pixel u -> width-1-u at depth z: x -> k z - x
+
+    def side(name: str) -> str:
+        return re.sub("left|right", lambda m: "right" if m.group() == "left" else "left", name)
+
+    return flip, {side(j): [k * float(p[2]) - float(p[0]), float(p[1]), float(p[2])] for j, p in joints.items()}
+
+
+def run_stream(recs: list[GestureRecognizer], plan: StreamPlan, seed: int, step: int, log=None, sensor=None,
+               mirror: bool = False):
     """Per model: events [(label, stamp, confidence, calibrated probability)] and push seconds; frames.
 
-    Only the frames the recognizer samples (every step-th of 30 fps) are rendered and pushed: the
-    same computation as pushing every frame, at a fraction of the rendering cost. Every model sees
-    the same rendered frames.
+    Only the frames the recognizer samples (every step-th of 30 fps) are rendered and pushed, and only
+    the window around the body the recognizer cuts (render_stream box_of): the same computation as
+    pushing every full frame, at a fraction of the rendering cost. Every model sees the same frames.
     """
     sensor = sensor or Sensor()
     for rec in recs:
@@ -67,9 +86,10 @@ def run_stream(recs: list[GestureRecognizer], plan: StreamPlan, seed: int, step:
     events: list[list] = [[] for _ in recs]
     spent = [0.0] * len(recs)
     n = 0
-    for f in render_stream(plan, seed, sensor, step=step):
+    for f in render_stream(plan, seed, sensor, box_of=body_box, step=step):
         n += 1
-        _push_all(recs, events, spent, f.depth, sensor.intrinsics, f.joints, f.stamp_s, log, f.label)
+        depth, joints = mirrored(f.depth, f.joints, sensor) if mirror else (f.depth, f.joints)
+        _push_all(recs, events, spent, depth, sensor.intrinsics, joints, f.stamp_s, log, f.label)
     return events, spent, n
 
 
@@ -78,13 +98,14 @@ SCENARIO_STREAMS = {"gestures": ("gestures", "idle"), "teleop": ("pick_and_place
 
 
 def run_scenario(recs: list[GestureRecognizer], scenario: str, seed: int, idle_s: float, log=None,
-                 drop: float = 0.0, sensor=None):
+                 drop: float = 0.0, sensor=None, step: int = 1):
     """Per model events and push seconds; segments, duration and frames of a --scenario set at 30 fps.
 
     "gestures": scenario `gestures` then at most 10 s of `idle`; "teleop": `pick_and_place` then
     `two_people`, where no command is performed (every event is a false trigger). The controlling body
     is chosen as the daemon does (`select_body`). drop: each frame is lost before the recognizer with
     this probability (seeded); the recognizer picks its 15 Hz samples from the frames that arrive by their stamps.
+    Without drop only the frames it samples (every `step`-th) are rendered.
     """
     from itertools import islice
 
@@ -98,13 +119,14 @@ def run_scenario(recs: list[GestureRecognizer], scenario: str, seed: int, idle_s
     spent = [0.0] * len(recs)
     segs: list = []
     n, cur = 0, None
-    streams = [islice(play(name, seed, sensor), int(min(idle_s, 10.0) * FPS)) if name == "idle"
-               else play(name, seed, sensor) for name in SCENARIO_STREAMS[scenario]]
+    every = 1 if drop > 0 else step  # with losses the recognizer picks its samples from what arrives
+    streams = [islice(play(name, seed, sensor, every=every), int(min(idle_s, 10.0) * FPS / every)) if name == "idle"
+               else play(name, seed, sensor, every=every) for name in SCENARIO_STREAMS[scenario]]
     lost = np.random.default_rng([seed, 31337]).random(10**6) < drop
     for stream in streams:
         engaged = None
-        for frame, truth, step in stream:
-            stamp = n / FPS
+        for frame, truth, what in stream:
+            stamp = n * every / FPS
             label = truth["gesture"]
             if label != "stand" and (cur is None or cur[0] != label):
                 cur = [str(label), stamp, stamp]
@@ -113,7 +135,7 @@ def run_scenario(recs: list[GestureRecognizer], scenario: str, seed: int, idle_s
                 cur[2] = stamp
             else:
                 cur = None
-            body = None if step.skip else select_body(iter(frame.bodies), engaged)
+            body = None if what.skip else select_body(iter(frame.bodies), engaged)
             if body is not None and body != engaged:
                 if engaged is not None:
                     for rec in recs:
@@ -126,7 +148,7 @@ def run_scenario(recs: list[GestureRecognizer], scenario: str, seed: int, idle_s
             _push_all(recs, events, spent, frame.depth, sensor.intrinsics, joints, stamp, log, label)
         for rec in recs:
             rec.reset()  # the next scenario is a new scene with a new user
-    return events, spent, [Segment(*s) for s in segs], n / FPS, n
+    return events, spent, [Segment(*s) for s in segs], n * every / FPS, n * every
 
 
 SETTLE_GRID = [(0, 0.0)] + [(n, level) for n in (1, 2, 3) for level in (0.0007, 0.001, 0.0015)]
@@ -229,7 +251,7 @@ def summarize(total, per, events_all, spent, frames, cfg, args, model_path) -> d
     conf = np.array([e[3] for e in events_all]) if events_all else np.zeros(0)
     correct = np.array([e[4] for e in events_all], bool) if events_all else np.zeros(0, bool)
     return {
-        "model": model_path or "shipped", "sensor_profile": args.sensor_profile,
+        "model": model_path or "shipped", "sensor_profile": args.sensor_profile, "left_handed": args.left_handed,
         "subjects": args.subjects if not args.scenario else "",
         "gestures": total.true_gestures, "events": total.events,
         "levenshtein_accuracy": total.accuracy if total.true_gestures else None,  # undefined without gestures
@@ -281,6 +303,8 @@ def main() -> None:
     ap.add_argument("--plot", default="", help="write the first stream's timeline (PNG) here")
     ap.add_argument("--traces", default="", help="save every judged window (stamp, probabilities) and the "
                                                  "true segments per stream here (.npz; one per model as for --json)")
+    ap.add_argument("--left-handed", action="store_true",
+                    help="streams seen in a mirror: left-handed people (point_left and point_right swap)")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -314,14 +338,15 @@ def main() -> None:
             rec.trace.clear()
         if plan is None:
             events, dt, segs, dur, n = run_scenario(recs, args.scenario, ident, args.idle_seconds, log, args.drop,
-                                                    sensor)
+                                                    sensor, step)
             frames += n // step
         else:
-            segs = [Segment(lab, s, e) for lab, s, e in plan.segments()]
+            segs = [Segment(MIRROR_LABELS.get(lab, lab) if args.left_handed else lab, s, e)
+                    for lab, s, e in plan.segments()]
             dur = plan.duration_s
             if log:
                 log(f"subject {ident}: " + ", ".join(f"{s.label}@{s.start_s:.1f}-{s.end_s:.1f}" for s in segs))
-            events, dt, n = run_stream(recs, plan, args.seed, step, log, sensor)
+            events, dt, n = run_stream(recs, plan, args.seed, step, log, sensor, args.left_handed)
             frames += n
         for k, rec in enumerate(recs):
             traces[k].append((list(rec.trace), segs, dur))

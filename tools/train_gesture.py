@@ -47,19 +47,41 @@ def _ids(text: str) -> list[int]:
     return out
 
 
-def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
+# Variety across people (--variety): every other subject performs back-to-back (0.3–1.0 s between commands
+# instead of 1.0–3.0 s), and pairs of subjects cycle through the sensor profiles (two of four on Kinect v1).
+VARIETY_GAPS = ((1.0, 3.0), (0.3, 1.0))
+VARIETY_PROFILES = ("kinect_v1", "kinect_v1", "realsense_d435", "azure_kinect_nfov")
+
+
+def recipe(subject: int, variety: bool) -> tuple[tuple[float, float], str]:
+    """(gaps between gestures in s, sensor profile) of a training subject's stream."""
+    if not variety:
+        return VARIETY_GAPS[0], VARIETY_PROFILES[0]
+    return VARIETY_GAPS[subject % 2], VARIETY_PROFILES[(subject // 2) % len(VARIETY_PROFILES)]
+
+
+def subject_cache(subject: int, per_class: int, variety: bool = False, seed: int = SEED) -> Path:
+    """Cache file of one subject's windows."""
+    if not variety:
+        return CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}{VERSION}.npz"
+    (lo, hi), name = recipe(subject, variety)
+    return CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}_g{lo:g}-{hi:g}_{name}_v3.npz"
+
+
+def render_subject(subject: int, per_class: int, seed: int = SEED, variety: bool = False) -> Path:
     """Render one subject's stream and store its windows (all memory sizes) and segments."""
     from tqdm import tqdm
 
     from teleopd.gesture.motion import MotionImager, body_box
-    from teleopd.sim import Sensor
+    from teleopd.sim.profiles import profile
     from teleopd.sim.streams import COMMANDS, FPS, plan_stream, render_stream
 
-    out = CACHE / f"subject{subject:03d}_s{seed}_n{per_class}_k{STEP}{VERSION}.npz"
+    out = subject_cache(subject, per_class, variety, seed)
     if out.exists():
         return out
-    plan = plan_stream(seed, subject, per_class * len(COMMANDS), idle_s=(1.0, 3.0))
-    sensor = Sensor()
+    gaps, sensor_name = recipe(subject, variety)
+    plan = plan_stream(seed, subject, per_class * len(COMMANDS), idle_s=gaps)
+    sensor = profile(sensor_name)
     imager = MotionImager(max(MEMORIES))
     images = {t: [] for t in MEMORIES}
     ends: list[int] = []
@@ -86,26 +108,37 @@ def render_subject(subject: int, per_class: int, seed: int = SEED) -> Path:
 TELEOP_SCENARIOS = ("pick_and_place", "two_people")  # reaching and grasping: the teleoperation itself
 
 
-def render_teleop(scenario: str, seed: int) -> Path:
-    """Windows of a teleoperation scenario (no command performed), as the daemon's recognizer sees them."""
+def teleop_cache(scenario: str, seed: int, variety: bool = False) -> Path:
+    """Cache file of one teleoperation scene's windows."""
+    if not variety:
+        return CACHE / f"teleop_{scenario}_s{seed}_k{STEP}.npz"
+    return CACHE / f"teleop_{scenario}_s{seed}_k{STEP}_{recipe(seed, variety)[1]}_v3.npz"
+
+
+def render_teleop(scenario: str, seed: int, variety: bool = False) -> Path:
+    """Windows of a teleoperation scenario (no command performed), as the daemon's recognizer sees them.
+
+    variety: the scene is seen by the sensor profile a subject of this number would get (recipe).
+    """
     from teleopd.gesture.motion import MotionImager
     from teleopd.safety import select_body
-    from teleopd.sim import Sensor
+    from teleopd.sim.profiles import profile
     from teleopd.sim.scenarios import play
 
-    out = CACHE / f"teleop_{scenario}_s{seed}_k{STEP}.npz"
+    out = teleop_cache(scenario, seed, variety)
     if out.exists():
         return out
-    sensor = Sensor()
+    sensor = profile(recipe(seed, variety)[1])
     imager = MotionImager(max(MEMORIES))
     images = {t: [] for t in MEMORIES}
     engaged, used = None, 0
-    for i, (frame, _, step) in enumerate(play(scenario, seed, sensor)):
+    # Only the frames a 15 Hz recognizer samples are rendered (every STEP-th of 30 fps).
+    for frame, _, step in play(scenario, seed, sensor, every=STEP):
         body = select_body(iter(frame.bodies), engaged) if not step.skip else None
         if body != engaged:
             imager.reset()  # the daemon restarts the window for a new user
             engaged, used = body, 0
-        if body is None or i % STEP:
+        if body is None:
             continue
         joints = next(b["joints"] for b in frame.bodies if b["body_id"] == body)
         if not imager.push(frame.depth, sensor.intrinsics, joints):
@@ -121,12 +154,12 @@ def render_teleop(scenario: str, seed: int) -> Path:
     return out
 
 
-def load_teleop(seeds: list[int], t: int) -> np.ndarray:
+def load_teleop(seeds: list[int], t: int, variety: bool = False) -> np.ndarray:
     """Cached teleoperation windows (memory t) of TELEOP_SCENARIOS at these scenario seeds."""
     parts = []
     for scenario in TELEOP_SCENARIOS:
         for seed in seeds:
-            with np.load(CACHE / f"teleop_{scenario}_s{seed}_k{STEP}.npz") as d:
+            with np.load(teleop_cache(scenario, seed, variety)) as d:
                 parts.append(d[f"images_{t}"])
     return np.concatenate(parts)
 
@@ -159,11 +192,12 @@ def label_windows(data, t: int, partial: bool = False):
     return images[keep], labels[keep], keep, early[keep]
 
 
-def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED, partial: bool = False):
+def load_subjects(ids: list[int], t: int, per_class: int, seed: int = SEED, partial: bool = False,
+                  variety: bool = False):
     """Windows of the given subjects: (images, labels, subject ids, early-partial mask)."""
     xs, ys, ss, es = [], [], [], []
     for sid in ids:
-        with np.load(CACHE / f"subject{sid:03d}_s{seed}_n{per_class}_k{STEP}{VERSION}.npz") as d:
+        with np.load(subject_cache(sid, per_class, variety, seed)) as d:
             x, y, _, early = label_windows(d, t, partial)
         xs.append(x)
         ys.append(y)
@@ -303,22 +337,23 @@ the arm), see the daemon's gesture actions.
 def fit(args) -> None:
     torch.set_num_threads(args.threads)
     test_ids = _ids(args.test_subjects)
-    have = lambda s: (CACHE / f"subject{s:03d}_s{SEED}_n{args.per_class}_k{STEP}{VERSION}.npz").exists()  # noqa: E731
+    have = lambda s: subject_cache(s, args.per_class, args.variety).exists()  # noqa: E731
     val_ids = _ids(args.val_subjects) if args.val_subjects else []
     if set(val_ids) & set(test_ids):
         raise SystemExit("--val-subjects must not include test subjects (choices are never tuned on them)")
     train_ids = [s for s in _ids(args.subjects) if s not in test_ids and s not in val_ids and have(s)]
-    xte, yte, _, _ = load_subjects(test_ids, args.memory, args.per_class)
+    xte, yte, _, _ = load_subjects(test_ids, args.memory, args.per_class, variety=args.variety)
     if args.early_stand > 0 and args.teleop_share > 0:
         raise SystemExit("--early-stand and --teleop-share both fill the stand budget: use one")
     if args.early_stand > 0:
-        x_all, y_all, s_all, early_all = load_subjects(train_ids, args.memory, args.per_class, partial=True)
+        x_all, y_all, s_all, early_all = load_subjects(train_ids, args.memory, args.per_class, partial=True,
+                                                          variety=args.variety)
         print(f"early-partial windows labelled stand: {int(early_all.sum())}")
     else:
-        x_all, y_all, s_all, _ = load_subjects(train_ids, args.memory, args.per_class)
+        x_all, y_all, s_all, _ = load_subjects(train_ids, args.memory, args.per_class, variety=args.variety)
         early_all = None
     if args.teleop_share > 0:  # teleoperation windows, labelled stand ("no command"), share the same budget
-        x_tel = load_teleop(_ids(args.teleop_seeds), args.memory)
+        x_tel = load_teleop(_ids(args.teleop_seeds), args.memory, args.variety)
         print(f"teleoperation windows labelled stand: {len(x_tel)}")
         x_all = np.concatenate([x_all, x_tel])
         y_all = np.concatenate([y_all, np.full(len(x_tel), gm.CLASSES.index("stand"))])
@@ -329,12 +364,13 @@ def fit(args) -> None:
           f"test subjects {test_ids}: {np.bincount(yte, minlength=6)} (windows per class)")
     jitter = Jitter(args.scale, args.rotate, args.gain) if (args.scale or args.rotate or args.gain) else None
     if val_ids:
-        xva, yva, _, _ = load_subjects(val_ids, args.memory, args.per_class)
+        xva, yva, _, _ = load_subjects(val_ids, args.memory, args.per_class, variety=args.variety)
         print(f"validation subjects {val_ids}: {np.bincount(yva, minlength=6)}")
     run_ids = [args.run_index] if args.run_index >= 0 else list(range(args.runs))
     for run in run_ids:
         rng = np.random.default_rng(SEED + run)
-        x, y = balance_stand(x_all, y_all, rng, early=early_all, early_share=args.early_stand or args.teleop_share)
+        x, y = balance_stand(x_all, y_all, rng, ratio=args.stand_ratio, early=early_all,
+                             early_share=args.early_stand or args.teleop_share)
         val_f: list[list[float]] = []
 
         # validation subjects only: the test subjects stay unseen until the end
@@ -345,7 +381,8 @@ def fit(args) -> None:
                   + " ".join(f"{c}={100 * v:.1f}" for c, v in zip(gm.CLASSES, fv)), flush=True)
 
         res = train(x, y, epochs=args.epochs, seed=SEED + run, lr=args.lr, momentum=args.momentum,
-                    cosine=args.cosine, jitter=jitter, on_epoch=score_val if val_ids else None)
+                    cosine=args.cosine, jitter=jitter, mirror=args.mirror,
+                    init=gm.load(args.init) if args.init else None, on_epoch=score_val if val_ids else None)
         cm = confusion(res.model, xte, yte)
         f = f_scores(cm)
         record = {"run": run, "seed": SEED + run, "train_windows": len(y), "train_s": res.seconds,
@@ -355,6 +392,8 @@ def fit(args) -> None:
                   "jitter": None if jitter is None else vars(jitter) | {"shift_px": 4},
                   "val_subjects": val_ids, "val_f_per_epoch": val_f, "early_stand": args.early_stand,
                   "teleop_share": args.teleop_share, "teleop_seeds": args.teleop_seeds if args.teleop_share else "",
+                  "variety": args.variety, "mirror": args.mirror, "stand_ratio": args.stand_ratio,
+                  "init": args.init,
                   "test_windows": np.bincount(yte, minlength=6).tolist(), "threads": args.threads,
                   "command": " ".join(sys.argv)}
         gm.save(res.model, CACHE / f"{args.tag}run{run}.safetensors")
@@ -370,7 +409,7 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> Non
     runs = [json.loads((CACHE / f"run{k}.json").read_text()) for k in run_ids]
     first = runs[0]
     if xte is None:
-        xte, _, _, _ = load_subjects(first["test_subjects"], first["memory"], 4)
+        xte, _, _, _ = load_subjects(first["test_subjects"], first["memory"], 4, variety=first.get("variety", False))
     shipped = gm.load(CACHE / f"run{run_ids[0]}.safetensors")
     fs = np.array([r["f"] for r in runs])
     macro = fs.mean(1)
@@ -535,6 +574,7 @@ def main() -> None:
     r = sub.add_parser("render", help="render and cache per-subject windows")
     r.add_argument("--subjects", default="0-11")
     r.add_argument("--per-class", type=int, default=5)
+    r.add_argument("--variety", action="store_true", help="back-to-back streams and sensor profiles by subject (recipe)")
     f = sub.add_parser("fit", help="train, evaluate cross-subject, report")
     f.add_argument("--subjects", default="0-11")
     f.add_argument("--test-subjects", default="9,10,11")
@@ -558,8 +598,14 @@ def main() -> None:
                    help="share of the stand budget given to teleoperation windows (render-teleop), labelled stand")
     f.add_argument("--teleop-seeds", default="1000-1039", help="scenario seeds of those windows (not eval seeds)")
     f.add_argument("--tag", default="", help="prefix of the run files (experiments that must not be merged)")
+    f.add_argument("--variety", action="store_true", help="the subjects and teleoperation scenes of render --variety")
+    f.add_argument("--mirror", type=float, default=0.0,
+                   help="augmentation: share of windows mirrored with point_left/point_right swapped (left-handed users)")
+    f.add_argument("--stand-ratio", type=float, default=1.5, help="stand windows kept, × the mean gesture-class count")
+    f.add_argument("--init", default="", help="fine-tune: start from these weights (.safetensors)")
     t = sub.add_parser("render-teleop", help="render and cache teleoperation-scenario windows (negatives)")
     t.add_argument("--seeds", default="1000-1039")
+    t.add_argument("--variety", action="store_true", help="sensor profiles by seed (recipe)")
     m = sub.add_parser("merge", help="summarize runs trained with --run-index (and ship the first)")
     m.add_argument("--runs", default="0,1,2")
     m.add_argument("--ship", action="store_true")
@@ -587,11 +633,11 @@ def main() -> None:
         torch.set_num_threads(1)
         for scenario in TELEOP_SCENARIOS:
             for seed in _ids(args.seeds):
-                print(render_teleop(scenario, seed), flush=True)
+                print(render_teleop(scenario, seed, args.variety), flush=True)
     elif args.cmd == "render":
         torch.set_num_threads(1)
         for sid in _ids(args.subjects):
-            print(render_subject(sid, args.per_class))
+            print(render_subject(sid, args.per_class, variety=args.variety), flush=True)
     else:
         fit(args)
 

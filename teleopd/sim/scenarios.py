@@ -324,15 +324,21 @@ def steps(name: str, seed: int, fps: float = 30.0) -> Iterator[Step]:
 
 
 def play(
-    name: str, seed: int = 0, sensor: Sensor | None = None, fps: float = 30.0
+    name: str, seed: int = 0, sensor: Sensor | None = None, fps: float = 30.0, every: int = 1,
 ) -> Iterator[tuple[Frame, dict, Step]]:
     """Render a scenario: per frame the Frame, the GroundTruth fields (all but sensor_id, seq,
-    stamp_ns, schema, v) and the Step (for its dropout/skip flags)."""
+    stamp_ns, schema, v) and the Step (for its dropout/skip flags).
+
+    every > 1 renders only every every-th step (the others are not yielded): a consumer sampling at
+    fps / every gets the same motion at a fraction of the cost.
+    """
     sensor = sensor or Sensor()
     rng = np.random.default_rng([seed, 1])
     skel = SkeletonModel(rng)
     stage, bg = None, None
-    for step in steps(name, seed, fps):
+    for i, step in enumerate(steps(name, seed, fps)):
+        if i % every:
+            continue
         if step.stage is not stage:
             stage, bg = step.stage, Background.of(step.stage, sensor)
             skel = SkeletonModel(rng, first_id=skel._next_id)  # a new scene: new people, new ids

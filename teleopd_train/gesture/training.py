@@ -33,17 +33,23 @@ def train(
     shift: int = 4,
     cosine: bool = False,
     jitter: Jitter | None = None,
+    mirror: float = 0.0,
+    init: gm.MCCNN | None = None,
     on_epoch=None,
     progress: bool = True,
 ) -> TrainResult:
     """SGD on cross-entropy of the logistic-regression output (paper 2: learning rate 0.01).
 
     jitter: random scale/rotation/gain per image on top of the ±shift px shift (None: shift only).
+    mirror: share of each batch flipped left-right with point_left and point_right swapped (left-handed users).
+    init: start from this model's weights (fine-tuning; its calibration temperature is reset to 1).
     on_epoch(epoch, model): called after each epoch (e.g. to score a validation set).
     """
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = gm.MCCNN()
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     opt = torch.optim.SGD(model.parameters(), lr=lr, momentum=momentum)
     x = gm.to_input(images)
     y = torch.from_numpy(np.asarray(labels, dtype=np.int64))
@@ -64,7 +70,10 @@ def train(
         for i in range(0, len(x), batch):
             idx = torch.from_numpy(order[i:i + batch])
             xb = _jittered(x[idx], shift, jitter, rng) if jitter else _shifted(x[idx], shift, rng)
-            loss = F.cross_entropy(model(xb), y[idx])
+            yb = y[idx]
+            if mirror > 0:
+                xb, yb = mirrored(xb, yb, rng.random(len(idx)) < mirror)
+            loss = F.cross_entropy(model(xb), yb)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -108,6 +117,24 @@ def _jittered(x: torch.Tensor, shift: int, jitter: Jitter, rng: np.random.Genera
     out = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
     g = torch.from_numpy(1.0 + rng.uniform(-jitter.gain, jitter.gain, (b, 1, 1, 1))).float()
     return (out * g).clamp_(0.0, 1.0)
+
+
+# A left-handed user's gesture is the right-handed one seen in a mirror: pointing to the user's left or
+# right keeps its side in the image (the arm crosses the body or not), so the labels swap with the flip.
+MIRROR_LABELS = {"point_left": "point_right", "point_right": "point_left"}
+
+
+def mirrored(x: torch.Tensor, y: torch.Tensor, which: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Images x (B, C, H, W) with the rows in `which` flipped left-right and their labels mirrored."""
+    if not which.any():
+        return x, y
+    swap = torch.arange(len(gm.CLASSES))
+    for a, b in MIRROR_LABELS.items():
+        swap[gm.CLASSES.index(a)] = gm.CLASSES.index(b)
+    m = torch.from_numpy(which)
+    x = x.clone()
+    x[m] = x[m].flip(-1)
+    return x, torch.where(m, swap[y], y)
 
 
 def _shifted(x: torch.Tensor, shift: int, rng: np.random.Generator) -> torch.Tensor:
