@@ -81,3 +81,11 @@ def test_every_scenario_is_deterministic_by_seed():
         b = list(islice(play(name, 5, SMALL), 40))
         assert [t for _, t, _ in a] == [t for _, t, _ in b]
         assert all(np.array_equal(x.depth, y.depth) for (x, _, _), (y, _, _) in zip(a, b))
+
+
+def test_play_every_renders_every_nth_step_only():
+    """play(every=3) yields the 0th, 3rd, 6th ... step of the full scenario, with their truth."""
+    full = [t for _, t, _ in islice(play("gestures", 2, SMALL), 60)]
+    some = [t for _, t, _ in islice(play("gestures", 2, SMALL, every=3), 20)]
+    keys = ("scenario", "gesture", "gesture_phase", "hand", "users")
+    assert [[t[k] for k in keys] for t in some] == [[t[k] for k in keys] for t in full[::3]]
