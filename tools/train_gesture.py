@@ -291,6 +291,29 @@ def _early(share: float | None) -> str:
             f"(coverage 0.1–0.5, before its example windows), labelled stand")
 
 
+def _sensors(summary: dict) -> str:
+    """The sensor profiles of the training streams in words."""
+    return "Kinect v1, RealSense D435 and Azure Kinect NFOV" if summary.get("variety") else "Kinect v1"
+
+
+def _variety(summary: dict) -> str:
+    """The variety recipe, teleoperation negatives, mirroring and fine-tuning in words (empty when not used)."""
+    out = ""
+    if summary.get("variety"):
+        out += ("; every other subject back-to-back (0.3–1.0 s between commands, else 1.0–3.0 s), pairs of "
+                "subjects cycling Kinect v1, Kinect v1, RealSense D435, Azure Kinect NFOV (`recipe`)")
+    if summary.get("teleop_share"):
+        out += (f"; {100 * summary['teleop_share']:.0f}% of the stand budget ({summary.get('stand_ratio', 1.5):g}× the "
+                f"mean gesture-class count) are teleoperation windows (pick_and_place, two_people, seeds "
+                f"{summary.get('teleop_seeds')}), labelled stand")
+    if summary.get("mirror"):
+        out += (f"; {100 * summary['mirror']:.0f}% of each batch mirrored with point_left/point_right swapped "
+                "(left-handed users)")
+    if summary.get("init"):
+        out += f"; fine-tuned from {Path(summary['init']).name} (the previous 45-subject model)"
+    return out
+
+
 def write_card(summary: dict, run0: dict, command: str) -> None:
     """weights/MODEL_CARD.md from the numbers of this very fit."""
     f0 = run0["f"]
@@ -303,10 +326,10 @@ hidden 500 tanh; logistic regression over {", ".join(gm.CLASSES)}). Input: one 1
 image (teleopd.gesture.motion, memory t = {summary["memory"]} frames at 15 fps = {summary["memory"] / 15:.1f} s).
 The architecture is stored in the file's metadata and checked at load (`ArchitectureError`).
 
-**Trained on**: simulated depth streams only (teleopd.sim: ray-cast Kinect v1 with its noise and
+**Trained on**: simulated depth streams only (teleopd.sim: ray-cast {_sensors(summary)} with their noise and
 skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 0.6–1.6× speed,
 0.7–1.3× amplitude), subjects {summary["train_subjects"]} (seeded identities of
-teleopd.sim.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py{_early(summary.get("early_stand"))}.
+teleopd.sim.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py{_early(summary.get("early_stand"))}{_variety(summary)}.
 SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") else ""}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
 {_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
 
@@ -326,7 +349,7 @@ Over {summary["runs"]} runs (seeds {SEED}..{SEED + summary["runs"] - 1}, same sp
 delay) and how the recipe was chosen (validation on training subjects, never the held-out ones):
 docs/results/gesture.md.
 
-**Limits**: synthetic people and sensor only; right-handed performances; users roughly facing the
+**Limits**: synthetic people and sensors only; right-handed performances{" (left-handed ones only as mirrored windows)" if summary.get("mirror") else ""}; users roughly facing the
 sensor (yaw within ±34°) at 1.6–3.5 m; one user in the crop. Real Kinect data, left-handed users or
 other gesture styles are untested. A misrecognition can only pause/resume/toggle mode (never move
 the arm), see the daemon's gesture actions.
@@ -404,13 +427,13 @@ def fit(args) -> None:
         report(run_ids, args.ship, xte)
 
 
-def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> None:
-    """Summarize runs (CACHE/run{k}.json + .safetensors); with ship: figures, gesture_fit.json, weights + card."""
-    runs = [json.loads((CACHE / f"run{k}.json").read_text()) for k in run_ids]
+def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None, tag: str = "") -> None:
+    """Summarize runs (CACHE/{tag}run{k}.json + .safetensors); with ship: figures, gesture_fit.json, weights + card."""
+    runs = [json.loads((CACHE / f"{tag}run{k}.json").read_text()) for k in run_ids]
     first = runs[0]
     if xte is None:
         xte, _, _, _ = load_subjects(first["test_subjects"], first["memory"], 4, variety=first.get("variety", False))
-    shipped = gm.load(CACHE / f"run{run_ids[0]}.safetensors")
+    shipped = gm.load(CACHE / f"{tag}run{run_ids[0]}.safetensors")
     fs = np.array([r["f"] for r in runs])
     macro = fs.mean(1)
     cm_total = np.sum([np.array(r["confusion"]) for r in runs], axis=0)
@@ -419,6 +442,8 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> Non
                                      "test_subjects", "test_windows", "threads")}
     summary["jitter"] = first.get("jitter")
     summary["early_stand"] = first.get("early_stand", 0.0)
+    for k in ("variety", "mirror", "stand_ratio", "init", "teleop_share", "teleop_seeds"):
+        summary[k] = first.get(k)
     summary.update({
         "runs": len(runs),
         "macro_f_mean": float(macro.mean()), "macro_f_std": float(macro.std()),
@@ -430,7 +455,7 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> Non
     })
     out_dir = ROOT / "docs" / "results"
     out_dir.mkdir(parents=True, exist_ok=True)
-    (CACHE / f"fit_t{first['memory']}.json").write_text(json.dumps(summary, indent=1))
+    (CACHE / f"{tag}fit_t{first['memory']}.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps({k: v for k, v in summary.items() if k not in ("per_run", "confusion")}, indent=1))
     if ship:
         plot(cm_total, fs.mean(0), fs.std(0), out_dir)
@@ -438,6 +463,8 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None) -> Non
         card = {k: summary[k] for k in ("memory", "epochs", "lr", "momentum", "cosine", "train_subjects",
                                         "test_subjects")}
         card["jitter"] = summary["jitter"]
+        card.update({k: summary[k] for k in ("variety", "mirror", "stand_ratio", "teleop_share", "teleop_seeds")})
+        card["init"] = Path(summary["init"]).name if summary["init"] else ""
         card["macro_f_run0"] = runs[0]["macro_f"]
         card["seed"] = runs[0]["seed"]
         gm.save(shipped, gm.SHIPPED, card=card)
@@ -574,7 +601,7 @@ def main() -> None:
     r = sub.add_parser("render", help="render and cache per-subject windows")
     r.add_argument("--subjects", default="0-11")
     r.add_argument("--per-class", type=int, default=5)
-    r.add_argument("--variety", action="store_true", help="back-to-back streams and sensor profiles by subject (recipe)")
+    r.add_argument("--variety", action="store_true", help="back-to-back streams, sensor profiles by subject")
     f = sub.add_parser("fit", help="train, evaluate cross-subject, report")
     f.add_argument("--subjects", default="0-11")
     f.add_argument("--test-subjects", default="9,10,11")
@@ -600,7 +627,7 @@ def main() -> None:
     f.add_argument("--tag", default="", help="prefix of the run files (experiments that must not be merged)")
     f.add_argument("--variety", action="store_true", help="the subjects and teleoperation scenes of render --variety")
     f.add_argument("--mirror", type=float, default=0.0,
-                   help="augmentation: share of windows mirrored with point_left/point_right swapped (left-handed users)")
+                   help="augmentation: share of windows mirrored, point_left/right swapped (left-handed)")
     f.add_argument("--stand-ratio", type=float, default=1.5, help="stand windows kept, × the mean gesture-class count")
     f.add_argument("--init", default="", help="fine-tune: start from these weights (.safetensors)")
     t = sub.add_parser("render-teleop", help="render and cache teleoperation-scenario windows (negatives)")
@@ -609,6 +636,7 @@ def main() -> None:
     m = sub.add_parser("merge", help="summarize runs trained with --run-index (and ship the first)")
     m.add_argument("--runs", default="0,1,2")
     m.add_argument("--ship", action="store_true")
+    m.add_argument("--tag", default="", help="the runs' --tag")
     c = sub.add_parser("clips", help="evaluate a model on make_gesture_dataset.py clips")
     c.add_argument("--clips", default=str(ROOT / "data" / "gestures_s1.npz"))
     c.add_argument("--model", default="")
@@ -628,7 +656,7 @@ def main() -> None:
         eval_clips(args)
     elif args.cmd == "merge":
         torch.set_num_threads(1)
-        report(_ids(args.runs), args.ship)
+        report(_ids(args.runs), args.ship, tag=args.tag)
     elif args.cmd == "render-teleop":
         torch.set_num_threads(1)
         for scenario in TELEOP_SCENARIOS:
