@@ -1,6 +1,14 @@
 """Online scoring: Levenshtein accuracy, idle false triggers, delay."""
 
-from teleopd_train.gesture.scoring import Segment, edit_distance, event_outcomes, levenshtein_accuracy, score_stream
+from teleopd_train.gesture.scoring import (
+    MISSED,
+    Segment,
+    edit_distance,
+    event_outcomes,
+    gesture_outcomes,
+    levenshtein_accuracy,
+    score_stream,
+)
 
 
 def test_edit_distance():
@@ -26,3 +34,10 @@ def test_event_outcomes_mark_the_first_right_event_of_each_gesture():
     segs = [Segment("stop", 2.0, 3.0), Segment("circle", 10.0, 12.0)]
     events = [("stop", 3.2), ("stop", 3.5), ("point_left", 6.0), ("turn_around", 11.0), ("circle", 12.5)]
     assert event_outcomes(segs, events, tail_s=1.0) == [True, False, False, False, True]
+
+
+def test_gesture_outcomes_name_the_first_event_of_each_gesture_or_a_miss():
+    """Each true gesture's outcome is its first event's label in its window; no event there is a miss."""
+    segs = [Segment("stop", 2.0, 3.0), Segment("circle", 10.0, 12.0), Segment("stop", 20.0, 21.0)]
+    events = [("stop", 3.2), ("stop", 3.5), ("point_left", 6.0), ("turn_around", 11.0), ("circle", 12.5)]
+    assert gesture_outcomes(segs, events, tail_s=1.0) == ["stop", "turn_around", MISSED]

@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
 from eval_gesture_online import grid_rules, load_traces, replay_rule  # tools/ is on sys.path
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
+from teleopd.gesture.recognizer import GestureRecognizer
+from teleopd_train.gesture.scoring import MISSED, gesture_outcomes, score_stream
 
 TAIL_S = GestureConfig().window_frames / GestureConfig().sample_hz + 0.5  # as eval_gesture_online.py scores
 
@@ -38,6 +41,73 @@ def score_rule(model: gm.MCCNN, cfg: GestureConfig, gesture_traces, teleop_trace
             "idle_events": g.false_triggers, "idle_min": g.idle_s / 60,
             "teleop_events": t.events if t else 0, "teleop_min": minutes,
             "teleop_per_min": (t.events if t else 0) / max(minutes, 1e-9), "teleop_by_label": dict(labels)}
+
+
+def detail(model: gm.MCCNN, cfg: GestureConfig, gesture_traces, teleop_traces) -> dict:
+    """One rule in detail: per-gesture accuracy and confusion (first event of each gesture, or a miss),
+    accuracy per stream, idle events and events while operating by label."""
+    confusion: Counter = Counter()
+    per_stream, idle_by_label, teleop_by_label = [], Counter(), Counter()
+    for trace, segs, dur in gesture_traces:
+        ev = [(e.label, e.stamp_s) for e in GestureRecognizer(model, cfg).replay(trace)]
+        confusion.update(zip((s.label for s in segs), gesture_outcomes(segs, ev, TAIL_S), strict=True))
+        sc = score_stream(segs, ev, dur, TAIL_S)
+        per_stream.append(sc.accuracy)
+        owned = [(s.start_s, s.end_s + TAIL_S) for s in segs]
+        idle_by_label.update(label for label, t in ev if not any(a <= t <= b for a, b in owned))
+    for trace, _, _ in teleop_traces:
+        teleop_by_label.update(e.label for e in GestureRecognizer(model, cfg).replay(trace))
+    minutes = sum(d for _, _, d in teleop_traces) / 60
+    labels = [c for c in model.classes if c != "stand"]
+    per_gesture = {g: {"n": sum(v for (t, _), v in confusion.items() if t == g),
+                       "right": confusion[(g, g)]} for g in labels}
+    return {"rule": _rule(cfg), "per_gesture": per_gesture,
+            "confusion": {g: {o: confusion[(g, o)] for o in [*labels, MISSED]} for g in labels},
+            "per_stream_accuracy": per_stream, "idle_events_by_label": dict(idle_by_label),
+            "teleop_min": minutes, "teleop_events_by_label": dict(teleop_by_label),
+            "teleop_per_min_by_label": {c: teleop_by_label[c] / max(minutes, 1e-9) for c in labels}}
+
+
+def plot_detail(d: dict, title: str, confusion_path: str, events_path: str) -> None:
+    """The online confusion matrix (with misses) and the events per minute while operating, by label, as PNGs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    labels = list(d["confusion"])
+    outs = [*labels, MISSED]
+    cm = np.array([[d["confusion"][g][o] for o in outs] for g in labels], float)
+    norm = cm / np.maximum(cm.sum(1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(6.2, 4.6))
+    ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    ax.set_xticks(range(len(outs)), [*labels, "missed"], rotation=35, ha="right")
+    ax.set_yticks(range(len(labels)), labels)
+    for i in range(len(labels)):
+        for j in range(len(outs)):
+            ax.text(j, i, f"{norm[i, j]:.2f}\n({int(cm[i, j])})", ha="center", va="center", fontsize=7,
+                    color="white" if norm[i, j] > 0.5 else "black")
+    ax.set_xlabel("first event in the gesture's time")
+    ax.set_ylabel("performed gesture")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(confusion_path, dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6.2, 3.2))
+    rates = [d["teleop_per_min_by_label"][c] for c in labels]
+    ax.bar(labels, rates, color="tab:orange")
+    ax.axhline(0.2, color="tab:red", ls="--", lw=1, label="0.2 / min, all labels together")
+    for i, (c, r) in enumerate(zip(labels, rates, strict=True)):
+        ax.text(i, r, f"{d['teleop_events_by_label'].get(c, 0)}", ha="center", va="bottom", fontsize=8)
+    ax.set_ylabel("events / min while operating")
+    ax.set_title(f"{title}: {sum(d['teleop_events_by_label'].values())} events in {d['teleop_min']:.1f} min of "
+                 "arm operation (counts on the bars)", fontsize=8)
+    ax.legend(fontsize=7)
+    plt.xticks(rotation=15)
+    fig.tight_layout()
+    fig.savefig(events_path, dpi=110)
+    plt.close(fig)
 
 
 def choose(rows: list[dict], max_per_min: float, min_accuracy: float = 0.95, shipped: str = "shipped") -> dict:
@@ -102,6 +172,9 @@ def main() -> None:
     ap.add_argument("--no-grid", action="store_true", help="only the --show rules")
     ap.add_argument("--json", default="", help="write every row here")
     ap.add_argument("--plot", default="", help="accuracy against events while operating, every rule (PNG)")
+    ap.add_argument("--detail", default="", help="the first --show rule in detail: per-gesture accuracy, confusion, "
+                                                 "events by label (JSON); with --detail-plots CONFUSION.png,EVENTS.png")
+    ap.add_argument("--detail-plots", default="")
     args = ap.parse_args()
     model = gm.load()  # the replay needs only the class names
     base = GestureConfig()
@@ -123,6 +196,13 @@ def main() -> None:
                 c = replace(base, threshold=float(th), consecutive=int(cons), refractory_s=float(refr),
                             settle_frames=int(sf), settle_motion=float(sm))
                 shown.append({"model": name, **score_rule(model, c, gestures, teleop)})
+                if args.detail and len(shown) == 1:
+                    d = {"model": name, **detail(model, c, gestures, teleop)}
+                    Path(args.detail).write_text(json.dumps(d, indent=1))
+                    print("detail:", json.dumps({k: d[k] for k in ("per_gesture", "idle_events_by_label",
+                                                                   "teleop_events_by_label")}))
+                    if args.detail_plots:
+                        plot_detail(d, f"model {name}, rule {rule}", *args.detail_plots.split(","))
         if not args.no_grid:
             rows += [{"model": name, **score_rule(model, c, gestures, teleop)} for c in grid_rules(base)]
     out: dict = {"shown": shown}

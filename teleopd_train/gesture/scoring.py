@@ -100,3 +100,15 @@ def event_outcomes(segments: Sequence[Segment], events: Sequence[tuple[str, floa
             matched.add(hit)
         out.append(ok)
     return out
+
+
+MISSED = "none"  # the outcome of a gesture no event was given for
+
+
+def gesture_outcomes(segments: Sequence[Segment], events: Sequence[tuple[str, float]], tail_s: float) -> list[str]:
+    """Per true gesture: the label of the first event from its start to tail_s after its end, or MISSED."""
+    out = []
+    for s in segments:
+        first = next((label for label, t in events if s.start_s <= t <= s.end_s + tail_s), None)
+        out.append(MISSED if first is None else first)
+    return out
