@@ -1,8 +1,8 @@
 """Online gesture evaluation helpers: the mirrored (left-handed) view of a frame."""
 
 import numpy as np
-from eval_gesture_online import mirrored
 
+from eval_gesture_online import mirrored
 from teleopd.sim.profiles import profile
 
 
