@@ -472,6 +472,21 @@ def report(run_ids: list[int], ship: bool, xte: np.ndarray | None = None, tag: s
         print(f"shipped {gm.SHIPPED}")
 
 
+def score(args) -> None:
+    """A model's offline F-scores on the windows of some (held-out) subjects."""
+    torch.set_num_threads(args.threads)
+    x, y, _, _ = load_subjects(_ids(args.test_subjects), args.memory, args.per_class, variety=args.variety)
+    cm = confusion(gm.load(args.model), x, y)
+    f = f_scores(cm)
+    out = {"model": args.model or "shipped", "test_subjects": args.test_subjects, "variety": args.variety,
+           "windows": np.bincount(y, minlength=len(gm.CLASSES)).tolist(), "macro_f": float(f.mean()),
+           "f": dict(zip(gm.CLASSES, map(float, f), strict=True)), "confusion": cm.tolist(),
+           "command": " ".join(sys.argv)}
+    print(json.dumps(out, indent=1))
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
 def eval_clips(args) -> None:
     """The shipped model on tools/make_gesture_dataset.py clips (the paper's protocol: one clip, one label)."""
     from tqdm import tqdm
@@ -642,6 +657,14 @@ def main() -> None:
     c.add_argument("--model", default="")
     c.add_argument("--threads", type=int, default=1)
     c.add_argument("--json", default="")
+    o = sub.add_parser("score", help="offline F-scores of a model on rendered subjects' windows")
+    o.add_argument("--model", default="")
+    o.add_argument("--test-subjects", default="7,8,9")
+    o.add_argument("--per-class", type=int, default=4)
+    o.add_argument("--memory", type=int, default=30, choices=MEMORIES)
+    o.add_argument("--variety", action="store_true")
+    o.add_argument("--threads", type=int, default=1)
+    o.add_argument("--json", default="")
     k = sub.add_parser("calibrate", help="fit the temperature on recognizer traces (eval_gesture_online.py --traces)")
     k.add_argument("--fit", required=True, help="comma-separated traces (.npz) to fit on")
     k.add_argument("--test", required=True, help="comma-separated traces (.npz) to report the calibration on")
@@ -652,6 +675,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.cmd == "calibrate":
         calibrate(args)
+    elif args.cmd == "score":
+        score(args)
     elif args.cmd == "clips":
         eval_clips(args)
     elif args.cmd == "merge":
