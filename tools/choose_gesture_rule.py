@@ -19,7 +19,7 @@ from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
-from eval_gesture_online import grid_rules, load_traces, replay_rule  # tools/ is on sys.path
+from eval_gesture_online import grid_rules, load_traces, replay_rule, small_grid_rules  # tools/ is on sys.path
 from teleopd.config import GestureConfig
 from teleopd.gesture import model as gm
 from teleopd.gesture.recognizer import GestureRecognizer
@@ -170,6 +170,7 @@ def main() -> None:
     ap.add_argument("--max-per-min", type=float, default=0.2)
     ap.add_argument("--show", action="append", default=[], help="MODEL:th,cons,refr,settle_frames,settle_motion")
     ap.add_argument("--no-grid", action="store_true", help="only the --show rules")
+    ap.add_argument("--small-grid", action="store_true", help="the 36-rule grid (eval_gesture_online.small_grid_rules)")
     ap.add_argument("--json", default="", help="write every row here")
     ap.add_argument("--plot", default="", help="accuracy against events while operating, every rule (PNG)")
     ap.add_argument("--detail", default="", help="the first --show rule in detail: per-gesture accuracy, confusion, "
@@ -204,7 +205,8 @@ def main() -> None:
                     if args.detail_plots:
                         plot_detail(d, f"model {name}, rule {rule}", *args.detail_plots.split(","))
         if not args.no_grid:
-            rows += [{"model": name, **score_rule(model, c, gestures, teleop)} for c in grid_rules(base)]
+            rules = (small_grid_rules if args.small_grid else grid_rules)(base)
+            rows += [{"model": name, **score_rule(model, c, gestures, teleop)} for c in rules]
     out: dict = {"shown": shown}
     if rows:
         best = choose(rows, args.max_per_min)

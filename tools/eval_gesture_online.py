@@ -161,6 +161,12 @@ def grid_rules(cfg: GestureConfig) -> list[GestureConfig]:
             for sf, sm in SETTLE_GRID]
 
 
+def small_grid_rules(cfg: GestureConfig) -> list[GestureConfig]:
+    """A coarser grid for a loaded machine: threshold × agreeing windows × settling, refractory 1.5 s (36 rules)."""
+    return [replace(cfg, threshold=th, consecutive=cons, refractory_s=1.5, settle_frames=sf, settle_motion=sm)
+            for th in (0.8, 0.9, 0.95, 0.98) for cons in (1, 2, 3) for sf, sm in ((0, 0.0), (1, 0.0015), (2, 0.0015))]
+
+
 def replay_rule(model: gm.MCCNN, cfg: GestureConfig, traces, tail: float):
     """(pooled StreamScore, events by label) of one rule over recorded traces (no re-rendering)."""
     total, labels = None, Counter()
