@@ -48,8 +48,12 @@ def apply_zenoh_args(cfg: ZenohConfig, args: argparse.Namespace) -> ZenohConfig:
     return dataclasses.replace(cfg, **changes)
 
 
-def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
-    """Native Zenoh config: the optional file first, then our keys on top."""
+def zenoh_config(cfg: ZenohConfig, shm_pool: bool = True) -> zenoh.Config:
+    """Native Zenoh config: the optional file first, then our keys on top.
+
+    shm_pool False: shared-memory payloads are still received, but this session keeps no pool of its own to
+    send large ones through (Zenoh's transport optimization maps a 16 MiB pool at the first put over 3 KB).
+    """
     conf = zenoh.Config.from_file(cfg.config_file) if cfg.config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(cfg.mode))
     if cfg.listen:
@@ -58,12 +62,15 @@ def zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
         conf.insert_json5("connect/endpoints", json.dumps(cfg.connect))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(cfg.shared_memory))
+    if not shm_pool:
+        conf.insert_json5("transport/shared_memory/transport_optimization/enabled", "false")
     return conf
 
 
-def open_session(cfg: ZenohConfig) -> zenoh.Session:
-    """Open a session; the caller must close it (unclosed callback subscribers hang exit)."""
-    return zenoh.open(zenoh_config(cfg))
+def open_session(cfg: ZenohConfig, shm_pool: bool = True) -> zenoh.Session:
+    """Open a session (shm_pool: see zenoh_config); the caller must close it (unclosed callback subscribers
+    hang exit)."""
+    return zenoh.open(zenoh_config(cfg, shm_pool))
 
 
 class DecodeCounters:
@@ -96,11 +103,12 @@ class DecodeCounters:
 class LatestSlot:
     """Newest decoded message of one input; older unconsumed ones are overwritten and counted."""
 
-    def __init__(self, loop: asyncio.AbstractEventLoop):
+    def __init__(self, loop: asyncio.AbstractEventLoop, notify: Callable[[], None] | None = None):
         self._loop = loop
         self._lock = threading.Lock()
         self._value: tuple[dict, int] | None = None
         self._event = asyncio.Event()
+        self._notify = notify or self._event.set  # run on the loop when a value comes into an empty slot
         self.received = 0
         self.overwritten = 0
 
@@ -108,10 +116,12 @@ class LatestSlot:
         """Called from Zenoh's thread."""
         with self._lock:
             self.received += 1
-            if self._value is not None:
-                self.overwritten += 1
+            pending = self._value is not None
+            if pending:
+                self.overwritten += 1  # the loop is woken already for the one it replaces
             self._value = (msg, recv_ns)
-        self._loop.call_soon_threadsafe(self._event.set)
+        if not pending:
+            self._loop.call_soon_threadsafe(self._notify)
 
     def take(self) -> tuple[dict, int] | None:
         """Consume the newest value, if any (loop thread)."""

@@ -133,6 +133,7 @@ class IKConfig:
     damping: float = 1e-4  # base damping of the least-squares step, m^2
     posture_gain: float = 0.1  # redundant arms: null-space push away from the joint limits (0 = none)
     cold_restarts: int = 30  # random restarts when a cold start from the neutral posture fails
+    branch_switch: bool = True  # tracking stuck (e.g. at a joint limit): move over to the nearest other solution
 
 
 @dataclass(frozen=True)
@@ -208,8 +209,12 @@ class Config:
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     status_period_s: float = 1.0
     # The recognition stages (hand, gripper, gesture) of every binding run in one worker thread, so the
-    # command path (user, arm) never waits for a CNN and torch, which releases the GIL, uses a second core.
+    # command path (user, arm) never waits for a CNN and the ONNX runtime, which releases the GIL, uses a second core.
     recognition_thread: bool = True
+    # The hand and gesture stages of every binding run in a child process (teleopd.recognition) instead: the
+    # daemon's interpreter keeps the command path and the child's Python uses the second core. Takes precedence
+    # over recognition_thread; a child that dies is counted and started again.
+    recognition_process: bool = True
     # Frames of one binding that may wait for the worker; beyond, the oldest waiting one is skipped
     # (Status recognition_overwritten). 3 frames = 100 ms of lag at 30 fps before any is lost.
     recognition_queue_frames: int = 3

@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from harness import process_tree
 from teleopd import daemon as daemon_module
 from teleopd import messages
 from teleopd.config import BindingConfig, GestureConfig, HandConfig, from_dict
@@ -16,7 +17,7 @@ from teleopd.sim.stick import depth, skeleton
 from teleopd.stages import build_stages
 from teleopd.stages.loading import ModelFileError
 
-from .conftest import client_session, free_port
+from .conftest import client_session, free_port, run_sim
 
 
 async def _ready_before_models(monkeypatch) -> None:
@@ -29,7 +30,8 @@ async def _ready_before_models(monkeypatch) -> None:
 
     monkeypatch.setattr(daemon_module, "build_recognition", held_back)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cfg = from_dict({"zenoh": {"listen": [endpoint]}})
+    # The models load in the daemon's own thread here (the recognition process has its own test file).
+    cfg = from_dict({"recognition_process": False, "zenoh": {"listen": [endpoint]}})
     d = daemon_module.Daemon(cfg)
     at_ready: list[dict] = []
     task = asyncio.create_task(d.run(on_ready=lambda: at_ready.append(d.status())))
@@ -89,7 +91,7 @@ async def _load_failure(monkeypatch) -> None:
         raise ValueError("tensors do not fit")
 
     monkeypatch.setattr(daemon_module, "build_recognition", broken)
-    cfg = from_dict({"zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]}})
+    cfg = from_dict({"recognition_process": False, "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]}})
     with pytest.raises(RuntimeError, match="recognition models failed to load: ValueError: tensors do not fit"):
         await asyncio.wait_for(daemon_module.Daemon(cfg).run(), 60)
 
@@ -130,3 +132,31 @@ def test_lazy_stages_leave_torch_unimported():
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+@pytest.mark.slow
+def test_the_running_daemon_classifies_without_torch(daemon):
+    """A `teleopd run` daemon whose hand model has classified frames has none of torch's libraries mapped, while
+    the ONNX runtime it classifies with and Pinocchio are (so the check reads the right process's live maps)."""
+    from teleopd.onnxnet import default_runtime
+
+    d = daemon("")
+    s = client_session(d.endpoint)
+    hands: list[dict] = []
+    sub = s.declare_subscriber("teleop/sensor/kinect0/hand",
+                               lambda x: hands.append(messages.decode(x.payload.to_bytes())))
+    try:
+        d.wait_ready(s)
+        run_sim("pick_and_place", 0, d.endpoint, timeout=120)  # a rendered person: real hand crops
+        classified = [h for h in hands if h["raw"] in ("open", "closed") or h.get("reason") == "uncertain"]
+        assert classified, hands[-3:]
+        # The daemon and its recognition process (which runs the models by default) together.
+        libs = {line.split()[-1] for pid in process_tree(d.proc.pid)
+                for line in open(f"/proc/{pid}/maps").read().splitlines() if len(line.split()) >= 6}
+    finally:
+        sub.undeclare()
+        s.close()
+        d.stop()
+    runtime_lib = "onnxruntime_pybind11_state" if default_runtime() == "onnxruntime" else "cv2"
+    assert any(runtime_lib in p for p in libs) and any("libpinocchio" in p for p in libs), sorted(libs)[:20]
+    assert not [p for p in libs if "/torch/" in p or "libtorch" in p], sorted(p for p in libs if "torch" in p)
