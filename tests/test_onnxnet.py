@@ -72,17 +72,19 @@ def test_shipped_hand_graph_gives_the_safetensors_models_p_closed(crops, runtime
     assert clf.predict_many(list(crops[:5])) == pytest.approx(list(want[:5]), abs=TOLERANCE)
 
 
+@pytest.mark.parametrize("weights", [network.SHIPPED, network.SHIPPED_TELEOP], ids=["default", "teleop"])
 @pytest.mark.parametrize("runtime", RUNTIMES)
-def test_shipped_gesture_graph_gives_the_safetensors_models_probabilities(windows, runtime):
-    """On real motion windows, the shipped MCCNN ONNX graph's class probabilities equal the torch model's."""
+def test_shipped_gesture_graph_gives_the_safetensors_models_probabilities(windows, runtime, weights):
+    """On real motion windows, each shipped MCCNN ONNX graph's class probabilities equal the torch model's."""
     torch.set_num_threads(1)
-    want = gm.predict_proba(gm.load(), windows)
-    got = np.stack(network.load(runtime=runtime).classify_batch(list(windows)))
+    want = gm.predict_proba(gm.load(weights), windows)
+    got = np.stack(network.load(weights, runtime=runtime).classify_batch(list(windows)))
     assert len(windows) >= 10 and len(set(want.argmax(1))) >= 2  # more than one class among the windows
     assert np.abs(got - want).max() <= TOLERANCE
 
 
-@pytest.mark.parametrize("weights", [DEFAULT_WEIGHTS, network.SHIPPED], ids=["hand", "gesture"])
+@pytest.mark.parametrize("weights", [DEFAULT_WEIGHTS, network.SHIPPED, network.SHIPPED_TELEOP],
+                         ids=["hand", "gesture", "gesture-teleop"])
 def test_shipped_graph_carries_its_weights_metadata_and_digest(weights):
     """Each shipped graph's metadata is its safetensors file's (temperature, ranges, architecture, metrics)
     plus that file's SHA-256, read the same by onnx and by the runtime's own reader."""

@@ -9,11 +9,13 @@ import numpy as np
 from teleopd.onnxnet import OnnxModelError, OnnxNet
 from teleopd.stages.loading import ModelFileError, read_header
 
-__all__ = ["ARCH_NAME", "ARCH_VERSION", "CLASSES", "SHIPPED", "ArchitectureError", "GestureNet", "architecture",
-           "feature_side", "load", "tensor_shapes"]
+__all__ = ["ARCH_NAME", "ARCH_VERSION", "CLASSES", "SHIPPED", "SHIPPED_TELEOP", "ArchitectureError", "GestureNet",
+           "architecture", "feature_side", "load", "tensor_shapes"]
 
 CLASSES = ("circle", "point_left", "point_right", "stop", "turn_around", "stand")
 SHIPPED = Path(__file__).parent / "weights" / "mccnn.safetensors"
+# The alternative trained with teleoperation as "no command": far fewer events while operating, fewer gestures.
+SHIPPED_TELEOP = Path(__file__).parent / "weights" / "mccnn_teleop.safetensors"
 ARCH_NAME = "teleopd.gesture.MCCNN"
 ARCH_VERSION = "1"
 
