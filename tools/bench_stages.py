@@ -6,7 +6,7 @@ crop (paper 1 §3.1), hand CNN (one 50x50 crop), gesture motion update (per fram
 mapping (paper 1 eq. 1), IK (warm-started, the shipped arm), motion limiter, publish (encode + put of
 JointCommand and GripperCommand on a Zenoh session with a subscriber in another session). Measured in
 interleaved rounds so machine noise hits every stage alike; the figure is the median over all frames, with p99.
-torch runs on one thread, as in the daemon.
+The CNNs run on the daemon's inference runtime (teleopd.onnxnet), one thread, as in the daemon.
 
     .venv/bin/python tools/bench_stages.py [--frames 150] [--rounds 5]
 """
@@ -23,7 +23,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 import harness
 from teleopd import loopback, messages, plausibility
@@ -49,7 +48,6 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
 
     frames = harness.sim_cycle("pick_and_place", args.frames)
     n = len(frames)
@@ -243,7 +241,7 @@ def markdown(r: dict, command: str) -> str:
         rows.append(f"| {name} | {v['p50']:.1f} | {v['p99']:.1f} | {share} | "
                     f"{', '.join(f'{x:.0f}' for x in v['round_p50'])} |")
     notes = "".join(f"- {n}\n" for n in r["notes"])
-    return f"""Command: `.venv/bin/python {command}` — in-process, torch on 1 thread, {r['frames']} teleopd.sim
+    return f"""Command: `.venv/bin/python {command}` — in-process, CNNs on the daemon's runtime, {r['frames']} teleopd.sim
 pick_and_place frames, {r['rounds']} interleaved rounds × {r['per_round']} calls per stage.
 
 | stage | µs p50 | µs p99 | of the whole pipeline (p50) | per-round p50 |
