@@ -241,8 +241,8 @@ def markdown(r: dict, command: str) -> str:
         rows.append(f"| {name} | {v['p50']:.1f} | {v['p99']:.1f} | {share} | "
                     f"{', '.join(f'{x:.0f}' for x in v['round_p50'])} |")
     notes = "".join(f"- {n}\n" for n in r["notes"])
-    return f"""Command: `.venv/bin/python {command}` — in-process, CNNs on the daemon's runtime, {r['frames']} teleopd.sim
-pick_and_place frames, {r['rounds']} interleaved rounds × {r['per_round']} calls per stage.
+    return f"""Command: `.venv/bin/python {command}` — in-process, CNNs on the daemon's runtime,
+{r['frames']} teleopd.sim pick_and_place frames, {r['rounds']} interleaved rounds × {r['per_round']} calls per stage.
 
 | stage | µs p50 | µs p99 | of the whole pipeline (p50) | per-round p50 |
 |---|---|---|---|---|
