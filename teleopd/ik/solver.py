@@ -13,9 +13,11 @@ never to pull toward a fixed posture, so a goal that holds still leaves the arm 
 A warm solve (with `dt`) that misses the goal retries from random postures within the frame's reach. When
 tracking is stuck all the same, by more than SWITCH_AFTER_M (typically a joint at its limit on a posture from
 which the goal continues only through it), the solution nearest in time at the velocity limits is looked for
-among the cold-start seeds (`branch_switch`), and the arm moves over to it along a straight joint-space line
-at the velocity limits (with `dt`; without, the solve returns it and the caller's limiter paces the move). That
-solution follows the goal meanwhile; tracking resumes on arrival, or once a solution lies within reach.
+among the cold-start seeds (`branch_switch`; a few seeds a frame, so that no solve pays for the whole search),
+and the arm moves over to it along a straight joint-space line at the velocity limits (with `dt`; without, the
+solve returns it and the caller's limiter paces the move). That solution follows the goal meanwhile; tracking
+resumes on arrival, or once a solution lies within reach. A search that finds nothing waits longer each time
+while the goal stays where it failed.
 Cold solves try the neutral posture, the nearest poses of a precomputed library, then random restarts.
 A Solver keeps Pinocchio data and tracking state and is not thread-safe: one per robot binding.
 """
@@ -72,6 +74,13 @@ POSTURE_SPEED = 0.1
 # random ones), and frames to wait after a search that found nothing before searching again.
 SWITCH_RANDOM_SEEDS = 16
 SWITCH_RETRY_FRAMES = 15
+# ...seeds descended per stuck frame: the search is spread over frames so that no solve pays for all of them
+# (~0.4 ms a seed; 24 in one frame set the command path's p99).
+SWITCH_SLICE = 4
+# ...a search that fails again with the goal within this of where the last one failed (metres) doubles the
+# wait, up to SWITCH_RETRY_MAX frames: a goal held out of reach is not searched for every half second.
+SWITCH_BACKOFF_M = 0.03
+SWITCH_RETRY_MAX = 8 * SWITCH_RETRY_FRAMES
 # ...and only once tracking misses by this much (metres, plus orientation_weight x radians): a lag of a few
 # millimetres near a singularity is made up within frames, a move to another solution takes a second.
 SWITCH_AFTER_M = 0.005
@@ -147,6 +156,10 @@ class Solver:
         self.q: np.ndarray | None = None  # where `track` starts from: its last solution, or `reset`'s q
         self._branch: np.ndarray | None = None  # the solution tracking is moving over to (see `_switch`)
         self._stuck = 0  # frames tracking has missed the goal (negative: waiting to search again)
+        self._seeds: list[np.ndarray] = []  # seeds of the search under way, not yet descended (see `_switch`)
+        self._found: np.ndarray | None = None  # ...its solution nearest in time so far
+        self._failed: np.ndarray | None = None  # the goal of the last search that found nothing
+        self._wait = SWITCH_RETRY_FRAMES  # ...and the frames waited after it
         self.switches = 0  # times tracking moved over to another solution
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
@@ -182,14 +195,16 @@ class Solver:
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
-            self._last = self._branch = None
+            self._last = None
+            self._tracking()
             return self._cold(target_pos, target_rot)
         last = self._last
         continuing = q_warm is last  # (identity: the caller passes back the array this solver returned)
         if continuing:
             q0 = last
         else:
-            self._branch, self._stuck = None, 0
+            self._tracking()
+            self._failed = None
             q0 = np.minimum(np.maximum(np.asarray(q_warm, dtype=float), self.lower), self.upper)
             if not math.isfinite(q0 @ q0):
                 q0 = np.where(np.isnan(q0), self.neutral, q0)  # NaN survives the clipping above
@@ -216,7 +231,7 @@ class Solver:
         if not result.reachable and continuing and dt is not None:
             result = self._retry_within_reach(result, target_pos, target_rot, box)
         if result.reachable:
-            self._branch, self._stuck = None, 0  # (on the way over to another solution, too: tracking again)
+            self._tracking()  # (on the way over to another solution, too: tracking again)
         elif self._branch is not None:
             result = self._move_over(q0, target_pos, target_rot, dt is None, box)
         elif continuing and self.cfg.branch_switch:
@@ -232,7 +247,8 @@ class Solver:
                 raise ValueError(f"IK reset: need {self.robot.nq} finite joint positions, got {q.tolist()}")
             q = np.minimum(np.maximum(q, self.lower), self.upper)
         self.q = q
-        self._last = self._branch = None
+        self._last = None
+        self._tracking()
 
     def track(self, target_pos: np.ndarray, target_rot: np.ndarray | None = None, dt: float | None = None) -> IKResult:
         """`solve` warm from the last tracked solution (or the q given to `reset`); cold before either."""
@@ -270,31 +286,46 @@ class Solver:
         jump: bool,
         box: tuple[list, list],
     ) -> IKResult:
-        """Tracking missed the goal: look for the solution nearest in time; jump to it (no dt) or move over."""
+        """Tracking missed the goal: search on for the solution nearest in time; once the search is done, jump to
+        it (no dt) or move over."""
         self._stuck += 1
         if self._stuck < 0 or p_goal.dot(p_goal) > self._far2:
             return stuck  # (a search found nothing a moment ago, or the goal is beyond the arm's reach)
         if stuck.error_m + self.cfg.orientation_weight * stuck.error_rad < SWITCH_AFTER_M:
             return stuck  # a small lag (e.g. near a singularity) that tracking makes up on its own
-        self._branch = self._nearest_solution(p_goal, r_goal, q0)
+        if not self._seeds and self._found is None:
+            self._seeds = self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
+            self._seeds += [self._rng.uniform(self.lower, self.upper) for _ in range(SWITCH_RANDOM_SEEDS)]
+        self._search(p_goal, r_goal, q0)
+        if self._seeds:
+            return stuck  # (searching on next frame)
+        self._branch, self._found = self._found, None
         if self._branch is None:
-            self._stuck = -SWITCH_RETRY_FRAMES
+            near = self._failed is not None and np.linalg.norm(p_goal - self._failed) < SWITCH_BACKOFF_M
+            self._wait = min(2 * self._wait, SWITCH_RETRY_MAX) if near else SWITCH_RETRY_FRAMES
+            self._failed, self._stuck = p_goal.copy(), -self._wait
             return stuck
+        self._failed = None
         self.switches += 1
         return self._move_over(q0, p_goal, r_goal, jump, box)
 
-    def _nearest_solution(self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray) -> np.ndarray | None:
-        """Of the solutions cold-start seeds converge to, the one q0 reaches first at the velocity limits."""
-        seeds = self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
-        seeds += [self._rng.uniform(self.lower, self.upper) for _ in range(SWITCH_RANDOM_SEEDS)]
-        best, best_time = None, math.inf
+    def _search(self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray) -> None:
+        """Descents from the next SWITCH_SLICE seeds; of the solutions they converge to (each of the goal of its
+        frame: `_move_over` follows the goal from there) `_found` keeps the one q0 reaches first."""
+        seeds, self._seeds = self._seeds[:SWITCH_SLICE], self._seeds[SWITCH_SLICE:]
+        best = self._found
+        best_time = math.inf if best is None else float(np.max(np.abs(best - q0) / self._velocity))
         for seed in seeds:
             trial = self._descend(seed.copy(), p_goal, r_goal, self.cfg.max_iterations, cold=True)
             if trial.reachable:
                 duration = float(np.max(np.abs(trial.q - q0) / self._velocity))
                 if duration < best_time:
                     best, best_time = trial.q, duration
-        return best
+        self._found = best
+
+    def _tracking(self) -> None:
+        """Back to plain tracking: no move over under way, no search."""
+        self._branch, self._stuck, self._seeds, self._found = None, 0, [], None
 
     def _move_over(
         self,
@@ -310,16 +341,16 @@ class Solver:
             self._branch = None
             return self._descend(q0, p_goal, r_goal, self.cfg.max_iterations, False, box)
         if jump:
-            self._branch, self._stuck = None, 0
+            self._tracking()
             return branch
         step = _clip(branch.q, box)
         if step is branch.q:
-            self._branch, self._stuck = None, 0  # within this frame's reach: arrived
+            self._tracking()  # within this frame's reach: arrived
             return self._descend(step, p_goal, r_goal, self.cfg.max_iterations, False, box)
         self._branch = branch.q
         landed = self._descend(step, p_goal, r_goal, self.cfg.max_iterations, False, box)
         if landed.reachable:  # a solution within this frame's reach on the way over: tracking from there
-            self._branch, self._stuck = None, 0
+            self._tracking()
             return landed
         return self._descend(step, p_goal, r_goal, 0)  # (not the descent's pose: it may head back)
 
