@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from teleopd.config import IKConfig
 from teleopd.ik import Robot, RobotModelError, Solver
-from teleopd.ik.solver import NEAR_LIMIT, NEAREST_SEEDS, REACH_SEEDS, SWITCH_RANDOM_SEEDS, SWITCH_SLICE
+from teleopd.ik.solver import NEAR_LIMIT, NEAREST_SEEDS, SWITCH_ITERATIONS, SWITCH_RANDOM_SEEDS
 from teleopd.robots import example_robot
 
 ARMS = ["default", "ur5", "panda", "z1", "xarm7", "so100"]
@@ -420,29 +420,31 @@ def test_an_out_of_reach_goal_does_not_switch_branches():
 @pytest.mark.parametrize("dt", [None, 1 / 30])
 def test_the_search_for_another_solution_is_spread_over_frames_and_backs_off(dt):
     """Shipped arm, a goal below the base out of its workspace but within the bound that skips the search: no
-    solve descends from more than SWITCH_SLICE of the search's seeds, the search does run, and while the goal
-    stays there the failed searches come further and further apart."""
+    solve spends more than SWITCH_ITERATIONS (and one more descent) on the search, the search does run, and
+    while the goal stays there the failed searches come further and further apart."""
     robot = _load("default")
     solver = Solver(robot)
     goal = np.array([0.0, 0.0, -1.05 * math.sqrt(float(solver._library[2].max()))])
     assert goal @ goal < solver._far2 and not solver.solve(goal, None).reachable
-    descend, calls = solver._descend, []
+    descend, searched, seeds = solver._descend, [], []
 
     def counted(*args, **kwargs):
-        calls[-1].append(kwargs.get("cold", False))
-        return descend(*args, **kwargs)
+        result = descend(*args, **kwargs)
+        if kwargs.get("cold", False):  # (the search's descents: the others are warm)
+            searched[-1] += result.iterations + 1
+            seeds[-1] += 1
+        return result
 
     solver._descend = counted
     q = robot.neutral.copy()
     for _ in range(300):
-        calls.append([])
+        searched.append(0)
+        seeds.append(0)
         res = solver.solve(goal, q, None, dt=dt)
         assert not res.reachable
         q = res.q
-    searched = [sum(frame) for frame in calls]  # cold descents: the search's seeds
-    assert max(searched) <= SWITCH_SLICE
-    assert max(len(frame) for frame in calls) <= 1 + (REACH_SEEDS if dt else 0) + SWITCH_SLICE
-    searches = sum(searched) / (NEAREST_SEEDS + SWITCH_RANDOM_SEEDS)
+    assert max(searched) < SWITCH_ITERATIONS + solver.cfg.max_iterations + 1
+    searches = sum(seeds) / (NEAREST_SEEDS + SWITCH_RANDOM_SEEDS)
     assert 3 <= searches <= 5  # every 15 frames it would be 14 (backing off: waits of 15, 30, 60, 120)
     assert solver.switches == 0
 

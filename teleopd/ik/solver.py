@@ -74,9 +74,10 @@ POSTURE_SPEED = 0.1
 # random ones), and frames to wait after a search that found nothing before searching again.
 SWITCH_RANDOM_SEEDS = 16
 SWITCH_RETRY_FRAMES = 15
-# ...seeds descended per stuck frame: the search is spread over frames so that no solve pays for all of them
-# (~0.4 ms a seed; 24 in one frame set the command path's p99).
-SWITCH_SLICE = 4
+# ...iterations its descents may spend per frame (a seed that fails costs ~6, one that converges up to 16):
+# the search is spread over frames so that no solve pays for all of it (24 seeds in one frame, ~10 ms, set the
+# command path's p99).
+SWITCH_ITERATIONS = 24
 # ...a search that fails again with the goal within this of where the last one failed (metres) doubles the
 # wait, up to SWITCH_RETRY_MAX frames: a goal held out of reach is not searched for every half second.
 SWITCH_BACKOFF_M = 0.03
@@ -233,6 +234,9 @@ class Solver:
         if result.reachable:
             self._tracking()  # (on the way over to another solution, too: tracking again)
         elif self._branch is not None:
+            if self._seeds:  # (with dt the move starts at the first find; a nearer one found on the way takes over)
+                self._found = self._branch
+                self._branch = self._search(target_pos, target_rot, q0)
             result = self._move_over(q0, target_pos, target_rot, dt is None, box)
         elif continuing and self.cfg.branch_switch:
             result = self._switch(result, q0, target_pos, target_rot, dt is None, box)
@@ -286,21 +290,21 @@ class Solver:
         jump: bool,
         box: tuple[list, list],
     ) -> IKResult:
-        """Tracking missed the goal: search on for the solution nearest in time; once the search is done, jump to
-        it (no dt) or move over."""
+        """Tracking missed the goal: search on for the solution nearest in time; move over to the first found (with
+        dt), or jump to the nearest once the search is done (no dt)."""
         self._stuck += 1
         if self._stuck < 0 or p_goal.dot(p_goal) > self._far2:
             return stuck  # (a search found nothing a moment ago, or the goal is beyond the arm's reach)
         if stuck.error_m + self.cfg.orientation_weight * stuck.error_rad < SWITCH_AFTER_M:
             return stuck  # a small lag (e.g. near a singularity) that tracking makes up on its own
-        if not self._seeds and self._found is None:
+        if not self._seeds:
             self._seeds = self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
             self._seeds += [self._rng.uniform(self.lower, self.upper) for _ in range(SWITCH_RANDOM_SEEDS)]
-        self._search(p_goal, r_goal, q0)
-        if self._seeds:
-            return stuck  # (searching on next frame)
-        self._branch, self._found = self._found, None
-        if self._branch is None:
+        found = self._search(p_goal, r_goal, q0)
+        if self._seeds and (jump or found is None):
+            return stuck  # (searching on next frame; without dt the caller would head for every find in turn)
+        self._branch = found
+        if found is None:
             near = self._failed is not None and np.linalg.norm(p_goal - self._failed) < SWITCH_BACKOFF_M
             self._wait = min(2 * self._wait, SWITCH_RETRY_MAX) if near else SWITCH_RETRY_FRAMES
             self._failed, self._stuck = p_goal.copy(), -self._wait
@@ -309,19 +313,21 @@ class Solver:
         self.switches += 1
         return self._move_over(q0, p_goal, r_goal, jump, box)
 
-    def _search(self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray) -> None:
-        """Descents from the next SWITCH_SLICE seeds; of the solutions they converge to (each of the goal of its
-        frame: `_move_over` follows the goal from there) `_found` keeps the one q0 reaches first."""
-        seeds, self._seeds = self._seeds[:SWITCH_SLICE], self._seeds[SWITCH_SLICE:]
+    def _search(self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray) -> np.ndarray | None:
+        """Descents from the next seeds, SWITCH_ITERATIONS' worth: of the solutions found so far (each of the goal
+        of its frame: `_move_over` follows the goal from there), the one q0 reaches first."""
         best = self._found
         best_time = math.inf if best is None else float(np.max(np.abs(best - q0) / self._velocity))
-        for seed in seeds:
-            trial = self._descend(seed.copy(), p_goal, r_goal, self.cfg.max_iterations, cold=True)
+        spent = 0
+        while self._seeds and spent < SWITCH_ITERATIONS:
+            trial = self._descend(self._seeds.pop(0).copy(), p_goal, r_goal, self.cfg.max_iterations, cold=True)
+            spent += trial.iterations + 1  # (+1: the evaluation at the seed)
             if trial.reachable:
                 duration = float(np.max(np.abs(trial.q - q0) / self._velocity))
                 if duration < best_time:
                     best, best_time = trial.q, duration
-        self._found = best
+        self._found = best if self._seeds else None
+        return best
 
     def _tracking(self) -> None:
         """Back to plain tracking: no move over under way, no search."""
