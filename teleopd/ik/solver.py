@@ -77,7 +77,7 @@ SWITCH_RETRY_FRAMES = 15
 # ...iterations its descents may spend per frame (a seed that fails costs ~6, one that converges up to 16):
 # the search is spread over frames so that no solve pays for all of it (24 seeds in one frame, ~10 ms, set the
 # command path's p99).
-SWITCH_ITERATIONS = 24
+SWITCH_ITERATIONS = 16
 # ...a search that fails again with the goal within this of where the last one failed (metres) doubles the
 # wait, up to SWITCH_RETRY_MAX frames: a goal held out of reach is not searched for every half second.
 SWITCH_BACKOFF_M = 0.03
