@@ -103,6 +103,10 @@ class MappingConfig:
     # to x in [0.15, 0.5] m in front of the base; in direct mode use offset_x of about -0.2 or less.
     offset_x: float = 0.5
     offset_y: float = -0.1
+    # A sensor's per-joint confidence (SkeletonFrame bodies' optional `confidence`) below this on a joint the
+    # mapping uses (torso, and the controlling side's shoulder, elbow and hand): that body does not drive the
+    # arm in that frame. 0 = ignore confidence.
+    min_joint_confidence: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -328,6 +332,9 @@ def _check(config: Config) -> Config:
         for key in ("occluder_margin_mm", "surface_step_mm", "crop_half_m"):
             if getattr(b.hand, key) < 0:
                 raise ConfigError(f"{where}.hand.{key}: must be >= 0 (0 = off), got {getattr(b.hand, key)}")
+        if not 0.0 <= b.mapping.min_joint_confidence <= 1.0:
+            raise ConfigError(f"{where}.mapping.min_joint_confidence: must be in [0, 1], got "
+                              f"{b.mapping.min_joint_confidence}")
         if not 0.0 <= b.hand.uncertain_below < 1.0:
             raise ConfigError(f"{where}.hand.uncertain_below: must be in [0, 1), got {b.hand.uncertain_below}")
         if not 0.0 < b.gesture.threshold <= 1.0:

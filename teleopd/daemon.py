@@ -24,7 +24,7 @@ from .feedback import subscribe_joint_states
 from .isolation import StageError, StageFailures
 from .metrics import LatencyWindow
 from .pairing import Pairer
-from .pipeline import Frame, Pipeline, Stage, bodies_from_skeleton
+from .pipeline import Frame, Pipeline, Stage, bodies_from_skeleton, confidence_from_skeleton
 from .recognition import HUNG_S, RecognitionProcess
 from .recognition import STAGES as REMOTE_STAGES
 from .stages import build_recognition, build_stages
@@ -280,7 +280,7 @@ class BindingRuntime:
         frame = Frame(
             sensor_id=self.cfg.sensor_id, seq=skeleton["seq"], stamp_ns=skeleton["stamp_ns"], recv_ns=recv_ns,
             now_s=time.monotonic(), bodies=bodies_from_skeleton(skeleton),
-            withheld=frozenset(skeleton.get(plausibility.WITHHELD, ())),
+            withheld=frozenset(skeleton.get(plausibility.WITHHELD, ())), confidence=confidence_from_skeleton(skeleton),
             depth=depth["depth"] if depth else None, intrinsics=depth["intrinsics"] if depth else None,
         )
         offload = self._offloaded

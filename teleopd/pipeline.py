@@ -29,6 +29,8 @@ class Frame:
     results: dict[str, Any] = field(default_factory=dict)  # stage name -> result
     outputs: list[tuple[str, dict]] = field(default_factory=list)  # (output name, message)
     withheld: frozenset[int] = frozenset()  # bodies tracked in this frame but refused as implausible
+    confidence: dict[int, dict[str, float]] = field(default_factory=dict)  # body_id -> joint -> 0..1, if sent
+    operator_held: int | None = None  # the engaged operator, tracked but not usable in this frame (body_id None)
 
 
 class Stage(Protocol):
@@ -90,3 +92,8 @@ class Pipeline:
 def bodies_from_skeleton(skeleton: dict) -> dict[int, dict[str, np.ndarray]]:
     """Decoded SkeletonFrame bodies as numpy joints."""
     return {b["body_id"]: {name: np.asarray(xyz) for name, xyz in b["joints"].items()} for b in skeleton["bodies"]}
+
+
+def confidence_from_skeleton(skeleton: dict) -> dict[int, dict[str, float]]:
+    """The per-joint confidence of the SkeletonFrame bodies that carry one."""
+    return {b["body_id"]: b["confidence"] for b in skeleton["bodies"] if "confidence" in b}

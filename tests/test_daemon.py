@@ -194,6 +194,42 @@ def test_an_absurd_bystander_is_withheld_and_the_operator_keeps_control(daemon):
         s.close()
 
 
+def test_an_operator_below_the_confidence_floor_holds_without_following_the_hand(daemon):
+    """The sensor marks the operator's hand unseen while it moves: the arm does not follow, it holds with
+    stale_input, the operator keeps control, and tracking resumes once the hand is seen again."""
+    d = daemon(RUNTIME_ONLY)
+    s = client_session(d.endpoint)
+    try:
+        d.wait_ready(s)
+        commands = []
+        sub = s.declare_subscriber("teleop/robot/arm0/joints",
+                                   lambda sample: commands.append(messages.decode(sample.payload.to_bytes())))
+        moved = dict(STANDING, hand_right=(-0.40, -0.30, 1.45), wrist_right=(-0.38, -0.28, 1.52))
+        sure = {name: 0.9 for name in messages.JOINT_NAMES}
+        phases = [(STANDING, sure)] * 5 + [(moved, dict(sure, hand_right=0.0))] * 10 + [(moved, sure)] * 5
+        for seq, (joints, confidence) in enumerate(phases, start=1):
+            msg = messages.skeleton_frame("kinect0", seq, time.time_ns(), {1: joints})
+            msg["bodies"][0]["confidence"] = confidence
+            _put(s, "teleop/sensor/kinect0/depth", depth(seq))
+            _put(s, "teleop/sensor/kinect0/skeleton", msg)
+            time.sleep(0.04)
+        status = wait_status(s, lambda st: st["bindings"][0]["last_seq"] == len(phases))
+        assert status["bindings"][0]["operator_held"] == {"low_confidence": 10}
+        deadline = time.monotonic() + 10
+        while not any(c["source"]["seq"] == len(phases) for c in commands) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        sub.undeclare()
+        by_seq = {c["source"]["seq"]: c for c in commands if c["source"]["seq"] > 0}
+        held = [by_seq[seq] for seq in range(6, 16) if seq in by_seq]
+        assert held and all(c["target"] == by_seq[5]["target"] and c["body_id"] == 1 for c in held)
+        # 10 frames 40 ms apart by their stamps: past hold_after_ms (200 ms), the arm holds on stale input.
+        assert held[-1]["state"] == "hold" and held[-1]["reason"] == "stale_input"
+        last = by_seq[len(phases)]
+        assert last["state"] == "tracking" and last["body_id"] == 1 and last["target"] != by_seq[5]["target"]
+    finally:
+        s.close()
+
+
 def test_absurd_skeletons_without_bounds_never_end_the_daemon(daemon):
     """Bounds off, every stage on: the stages see the absurd skeletons; the daemon lives and its commands stay safe."""
     from teleopd.config import RobotConfig

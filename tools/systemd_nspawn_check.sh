@@ -15,12 +15,15 @@ SITE=$(echo "$ROOT"/.venv/lib/python3.*/site-packages)
 run() { nsenter -t "$INIT" -a "$@"; }
 
 [ -x "$CT/usr/lib/systemd/systemd" ] || debootstrap --variant=minbase \
-    --include=systemd,systemd-sysv,dbus,python3,procps,iproute2 bookworm "$CT" http://deb.debian.org/debian
+    --include=systemd,systemd-sysv,dbus,python3,procps,iproute2,libgomp1 bookworm "$CT" http://deb.debian.org/debian
+# libgomp1: the OpenMP runtime Pinocchio's wheel links against and minbase leaves out (a rootfs made without it).
+chroot "$CT" dpkg -s libgomp1 > /dev/null 2>&1 || chroot "$CT" apt-get install -y --no-install-recommends libgomp1
 mkdir -p "$CT/opt/teleopd/venv/bin" "$CT/etc/teleopd" "$CT$ROOT"
 cat > "$CT/opt/teleopd/venv/bin/teleopd" <<EOF
 #!/usr/bin/python3
 import site, sys
 site.addsitedir("$SITE")
+sys.path.insert(0, "$ROOT")  # the venv's editable install is an import hook; its recognition process needs a path
 from teleopd.cli import main
 sys.exit(main())
 EOF
@@ -56,8 +59,9 @@ nsenter -t "$PID" -m -S "$U" -G "$U" sh -c 'for f in /etc/teleopd/teleopd.toml /
 run systemd-analyze security teleopd --no-pager | tail -1
 
 echo "== the recognition process: a child of the daemon, in the unit's cgroup"
-for _ in $(seq 30); do pgrep -f "teleopd.recognition" > /dev/null && break; sleep 1; done
-CHILD=$(pgrep -f "teleopd.recognition" | head -1)
+# The daemon's own child: other teleopd daemons on the host have recognition processes too.
+for _ in $(seq 30); do pgrep -P "$PID" -f "teleopd.recognition" > /dev/null && break; sleep 1; done
+CHILD=$(pgrep -P "$PID" -f "teleopd.recognition" | head -1)
 echo "daemon $PID, recognition process $CHILD (parent $(awk '{print $4}' /proc/"$CHILD"/stat))"
 grep -h "" /proc/"$PID"/cgroup /proc/"$CHILD"/cgroup
 
@@ -73,4 +77,5 @@ run systemctl reload teleopd
 sleep 5
 run systemctl stop teleopd
 run journalctl -b -u teleopd -o short-precise --no-pager | grep -E "reload:|stopping|Deactivated" | tail -4
-pgrep -fa "teleopd.recognition" && echo "a recognition process outlived the unit" || echo "no recognition process left"
+# pgrep inside the container's PID namespace: its processes only.
+run pgrep -fa "teleopd.recognition" && echo "a recognition process outlived the unit" || echo "no recognition process left"

@@ -35,7 +35,7 @@ def build_stages(binding: BindingConfig, lazy: bool = False) -> list[Stage]:
         recognition: dict[str, Stage] = {"hand": LoadingHand(binding), "gesture": LoadingGesture()}
     else:
         recognition = build_recognition(binding, arm)
-    stages: list[Stage] = [UserStage(), arm]
+    stages: list[Stage] = [UserStage(binding.hand.side, binding.mapping.min_joint_confidence), arm]
     if binding.hand.enabled:
         stages.append(recognition["hand"])
     if binding.gesture.enabled:

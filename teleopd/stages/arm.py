@@ -78,10 +78,13 @@ class ArmStage:
     def run(self, frame: Frame) -> None:
         t = self._clock(frame, frame.now_s)
         self.source = {"sensor_id": frame.sensor_id, "seq": frame.seq, "stamp_ns": frame.stamp_ns}
-        self.body_id = -1 if frame.body_id is None else frame.body_id
+        body_id = frame.operator_held if frame.body_id is None else frame.body_id
+        self.body_id = -1 if body_id is None else body_id
         if self._feedback_hold(frame.now_s):
             self.engaged = False
             cmd = self.limiter.step(t, state_hint="hold")
+        elif frame.operator_held is not None:
+            cmd = self.limiter.step(t)  # as a missing frame: on to the last goal, hold once the input is stale
         elif frame.body_id is None:
             self.engaged = False
             cmd = self.limiter.step(t, state_hint="no_user")
