@@ -91,7 +91,7 @@ REACH_SEEDS = 8
 # fraction of its half range; while every joint is nearer the middle the step is the plain damped least-squares
 # one. Why: they cost more than the rest of a tracking step, and they matter where a joint heads into a limit,
 # not mid-range (tracking accuracy on the benchmark paths is unchanged without them there).
-NEAR_LIMIT = 0.3
+NEAR_LIMIT = 0.5
 
 
 class IKResult(NamedTuple):
@@ -151,6 +151,9 @@ class Solver:
         self._position_only = robot.position_only
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
+        self._eyes = {3: np.eye(3), 6: np.eye(6)}
+        self._ones9 = np.ones(9)
+        self._placement = self.data.oMf[self.frame_id]  # (a view: it follows every evaluation)
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
         self._previous: np.ndarray | None = None  # the q the last warm solve started from
         self._limit_box = self.lower.tolist(), self.upper.tolist()
@@ -166,6 +169,7 @@ class Solver:
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
         self._error_clamp = 0.2  # metres
+        self._clamp2 = self._error_clamp**2
         # Iterations a cold start may spend over all its seeds: bounds the stall (~3 ms) on an
         # out-of-reach goal, which otherwise tries every restart.
         self.cold_budget = 150
@@ -192,7 +196,7 @@ class Solver:
             target_rot = None
         # (x.x and a sum are finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
         if not math.isfinite(target_pos.dot(target_pos)) or (
-            target_rot is not None and not math.isfinite(target_rot.sum())
+            target_rot is not None and not math.isfinite(target_rot.reshape(9).dot(self._ones9))
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
@@ -209,26 +213,25 @@ class Solver:
             q0 = np.minimum(np.maximum(np.asarray(q_warm, dtype=float), self.lower), self.upper)
             if not math.isfinite(q0 @ q0):
                 q0 = np.where(np.isnan(q0), self.neutral, q0)  # NaN survives the clipping above
-        if dt is None:
-            box = self._limit_box
-        else:
-            if dt != self._reach_dt:
-                self._reach_dt, self._reach = dt, (self._velocity * max(float(dt), 0.0)).tolist()
-            # The velocity box around q0 within the joint limits, as Python floats (cheap on 6-7 joints).
-            lo, hi = [], []
-            for x, r, low, high in zip(q0.tolist(), self._reach, *self._limit_box):
-                lo.append(low if x - r < low else x - r)
-                hi.append(high if x + r > high else x + r)
-            box = lo, hi
+        if dt is not None and dt != self._reach_dt:
+            self._reach_dt, self._reach = dt, (self._velocity * max(float(dt), 0.0)).tolist()
         redundant = self._nq > (3 if target_rot is None else 6)
         # Continuing from the last solution, its motion carries on (predictor-corrector): through a
         # singularity, where the task says nothing about one direction, an elbow passing straight keeps
         # bending the same way instead of stalling and bouncing back onto the mirrored branch. Not on a
         # redundant arm: there the motion would carry on in the null space, with nothing to stop it.
-        start = q0
-        if continuing and not redundant:
-            start = _clip(q0 + (q0 - self._previous), box)
-        result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, box)
+        predict = continuing and not redundant
+        # The common tracking case first: the prediction, or one step from it, meets the goal within bounds.
+        result = self._quick(q0, q0 + (q0 - self._previous) if predict else q0, target_pos, target_rot, dt, redundant)
+        if result is None or not result.reachable:
+            box = self._limit_box if dt is None else self._velocity_box(q0)
+            if result is not None:  # (one step within the bounds that missed the goal: the descent goes on from it)
+                budget = self.cfg.max_iterations - 1
+                result = self._descend(result.q, target_pos, target_rot, budget, False, box, posture_step=False)
+                result = result._replace(iterations=result.iterations + 1)
+            else:
+                start = _clip(q0 + (q0 - self._previous), box) if predict else q0
+                result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, box)
         if not result.reachable and continuing and dt is not None:
             result = self._retry_within_reach(result, target_pos, target_rot, box)
         if result.reachable:
@@ -259,6 +262,76 @@ class Solver:
         result = self.solve(target_pos, self.q, target_rot, dt)
         self.q = result.q
         return result
+
+    def _velocity_box(self, q0: np.ndarray) -> tuple[list, list]:
+        """The velocity box around q0 within the joint limits, as Python floats (cheap on 6-7 joints)."""
+        lo, hi = [], []
+        for x, r, low, high in zip(q0.tolist(), self._reach, *self._limit_box):
+            lo.append(low if x - r < low else x - r)
+            hi.append(high if x + r > high else x + r)
+        return lo, hi
+
+    def _inside(self, q: np.ndarray, q0: np.ndarray, dt: float | None) -> bool:
+        """Whether q lies within the joint limits and (with dt) the velocity box around q0."""
+        if dt is None:
+            return _within(q, self._limit_box)
+        for x, x0, r, low, high in zip(q.tolist(), q0.tolist(), self._reach, *self._limit_box):
+            if x < low or x > high or x - x0 > r or x0 - x > r:
+                return False
+        return True
+
+    def _quick(
+        self,
+        q0: np.ndarray,
+        start: np.ndarray,
+        p_goal: np.ndarray,
+        r_goal: np.ndarray | None,
+        dt: float | None,
+        redundant: bool,
+    ) -> IKResult | None:
+        """A tracking solve in at most one step from `start`, the same step `_descend` takes, without its
+        bookkeeping (most frames of a smooth path need no more). Returns the result if `start` or the step meets
+        the goal; the stepped pose (not reachable, 1 iteration) if the step stayed within bounds but missed;
+        None if `start` or the step leaves the bounds (the full descent handles those)."""
+        if start is not q0 and not self._inside(start, q0, dt):
+            return None
+        J = self._cache_J if start is self._cache_q else self._evaluate(start)
+        placement = self._placement
+        e = p_goal - placement.translation
+        err2 = e.dot(e)
+        w_rot = self.cfg.orientation_weight
+        if r_goal is None:
+            if err2 <= self._tol_m2:
+                return IKResult(start, True, math.sqrt(err2), 0.0, 0)
+            rot2 = 0.0
+        else:
+            e_rot = pin.log3(r_goal.dot(placement.rotation.T))
+            rot2 = e_rot.dot(e_rot)
+            if err2 <= self._tol_m2 and rot2 <= self._tol_rad2:
+                return IKResult(start, True, math.sqrt(err2), math.sqrt(rot2), 0)
+        size2 = err2
+        clamp2 = self._clamp2
+        if err2 > clamp2:  # (see _descend)
+            e *= math.sqrt(clamp2 / err2)
+            size2 = clamp2
+        if r_goal is None:
+            A = J[:3]
+        else:
+            A = J * self._row_weights
+            e = np.concatenate((e, w_rot * e_rot))
+            size2 += w_rot * w_rot * rot2
+        weight, posture = self._limits(start) if redundant else (None, None)
+        q = start + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
+        if not self._inside(q, q0, dt):
+            return None
+        self._evaluate(q)
+        e = p_goal - placement.translation
+        err2 = e.dot(e)
+        if r_goal is not None:
+            e_rot = pin.log3(r_goal.dot(placement.rotation.T))
+            rot2 = e_rot.dot(e_rot)
+        reachable = err2 <= self._tol_m2 and rot2 <= self._tol_rad2
+        return IKResult(q, reachable, math.sqrt(err2), math.sqrt(rot2), 1)
 
     def _retry_within_reach(
         self, missed: IKResult, p_goal: np.ndarray, r_goal: np.ndarray | None, box: tuple[list, list]
@@ -430,8 +503,10 @@ class Solver:
         max_iter: int,
         cold: bool = False,
         box: tuple[list, list] | None = None,
+        posture_step: bool = True,
     ) -> IKResult:
-        """Damped least-squares iterations from q, every iterate within `box` (default: the joint limits)."""
+        """Damped least-squares iterations from q, every iterate within `box` (default: the joint limits); the
+        posture acts on the first step unless `posture_step` is False (the first step was taken already)."""
         capped = box is None or box is self._limit_box  # (else the velocity box bounds every step)
         if box is None:
             box = self._limit_box
@@ -490,6 +565,8 @@ class Solver:
                 # push acts on the first step only: a goal that holds still leaves the arm still, and the
                 # later iterations converge on the task alone.
                 weight, posture = self._limits(q)
+                if not posture_step:
+                    posture = None
             # Damping grows with the error (Levenberg-Marquardt style): large steps stay stable far from
             # the goal and near singularities, and vanishes at convergence so the goal is met exactly.
             damping = cfg.damping + self._lm * size2
@@ -567,10 +644,9 @@ class Solver:
         rhs = e if posture is None else e - A.dot(posture)
         AW = A if weight is None else A * weight
         M = AW.dot(A.T)
-        for i in range(len(e)):
-            M[i, i] += damping
+        M += damping * self._eyes[len(e)]
         if _dposv is not None:
-            _, x, info = _dposv(M, rhs)
+            _, x, info = _dposv(M.T, rhs, overwrite_a=1)  # (M.T: the Fortran-ordered view LAPACK takes uncopied)
             if info != 0:  # pragma: no cover - not numerically SPD
                 x = np.linalg.solve(M, rhs)
         else:  # pragma: no cover - no scipy
