@@ -1,7 +1,7 @@
 """IK benchmark: teleopd's solver, a plain tuned damped least squares and pink, same targets, same run.
 
     .venv/bin/python tools/bench_ik.py [--frames 3000] [--cold 300] [--robots default,ur5,panda,z1]
-                                       [--out table.md] [--update-benchmarks]
+                                       [--solver-seeds 0,1,2] [--out table.md] [--update-benchmarks]
 
 Warm paths (30 Hz, each solve warm-started from the solver's own previous solution; targets are the forward
 kinematics of a joint-space path, so every target is reachable):
@@ -11,6 +11,11 @@ kinematics of a joint-space path, so every target is reachable):
 Cold: forward kinematics of uniform random configurations, solved without a warm start.
 A frame succeeds within 1 mm (and 1 degree for 6D goals). jump = per-frame joint change / (velocity limit
 x 1/30 s): above 1 the arm cannot make the move in one frame.
+
+The main table runs one teleopd Solver (and one random stream) through all paths of an arm and goal type in turn,
+so a change in how many random draws one path takes gives every later path other draws. --solver-seeds adds a
+table of teleopd alone with a fresh Solver(seed=s) per path and seed: each path's figure then depends on that path
+and seed only, and the spread over seeds shows how much of a difference between runs is the random draws.
 
 Solvers, called in turn on every frame in an order that alternates frame by frame, so that load from other
 processes falls on all of them alike:
@@ -222,6 +227,19 @@ def solvable_within_a_frame(robot: Robot, missed: list) -> int:
     return count
 
 
+def seeded_row(robot: Robot, cfg: IKConfig, path: np.ndarray, six_d: bool, seeds: list[int], head: str) -> str:
+    """teleopd alone on `path`, a fresh solver per seed: the table row of ok % per seed, mean, misses, switches."""
+    ok, missed, switches = [], 0, 0
+    for seed in seeds:
+        solver = Solver(robot, cfg, seed=seed)
+        res = run_warm(robot, {"teleopd": lambda p, q, r, s=solver: s.solve(p, q, r, dt=DT).q}, path, six_d)
+        ok.append(res["teleopd"]["ok"])
+        missed += len(res["teleopd"]["missed"])
+        switches += solver.switches
+    per_seed = " / ".join(f"{x:.2f}" for x in ok)
+    return f"{head}| {per_seed} | {np.mean(ok):.2f} | {missed} | {switches} |"
+
+
 def tune_dls(robot: Robot, cfg: IKConfig, six_d: bool, frames: int = 300) -> float:
     """The damping of the plain DLS with the best success on a separate wide path, then the fastest."""
     path = wide_path(robot, frames, seed=2)
@@ -255,13 +273,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cold", type=int, default=300, help="random cold-start goals per robot and goal type")
     ap.add_argument("--no-pink", action="store_true", help="leave pink out (faster)")
     ap.add_argument("--wide-seeds", default="1", help="seeds of the wide paths (comma-separated; 1 is 'wide')")
+    ap.add_argument("--solver-seeds", default="", help="also run teleopd alone, a fresh solver per path and seed")
     ap.add_argument("--out", help="also write the markdown table here")
     ap.add_argument("--update-benchmarks", action="store_true", help="rewrite the block in docs/BENCHMARKS.md '## IK'")
     args = ap.parse_args(argv)
 
     cfg = IKConfig()
     head = machine()
-    rows, misses = [], []
+    rows, misses, seeded = [], [], []
+    solver_seeds = [int(x) for x in args.solver_seeds.split(",") if x]
     for name in args.robots.split(","):
         robot = load(name)
         rng = np.random.default_rng(7)
@@ -292,6 +312,10 @@ def main(argv: list[str] | None = None) -> int:
                     f"| {ours.switches - switches} |"
                 )
                 print(misses[-1], flush=True)
+                if solver_seeds:
+                    head_cells = f"| {name} | {goal} | {path_name} "
+                    seeded.append(seeded_row(robot, cfg, path, six_d, solver_seeds, head_cells))
+                    print(seeded[-1], flush=True)
                 base = float(np.median(res[f"DLS ({damping:g})"]["cpu"]))
                 for label, w in res.items():
                     c = cold_res[label]
@@ -334,6 +358,16 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|",
         *misses,
     ]
+    if solver_seeds:
+        table += [
+            "",
+            f"teleopd alone, a fresh `Solver(robot, cfg, seed=s)` per path and seed (s = {args.solver_seeds}): "
+            "warm ok % per seed, their mean, and missed frames and branch switches summed over the seeds.",
+            "",
+            "| robot | goal | path | warm ok % per seed | mean ok % | missed frames | branch switches |",
+            "|---|---|---|---|---|---|---|",
+            *seeded,
+        ]
     text = "\n".join(table) + "\n"
     print(text)
     if args.out:
