@@ -92,6 +92,8 @@ REACH_SEEDS = 8
 # one. Why: they cost more than the rest of a tracking step, and they matter where a joint heads into a limit,
 # not mid-range (tracking accuracy on the benchmark paths is unchanged without them there).
 NEAR_LIMIT = 0.5
+# A tracking solve first takes up to this many plain steps without the descent's bookkeeping (see `_quick`).
+QUICK_STEPS = 3
 
 
 class IKResult(NamedTuple):
@@ -225,10 +227,11 @@ class Solver:
         result = self._quick(q0, q0 + (q0 - self._previous) if predict else q0, target_pos, target_rot, dt, redundant)
         if result is None or not result.reachable:
             box = self._limit_box if dt is None else self._velocity_box(q0)
-            if result is not None:  # (one step within the bounds that missed the goal: the descent goes on from it)
-                budget = self.cfg.max_iterations - 1
+            if result is not None:  # (steps within the bounds that missed the goal: the descent goes on from there)
+                done = result.iterations
+                budget = self.cfg.max_iterations - done
                 result = self._descend(result.q, target_pos, target_rot, budget, False, box, posture_step=False)
-                result = result._replace(iterations=result.iterations + 1)
+                result = result._replace(iterations=result.iterations + done)
             else:
                 start = _clip(q0 + (q0 - self._previous), box) if predict else q0
                 result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, box)
@@ -289,49 +292,50 @@ class Solver:
         dt: float | None,
         redundant: bool,
     ) -> IKResult | None:
-        """A tracking solve in at most one step from `start`, the same step `_descend` takes, without its
-        bookkeeping (most frames of a smooth path need no more). Returns the result if `start` or the step meets
-        the goal; the stepped pose (not reachable, 1 iteration) if the step stayed within bounds but missed;
-        None if `start` or the step leaves the bounds (the full descent handles those)."""
+        """Up to QUICK_STEPS steps from `start`, the steps `_descend` takes, without its bookkeeping (a frame of a
+        smooth path rarely needs more). The result once a pose meets the goal; else the last pose (not reachable)
+        for the descent to go on from; None if `start` or a step leaves the bounds, or a step makes the error
+        grow (the descent handles those from `start`)."""
         if start is not q0 and not self._inside(start, q0, dt):
             return None
         J = self._cache_J if start is self._cache_q else self._evaluate(start)
         placement = self._placement
-        e = p_goal - placement.translation
-        err2 = e.dot(e)
         w_rot = self.cfg.orientation_weight
-        if r_goal is None:
-            if err2 <= self._tol_m2:
-                return IKResult(start, True, math.sqrt(err2), 0.0, 0)
-            rot2 = 0.0
-        else:
-            e_rot = pin.log3(r_goal.dot(placement.rotation.T))
-            rot2 = e_rot.dot(e_rot)
-            if err2 <= self._tol_m2 and rot2 <= self._tol_rad2:
-                return IKResult(start, True, math.sqrt(err2), math.sqrt(rot2), 0)
-        size2 = err2
-        clamp2 = self._clamp2
-        if err2 > clamp2:  # (see _descend)
-            e *= math.sqrt(clamp2 / err2)
-            size2 = clamp2
-        if r_goal is None:
-            A = J[:3]
-        else:
-            A = J * self._row_weights
-            e = np.concatenate((e, w_rot * e_rot))
-            size2 += w_rot * w_rot * rot2
-        weight, posture = self._limits(start) if redundant else (None, None)
-        q = start + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
-        if not self._inside(q, q0, dt):
-            return None
-        self._evaluate(q)
-        e = p_goal - placement.translation
-        err2 = e.dot(e)
-        if r_goal is not None:
-            e_rot = pin.log3(r_goal.dot(placement.rotation.T))
-            rot2 = e_rot.dot(e_rot)
-        reachable = err2 <= self._tol_m2 and rot2 <= self._tol_rad2
-        return IKResult(q, reachable, math.sqrt(err2), math.sqrt(rot2), 1)
+        tol_m2, tol_rad2, clamp2 = self._tol_m2, self._tol_rad2, self._clamp2
+        q, weight, posture, last_cost, it = start, None, None, math.inf, 0
+        while True:
+            e = p_goal - placement.translation
+            err2 = e.dot(e)
+            if r_goal is None:
+                rot2 = 0.0
+            else:
+                e_rot = pin.log3(r_goal.dot(placement.rotation.T))
+                rot2 = e_rot.dot(e_rot)
+            if err2 <= tol_m2 and rot2 <= tol_rad2:
+                return IKResult(q, True, math.sqrt(err2), math.sqrt(rot2), it)
+            cost = err2 + w_rot * w_rot * rot2
+            if cost >= last_cost:
+                return None
+            if it == QUICK_STEPS:
+                return IKResult(q, False, math.sqrt(err2), math.sqrt(rot2), it)
+            last_cost, size2 = cost, err2
+            if err2 > clamp2:  # (see _descend)
+                e *= math.sqrt(clamp2 / err2)
+                size2 = clamp2
+            if r_goal is None:
+                A = J[:3]
+            else:
+                A = J * self._row_weights
+                e = np.concatenate((e, w_rot * e_rot))
+                size2 += w_rot * w_rot * rot2
+            if it == 0 and redundant:
+                weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
+            q = q + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
+            posture = None
+            if not self._inside(q, q0, dt):
+                return None
+            J = self._evaluate(q)
+            it += 1
 
     def _retry_within_reach(
         self, missed: IKResult, p_goal: np.ndarray, r_goal: np.ndarray | None, box: tuple[list, list]
