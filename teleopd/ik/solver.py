@@ -91,7 +91,7 @@ REACH_SEEDS = 8
 # fraction of its half range; while every joint is nearer the middle the step is the plain damped least-squares
 # one. Why: they cost more than the rest of a tracking step, and they matter where a joint heads into a limit,
 # not mid-range (tracking accuracy on the benchmark paths is unchanged without them there).
-NEAR_LIMIT = 0.5
+NEAR_LIMIT = 0.3
 # A tracking solve first takes up to this many plain steps without the descent's bookkeeping (see `_quick`).
 QUICK_STEPS = 3
 
