@@ -466,3 +466,57 @@ def test_wide_position_path_on_a_6dof_arm_is_mostly_tracked_within_the_velocity_
             q = res.q
         ok[branch_switch] = hits / len(path)
     assert ok[True] > 0.9 and ok[True] > ok[False] + 0.05
+
+
+@pytest.mark.parametrize("name, six_d", [("ur5", True), ("panda", True), ("z1", False)])
+def test_the_tracking_fast_path_takes_the_descents_steps(name, six_d):
+    """`_quick` (the tracking solve without the descent's bookkeeping) lands where `_descend` lands from the same
+    start whenever it returns a result within the bounds: the same steps, so the fast path changes no solution."""
+    robot, _ = _arm(name)
+    solver = Solver(robot)
+    rng = np.random.default_rng(11)
+    inner = 0.1 * (robot.upper - robot.lower)
+    compared = 0
+    for _ in range(60):
+        q0 = rng.uniform(robot.lower + inner, robot.upper - inner)
+        p, r = robot.fk(q0 + rng.uniform(-0.5, 0.5, robot.nq) * robot.velocity / 30)
+        r = r if six_d else None
+        redundant = robot.nq > (6 if six_d else 3)
+        quick = solver._quick(q0, q0, p, r, None, redundant)
+        if quick is None or not quick.reachable:
+            continue
+        full = solver._descend(q0, p, r, solver.cfg.max_iterations)
+        assert full.reachable and full.iterations == quick.iterations
+        np.testing.assert_array_equal(quick.q, full.q)
+        compared += 1
+    assert compared > 40
+
+
+@pytest.mark.parametrize("name, six_d, predicted", [("default", True, True), ("panda", False, False)])
+def test_tracking_a_smooth_path_evaluates_one_jacobian_per_step(name, six_d, predicted):
+    """Tracking a smooth path: each frame evaluates the Jacobian once per step it takes, plus once at the
+    predicted start where the last motion carries on (non-redundant tasks); the start's otherwise comes from the
+    last solve. Most frames need at most one step."""
+    robot, _ = _arm(name)
+    solver = Solver(robot)
+    evaluations = []
+    evaluate = solver._evaluate
+
+    def counted(q):
+        evaluations[-1] += 1
+        return evaluate(q)
+
+    solver._evaluate = counted
+    path = _path(robot, 300)
+    q = path[0]
+    steps = []
+    for q_ref in path:
+        p, r = robot.fk(q_ref)
+        evaluations.append(0)
+        res = solver.solve(p, q, r if six_d else None, dt=1 / 30)
+        assert res.reachable
+        steps.append(res.iterations)
+        q = res.q
+    for n_eval, n_steps in list(zip(evaluations, steps))[2:]:  # (from the third frame: a motion to carry on)
+        assert n_eval == n_steps + (1 if predicted else 0)
+    assert np.mean(np.array(steps) <= 1) > 0.5
