@@ -470,8 +470,8 @@ def test_wide_position_path_on_a_6dof_arm_is_mostly_tracked_within_the_velocity_
 
 @pytest.mark.parametrize("name, six_d", [("ur5", True), ("panda", True), ("z1", False)])
 def test_the_tracking_fast_path_takes_the_descents_steps(name, six_d):
-    """`_quick` (the tracking solve without the descent's bookkeeping) lands where `_descend` lands from the same
-    start whenever it returns a result within the bounds: the same steps, so the fast path changes no solution."""
+    """`_quick` (the tracking solve without the descent's bookkeeping), not aiming off, lands where `_descend`
+    lands from the same start whenever it returns a result within the bounds: the same steps."""
     robot, _ = _arm(name)
     solver = Solver(robot)
     rng = np.random.default_rng(11)
@@ -482,6 +482,7 @@ def test_the_tracking_fast_path_takes_the_descents_steps(name, six_d):
         p, r = robot.fk(q0 + rng.uniform(-0.5, 0.5, robot.nq) * robot.velocity / 30)
         r = r if six_d else None
         redundant = robot.nq > (6 if six_d else 3)
+        solver._aim = None
         quick = solver._quick(q0, q0, p, r, None, redundant)
         if quick is None or not quick.reachable:
             continue
@@ -520,3 +521,25 @@ def test_tracking_a_smooth_path_evaluates_one_jacobian_per_step(name, six_d, pre
     for n_eval, n_steps in list(zip(evaluations, steps))[2:]:  # (from the third frame: a motion to carry on)
         assert n_eval == n_steps + (1 if predicted else 0)
     assert np.mean(np.array(steps) <= 1) > 0.5
+
+
+def test_aiming_off_makes_one_step_per_frame_on_a_smooth_position_path():
+    """UR5, position goals about the neutral posture: one damped least-squares step from the last solution leaves
+    about the tolerance (the kinematics' curvature), so half the frames took a second step; aiming the first step
+    off by the last frame's residual lands nearly every frame in one, without moving the solutions off the goal."""
+    robot, _ = _arm("ur5")
+    path = _path(robot, 300)
+    one_step = {}
+    for aim in (True, False):
+        solver = Solver(robot)
+        q, steps = path[0], []
+        for q_ref in path:
+            p, _ = robot.fk(q_ref)
+            if not aim:
+                solver._aim = None
+            res = solver.solve(p, q, None, dt=1 / 30)
+            assert res.reachable and _errors(robot, res.q, p)[0] <= solver.cfg.tolerance_m
+            steps.append(res.iterations)
+            q = res.q
+        one_step[aim] = np.mean(np.array(steps[1:]) <= 1)
+    assert one_step[True] > 0.95 and one_step[False] < 0.8

@@ -155,6 +155,7 @@ class Solver:
         self._cache_J: np.ndarray | None = None
         self._eyes = {3: np.eye(3), 6: np.eye(6)}
         self._ones9 = np.ones(9)
+        self._aim: np.ndarray | None = None  # the residual the tracking fast path aims off by (see `_quick`)
         self._placement = self.data.oMf[self.frame_id]  # (a view: it follows every evaluation)
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
         self._previous: np.ndarray | None = None  # the q the last warm solve started from
@@ -202,7 +203,7 @@ class Solver:
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
-            self._last = None
+            self._last, self._aim = None, None
             self._tracking()
             return self._cold(target_pos, target_rot)
         last = self._last
@@ -211,7 +212,7 @@ class Solver:
             q0 = last
         else:
             self._tracking()
-            self._failed = None
+            self._failed, self._aim = None, None
             q0 = np.minimum(np.maximum(np.asarray(q_warm, dtype=float), self.lower), self.upper)
             if not math.isfinite(q0 @ q0):
                 q0 = np.where(np.isnan(q0), self.neutral, q0)  # NaN survives the clipping above
@@ -302,7 +303,8 @@ class Solver:
         placement = self._placement
         w_rot = self.cfg.orientation_weight
         tol_m2, tol_rad2, clamp2 = self._tol_m2, self._tol_rad2, self._clamp2
-        q, weight, posture, last_cost, it = start, None, None, math.inf, 0
+        q, weight, posture, last_cost, it, aimed = start, None, None, math.inf, 0, False
+        aim, self._aim = self._aim, None
         while True:
             e = p_goal - placement.translation
             err2 = e.dot(e)
@@ -311,6 +313,10 @@ class Solver:
             else:
                 e_rot = pin.log3(r_goal.dot(placement.rotation.T))
                 rot2 = e_rot.dot(e_rot)
+            if it == 1 and aimed:
+                # What the first step left over, had it not aimed off: the next frame's first step aims off by it.
+                left = e if r_goal is None else np.concatenate((e, w_rot * e_rot))
+                self._aim = left if aim is None else left + aim
             if err2 <= tol_m2 and rot2 <= tol_rad2:
                 return IKResult(q, True, math.sqrt(err2), math.sqrt(rot2), it)
             cost = err2 + w_rot * w_rot * rot2
@@ -328,8 +334,18 @@ class Solver:
                 A = J * self._row_weights
                 e = np.concatenate((e, w_rot * e_rot))
                 size2 += w_rot * w_rot * rot2
-            if it == 0 and redundant:
-                weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
+            if it == 0:
+                if redundant:
+                    weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
+                # Aiming off: the first step of a frame leaves a residual (the kinematics' curvature over the step),
+                # and on a smooth path it is nearly the last frame's; aiming past the goal by it saves a step.
+                # (Position goals only: on the 7-joint arm's 6D goals it missed more frames on the wide paths.
+                # A clamped first step: a far goal, nothing to learn from.)
+                aimed = r_goal is None and size2 < clamp2
+                if aim is not None and (not aimed or len(aim) != len(e)):
+                    aim = None
+                if aim is not None:
+                    e = e + aim
             q = q + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
             posture = None
             if not self._inside(q, q0, dt):
