@@ -637,17 +637,19 @@ class Solver:
         POSTURE_SPEED of the velocity limit. Neither (None, None) while every joint is within NEAR_LIMIT half ranges
         of mid-range.
         """
-        if _within(q, self._near_box):
+        joints = q.tolist()
+        if _within_list(joints, self._near_box):
             return None, None
-        # (Python floats: on 6-7 joints a dozen numpy calls cost ~3x this loop)
+        # (Python floats: on 6-7 joints a dozen numpy calls cost ~3x this loop; one array for both halves)
         weight, posture = [], []
-        for qi, (mid, inv_half, gain, cap) in zip(q.tolist(), self._limit_terms):
+        for qi, (mid, inv_half, gain, cap) in zip(joints, self._limit_terms):
             u = (qi - mid) * inv_half
             w = 1.0 - u * u
             weight.append(1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24)))
             push = gain * u * u * u
             posture.append(cap if push > cap else -cap if push < -cap else push)
-        return np.array(weight), (np.array(posture) if self._posture_gain > 0 else None)
+        both = np.array(weight + posture)
+        return both[: self._nq], (both[self._nq :] if self._posture_gain > 0 else None)
 
     def _step(
         self,
@@ -688,7 +690,11 @@ def _clip(q: np.ndarray, box: tuple[list, list]) -> np.ndarray:
 
 def _within(q: np.ndarray, box: tuple[list, list]) -> bool:
     """Whether q lies within the box (bounds as Python floats: a loop is cheaper than numpy on 6-7 joints)."""
-    for x, lo, hi in zip(q.tolist(), *box):
+    return _within_list(q.tolist(), box)
+
+
+def _within_list(q: list[float], box: tuple[list, list]) -> bool:
+    for x, lo, hi in zip(q, *box):
         if x < lo or x > hi:
             return False
     return True
