@@ -488,7 +488,7 @@ def test_the_tracking_fast_path_takes_the_descents_steps(name, six_d):
             continue
         full = solver._descend(q0, p, r, solver.cfg.max_iterations)
         assert full.reachable and full.iterations == quick.iterations
-        np.testing.assert_array_equal(quick.q, full.q)
+        np.testing.assert_allclose(quick.q, full.q, rtol=0, atol=1e-12)  # (position goals: Python floats)
         compared += 1
     assert compared > 40
 

@@ -299,24 +299,18 @@ class Solver:
         grow (the descent handles those from `start`)."""
         if start is not q0 and not self._inside(start, q0, dt):
             return None
+        if r_goal is None:
+            return self._quick_position(q0, start, p_goal, dt, redundant)
         J = self._cache_J if start is self._cache_q else self._evaluate(start)
         placement = self._placement
         w_rot = self.cfg.orientation_weight
         tol_m2, tol_rad2, clamp2 = self._tol_m2, self._tol_rad2, self._clamp2
-        q, weight, posture, last_cost, it, aimed = start, None, None, math.inf, 0, False
-        aim, self._aim = self._aim, None
+        q, weight, posture, last_cost, it = start, None, None, math.inf, 0
         while True:
             e = p_goal - placement.translation
             err2 = e.dot(e)
-            if r_goal is None:
-                rot2 = 0.0
-            else:
-                e_rot = pin.log3(r_goal.dot(placement.rotation.T))
-                rot2 = e_rot.dot(e_rot)
-            if it == 1 and aimed:
-                # What the first step left over, had it not aimed off: the next frame's first step aims off by it.
-                left = e if r_goal is None else np.concatenate((e, w_rot * e_rot))
-                self._aim = left if aim is None else left + aim
+            e_rot = pin.log3(r_goal.dot(placement.rotation.T))
+            rot2 = e_rot.dot(e_rot)
             if err2 <= tol_m2 and rot2 <= tol_rad2:
                 return IKResult(q, True, math.sqrt(err2), math.sqrt(rot2), it)
             cost = err2 + w_rot * w_rot * rot2
@@ -328,26 +322,56 @@ class Solver:
             if err2 > clamp2:  # (see _descend)
                 e *= math.sqrt(clamp2 / err2)
                 size2 = clamp2
-            if r_goal is None:
-                A = J[:3]
-            else:
-                A = J * self._row_weights
-                e = np.concatenate((e, w_rot * e_rot))
-                size2 += w_rot * w_rot * rot2
-            if it == 0:
-                if redundant:
-                    weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
-                # Aiming off: the first step of a frame leaves a residual (the kinematics' curvature over the step),
-                # and on a smooth path it is nearly the last frame's; aiming past the goal by it saves a step.
-                # (Position goals only: on the 7-joint arm's 6D goals it missed more frames on the wide paths.
-                # A clamped first step: a far goal, nothing to learn from.)
-                aimed = r_goal is None and size2 < clamp2
-                if aim is not None and (not aimed or len(aim) != len(e)):
-                    aim = None
-                if aim is not None:
-                    e = e + aim
+            A = J * self._row_weights
+            e = np.concatenate((e, w_rot * e_rot))
+            size2 += w_rot * w_rot * rot2
+            if it == 0 and redundant:
+                weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
             q = q + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
             posture = None
+            if not self._inside(q, q0, dt):
+                return None
+            J = self._evaluate(q)
+            it += 1
+
+    def _quick_position(
+        self, q0: np.ndarray, start: np.ndarray, p_goal: np.ndarray, dt: float | None, redundant: bool
+    ) -> IKResult | None:
+        """`_quick` for a position goal, in Python floats (on 3 rows and 6-7 joints a numpy call costs more than
+        the arithmetic it does). The first step aims off: it leaves a residual (the kinematics' curvature over the
+        step), and on a smooth path that is nearly the last frame's, so aiming past the goal by it saves a step.
+        (6D goals do not aim off: on the 7-joint arm it missed more frames on the wide paths.)"""
+        J = self._cache_J if start is self._cache_q else self._evaluate(start)
+        placement = self._placement
+        g0, g1, g2 = p_goal.tolist()
+        tol_m2, clamp2 = self._tol_m2, self._clamp2
+        q, weight, last, it, learn = start, None, math.inf, 0, False
+        aim, self._aim = self._aim, None
+        while True:
+            t0, t1, t2 = placement.translation.tolist()
+            e0, e1, e2 = g0 - t0, g1 - t1, g2 - t2
+            err2 = e0 * e0 + e1 * e1 + e2 * e2
+            if it == 1 and learn:  # what the first step left over, had it not aimed off: the next frame's aim
+                self._aim = (e0, e1, e2) if aim is None else (e0 + aim[0], e1 + aim[1], e2 + aim[2])
+            if err2 <= tol_m2:
+                return IKResult(q, True, math.sqrt(err2), 0.0, it)
+            if err2 >= last:
+                return None
+            if it == QUICK_STEPS:
+                return IKResult(q, False, math.sqrt(err2), 0.0, it)
+            last, size2 = err2, err2
+            if err2 > clamp2:  # (see _descend)
+                scale = math.sqrt(clamp2 / err2)
+                e0, e1, e2, size2 = e0 * scale, e1 * scale, e2 * scale, clamp2
+            if it == 0:
+                learn = size2 == err2  # (a clamped first step: a far goal, nothing to learn from)
+                if learn and aim is not None:
+                    e0, e1, e2 = e0 + aim[0], e1 + aim[1], e2 + aim[2]
+            first = redundant and it == 0
+            dq, weight = self._position_step(J, (e0, e1, e2), q, self.cfg.damping + self._lm * size2, first, weight, dt)
+            if dq is None:
+                return None
+            q = np.array([x + d for x, d in zip(q.tolist(), dq)])
             if not self._inside(q, q0, dt):
                 return None
             J = self._evaluate(q)
@@ -603,6 +627,83 @@ class Solver:
         err_m = math.sqrt(e @ e)
         err_rad = float(np.linalg.norm(pin.log3(r_goal @ placement.rotation.T))) if six_d else 0.0
         return IKResult(q, err_m <= cfg.tolerance_m and err_rad <= cfg.tolerance_rad, err_m, err_rad, it)
+
+    def _position_step(
+        self,
+        J: np.ndarray,
+        e: tuple[float, float, float],
+        q: np.ndarray,
+        damping: float,
+        first: bool,
+        weight: list | None,
+        dt: float | None,
+    ) -> tuple[list | None, list | None]:
+        """`_step` for a position goal (3 rows) in Python floats, the limit weights and posture (`_limits`) worked
+        out in the same pass over the joints: on 6-7 joints a dozen numpy calls cost about twice this. With
+        `first` the weights and posture come from q (redundant arms, first step), else `weight` is kept and there
+        is no posture; without dt the step is bounded as in `_step`. Returns (dq, weights), or (None, weight) if the
+        damped matrix is not numerically SPD."""
+        r0, r1, r2 = J[:3].tolist()
+        e0, e1, e2 = e
+        m00 = m11 = m22 = damping
+        m01 = m02 = m12 = 0.0
+        push = None
+        if first:
+            joints = q.tolist()
+            if not _within_list(joints, self._near_box):
+                weight, push = [], []
+                for qi, a, b, c, (mid, inv_half, gain, cap) in zip(joints, r0, r1, r2, self._limit_terms):
+                    u = (qi - mid) * inv_half
+                    w = 1.0 - u * u
+                    w = 1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24))  # (as in _limits)
+                    p = gain * u * u * u
+                    p = cap if p > cap else -cap if p < -cap else p
+                    weight.append(w)
+                    push.append(p)
+                    wa, wb, wc = w * a, w * b, w * c
+                    m00, m01, m02 = m00 + wa * a, m01 + wa * b, m02 + wa * c
+                    m11, m12, m22 = m11 + wb * b, m12 + wb * c, m22 + wc * c
+                    e0, e1, e2 = e0 - a * p, e1 - b * p, e2 - c * p
+        elif weight is not None:
+            for a, b, c, w in zip(r0, r1, r2, weight):
+                wa, wb, wc = w * a, w * b, w * c
+                m00, m01, m02 = m00 + wa * a, m01 + wa * b, m02 + wa * c
+                m11, m12, m22 = m11 + wb * b, m12 + wb * c, m22 + wc * c
+        if weight is None:
+            for a, b, c in zip(r0, r1, r2):
+                m00, m01, m02 = m00 + a * a, m01 + a * b, m02 + a * c
+                m11, m12, m22 = m11 + b * b, m12 + b * c, m22 + c * c
+        # (Cholesky of the 3x3 matrix, then the two triangular solves)
+        if m00 <= 0.0:
+            return None, weight
+        l00 = math.sqrt(m00)
+        l10, l20 = m01 / l00, m02 / l00
+        d11 = m11 - l10 * l10
+        if d11 <= 0.0:
+            return None, weight
+        l11 = math.sqrt(d11)
+        l21 = (m12 - l20 * l10) / l11
+        d22 = m22 - l20 * l20 - l21 * l21
+        if d22 <= 0.0:
+            return None, weight
+        l22 = math.sqrt(d22)
+        y0 = e0 / l00
+        y1 = (e1 - l10 * y0) / l11
+        x2 = (e2 - l20 * y0 - l21 * y1) / l22 / l22
+        x1 = (y1 - l21 * x2) / l11
+        x0 = (y0 - l10 * x1 - l20 * x2) / l00
+        if weight is None:
+            dq = [a * x0 + b * x1 + c * x2 for a, b, c in zip(r0, r1, r2)]
+        elif push is None:
+            dq = [w * (a * x0 + b * x1 + c * x2) for a, b, c, w in zip(r0, r1, r2, weight)]
+        else:
+            dq = [w * (a * x0 + b * x1 + c * x2) + p for a, b, c, w, p in zip(r0, r1, r2, weight, push)]
+        if dt is None:
+            size2 = sum(d * d for d in dq)
+            if size2 > self._max_step2:
+                scale = math.sqrt(self._max_step2 / size2)
+                dq = [d * scale for d in dq]
+        return dq, weight
 
     def _box(
         self,
