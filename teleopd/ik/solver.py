@@ -371,11 +371,29 @@ class Solver:
             dq, weight = self._position_step(J, (e0, e1, e2), q, self.cfg.damping + self._lm * size2, first, weight, dt)
             if dq is None:
                 return None
-            q = np.array([x + d for x, d in zip(q.tolist(), dq)])
-            if not self._inside(q, q0, dt):
+            stepped = self._stepped(q, q0, dq, dt)
+            if stepped is None:
                 return None
+            q = np.array(stepped)
             J = self._evaluate(q)
             it += 1
+
+    def _stepped(self, q: np.ndarray, q0: np.ndarray, dq: list, dt: float | None) -> list | None:
+        """q + dq as Python floats, or None if that leaves the joint limits or (with dt) the velocity box around q0."""
+        out = []
+        if dt is None:
+            for x, d, low, high in zip(q.tolist(), dq, *self._limit_box):
+                x += d
+                if x < low or x > high:
+                    return None
+                out.append(x)
+            return out
+        for x, d, x0, r, low, high in zip(q.tolist(), dq, q0.tolist(), self._reach, *self._limit_box):
+            x += d
+            if x < low or x > high or x - x0 > r or x0 - x > r:
+                return None
+            out.append(x)
+        return out
 
     def _retry_within_reach(
         self, missed: IKResult, p_goal: np.ndarray, r_goal: np.ndarray | None, box: tuple[list, list]
