@@ -7,9 +7,12 @@ are frozen at the bound while the others re-solve.
 
 Tracking (a warm solve from the solver's own last solution) carries the last motion on as its first guess
 (predictor-corrector), so a path through a singularity leaves it on the branch it was moving along instead of
-bouncing back onto the mirrored one. On redundant tasks (7-DOF 6D, 6-DOF position-only) the null space is
-used only to keep joints away from their limits (weighted least norm plus a push p that vanishes mid-range),
-never to pull toward a fixed posture, so a goal that holds still leaves the arm still.
+bouncing back onto the mirrored one. A tracking solve first takes up to QUICK_STEPS of the same steps without the
+descent's bookkeeping (`_quick`; position goals in Python floats, their first step aimed off by the residual the
+last frame's first step left), which is all most frames of a smooth path need. On redundant tasks (7-DOF 6D,
+6-DOF position-only) the null space is used only to keep joints away from their limits (weighted least norm plus
+a push p that vanishes mid-range), never to pull toward a fixed posture, so a goal that holds still leaves the
+arm still.
 A warm solve (with `dt`) that misses the goal retries from random postures within the frame's reach. When
 tracking is stuck all the same, by more than SWITCH_AFTER_M (typically a joint at its limit on a posture from
 which the goal continues only through it), the solution nearest in time at the velocity limits is looked for
