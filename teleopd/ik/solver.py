@@ -228,7 +228,8 @@ class Solver:
         # redundant arm: there the motion would carry on in the null space, with nothing to stop it.
         predict = continuing and not redundant
         # The common tracking case first: the prediction, or one step from it, meets the goal within bounds.
-        result = self._quick(q0, q0 + (q0 - self._previous) if predict else q0, target_pos, target_rot, dt, redundant)
+        start = self._carried(q0, dt) if predict else q0
+        result = None if start is None else self._quick(q0, start, target_pos, target_rot, dt, redundant)
         if result is None or not result.reachable:
             box = self._limit_box if dt is None else self._velocity_box(q0)
             if result is not None:  # (steps within the bounds that missed the goal: the descent goes on from there)
@@ -299,9 +300,7 @@ class Solver:
         """Up to QUICK_STEPS steps from `start`, the steps `_descend` takes, without its bookkeeping (a frame of a
         smooth path rarely needs more). The result once a pose meets the goal; else the last pose (not reachable)
         for the descent to go on from; None if `start` or a step leaves the bounds, or a step makes the error
-        grow (the descent handles those from `start`)."""
-        if start is not q0 and not self._inside(start, q0, dt):
-            return None
+        grow (the descent handles those from `start`). `start` lies within the bounds."""
         if r_goal is None:
             return self._quick_position(q0, start, p_goal, dt, redundant)
         J = self._cache_J if start is self._cache_q else self._evaluate(start)
@@ -380,6 +379,19 @@ class Solver:
             q = np.array(stepped)
             J = self._evaluate(q)
             it += 1
+
+    def _carried(self, q0: np.ndarray, dt: float | None) -> np.ndarray | None:
+        """q0 plus the motion that led to it, or None if that leaves the bounds (see `_stepped`)."""
+        carried = [x + x - y for x, y in zip(q0.tolist(), self._previous.tolist())]
+        if dt is None:
+            inside = _within_list(carried, self._limit_box)
+        else:
+            inside = True
+            for x, x0, r, low, high in zip(carried, q0.tolist(), self._reach, *self._limit_box):
+                if x < low or x > high or x - x0 > r or x0 - x > r:
+                    inside = False
+                    break
+        return np.array(carried) if inside else None
 
     def _stepped(self, q: np.ndarray, q0: np.ndarray, dq: list, dt: float | None) -> list | None:
         """q + dq as Python floats, or None if that leaves the joint limits or (with dt) the velocity box around q0."""
