@@ -158,7 +158,7 @@ class Solver:
         self._cache_J: np.ndarray | None = None
         self._eyes = {3: np.eye(3), 6: np.eye(6)}
         self._ones9 = np.ones(9)
-        self._aim: np.ndarray | None = None  # the residual the tracking fast path aims off by (see `_quick`)
+        self._aim: tuple[float, float, float] | None = None  # the residual position tracking aims off by
         self._placement = self.data.oMf[self.frame_id]  # (a view: it follows every evaluation)
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
         self._previous: np.ndarray | None = None  # the q the last warm solve started from
@@ -227,7 +227,7 @@ class Solver:
         # bending the same way instead of stalling and bouncing back onto the mirrored branch. Not on a
         # redundant arm: there the motion would carry on in the null space, with nothing to stop it.
         predict = continuing and not redundant
-        # The common tracking case first: the prediction, or one step from it, meets the goal within bounds.
+        # The common tracking case first: the prediction, or a few steps from it, meet the goal within bounds.
         start = self._carried(q0, dt) if predict else q0
         result = None if start is None else self._quick(q0, start, target_pos, target_rot, dt, redundant)
         if result is None or not result.reachable:
@@ -299,8 +299,8 @@ class Solver:
     ) -> IKResult | None:
         """Up to QUICK_STEPS steps from `start`, the steps `_descend` takes, without its bookkeeping (a frame of a
         smooth path rarely needs more). The result once a pose meets the goal; else the last pose (not reachable)
-        for the descent to go on from; None if `start` or a step leaves the bounds, or a step makes the error
-        grow (the descent handles those from `start`). `start` lies within the bounds."""
+        for the descent to go on from; None if a step leaves the bounds or makes the error grow (the descent
+        handles those from `start`). The caller has checked that `start` lies within the bounds."""
         if r_goal is None:
             return self._quick_position(q0, start, p_goal, dt, redundant)
         J = self._cache_J if start is self._cache_q else self._evaluate(start)
