@@ -7,9 +7,12 @@ are frozen at the bound while the others re-solve.
 
 Tracking (a warm solve from the solver's own last solution) carries the last motion on as its first guess
 (predictor-corrector), so a path through a singularity leaves it on the branch it was moving along instead of
-bouncing back onto the mirrored one. On redundant tasks (7-DOF 6D, 6-DOF position-only) the null space is
-used only to keep joints away from their limits (weighted least norm plus a push p that vanishes mid-range),
-never to pull toward a fixed posture, so a goal that holds still leaves the arm still.
+bouncing back onto the mirrored one. A tracking solve first takes up to QUICK_STEPS of the same steps without the
+descent's bookkeeping (`_quick`; position goals in Python floats, their first step aimed off by the residual the
+last frame's first step left), which is all most frames of a smooth path need. On redundant tasks (7-DOF 6D,
+6-DOF position-only) the null space is used only to keep joints away from their limits (weighted least norm plus
+a push p that vanishes mid-range), never to pull toward a fixed posture, so a goal that holds still leaves the
+arm still.
 A warm solve (with `dt`) that misses the goal retries from random postures within the frame's reach. When
 tracking is stuck all the same, by more than SWITCH_AFTER_M (typically a joint at its limit on a posture from
 which the goal continues only through it), the solution nearest in time at the velocity limits is looked for
@@ -92,6 +95,8 @@ REACH_SEEDS = 8
 # one. Why: they cost more than the rest of a tracking step, and they matter where a joint heads into a limit,
 # not mid-range (tracking accuracy on the benchmark paths is unchanged without them there).
 NEAR_LIMIT = 0.3
+# A tracking solve first takes up to this many plain steps without the descent's bookkeeping (see `_quick`).
+QUICK_STEPS = 3
 
 
 class IKResult(NamedTuple):
@@ -151,6 +156,10 @@ class Solver:
         self._position_only = robot.position_only
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
+        self._eyes = {3: np.eye(3), 6: np.eye(6)}
+        self._ones9 = np.ones(9)
+        self._aim: tuple[float, float, float] | None = None  # the residual position tracking aims off by
+        self._placement = self.data.oMf[self.frame_id]  # (a view: it follows every evaluation)
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
         self._previous: np.ndarray | None = None  # the q the last warm solve started from
         self._limit_box = self.lower.tolist(), self.upper.tolist()
@@ -166,6 +175,7 @@ class Solver:
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
         self._error_clamp = 0.2  # metres
+        self._clamp2 = self._error_clamp**2
         # Iterations a cold start may spend over all its seeds: bounds the stall (~3 ms) on an
         # out-of-reach goal, which otherwise tries every restart.
         self.cold_budget = 150
@@ -192,11 +202,11 @@ class Solver:
             target_rot = None
         # (x.x and a sum are finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
         if not math.isfinite(target_pos.dot(target_pos)) or (
-            target_rot is not None and not math.isfinite(target_rot.sum())
+            target_rot is not None and not math.isfinite(target_rot.reshape(9).dot(self._ones9))
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
-            self._last = None
+            self._last, self._aim = None, None
             self._tracking()
             return self._cold(target_pos, target_rot)
         last = self._last
@@ -205,30 +215,31 @@ class Solver:
             q0 = last
         else:
             self._tracking()
-            self._failed = None
+            self._failed, self._aim = None, None
             q0 = np.minimum(np.maximum(np.asarray(q_warm, dtype=float), self.lower), self.upper)
             if not math.isfinite(q0 @ q0):
                 q0 = np.where(np.isnan(q0), self.neutral, q0)  # NaN survives the clipping above
-        if dt is None:
-            box = self._limit_box
-        else:
-            if dt != self._reach_dt:
-                self._reach_dt, self._reach = dt, (self._velocity * max(float(dt), 0.0)).tolist()
-            # The velocity box around q0 within the joint limits, as Python floats (cheap on 6-7 joints).
-            lo, hi = [], []
-            for x, r, low, high in zip(q0.tolist(), self._reach, *self._limit_box):
-                lo.append(low if x - r < low else x - r)
-                hi.append(high if x + r > high else x + r)
-            box = lo, hi
+        if dt is not None and dt != self._reach_dt:
+            self._reach_dt, self._reach = dt, (self._velocity * max(float(dt), 0.0)).tolist()
         redundant = self._nq > (3 if target_rot is None else 6)
         # Continuing from the last solution, its motion carries on (predictor-corrector): through a
         # singularity, where the task says nothing about one direction, an elbow passing straight keeps
         # bending the same way instead of stalling and bouncing back onto the mirrored branch. Not on a
         # redundant arm: there the motion would carry on in the null space, with nothing to stop it.
-        start = q0
-        if continuing and not redundant:
-            start = _clip(q0 + (q0 - self._previous), box)
-        result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, box)
+        predict = continuing and not redundant
+        # The common tracking case first: the prediction, or a few steps from it, meet the goal within bounds.
+        start = self._carried(q0, dt) if predict else q0
+        result = None if start is None else self._quick(q0, start, target_pos, target_rot, dt, redundant)
+        if result is None or not result.reachable:
+            box = self._limit_box if dt is None else self._velocity_box(q0)
+            if result is not None:  # (steps within the bounds that missed the goal: the descent goes on from there)
+                done = result.iterations
+                budget = self.cfg.max_iterations - done
+                result = self._descend(result.q, target_pos, target_rot, budget, False, box, posture_step=False)
+                result = result._replace(iterations=result.iterations + done)
+            else:
+                start = _clip(q0 + (q0 - self._previous), box) if predict else q0
+                result = self._descend(start, target_pos, target_rot, self.cfg.max_iterations, False, box)
         if not result.reachable and continuing and dt is not None:
             result = self._retry_within_reach(result, target_pos, target_rot, box)
         if result.reachable:
@@ -259,6 +270,145 @@ class Solver:
         result = self.solve(target_pos, self.q, target_rot, dt)
         self.q = result.q
         return result
+
+    def _velocity_box(self, q0: np.ndarray) -> tuple[list, list]:
+        """The velocity box around q0 within the joint limits, as Python floats (cheap on 6-7 joints)."""
+        lo, hi = [], []
+        for x, r, low, high in zip(q0.tolist(), self._reach, *self._limit_box):
+            lo.append(low if x - r < low else x - r)
+            hi.append(high if x + r > high else x + r)
+        return lo, hi
+
+    def _inside(self, q: np.ndarray, q0: np.ndarray, dt: float | None) -> bool:
+        """Whether q lies within the joint limits and (with dt) the velocity box around q0."""
+        if dt is None:
+            return _within(q, self._limit_box)
+        for x, x0, r, low, high in zip(q.tolist(), q0.tolist(), self._reach, *self._limit_box):
+            if x < low or x > high or x - x0 > r or x0 - x > r:
+                return False
+        return True
+
+    def _quick(
+        self,
+        q0: np.ndarray,
+        start: np.ndarray,
+        p_goal: np.ndarray,
+        r_goal: np.ndarray | None,
+        dt: float | None,
+        redundant: bool,
+    ) -> IKResult | None:
+        """Up to QUICK_STEPS steps from `start`, the steps `_descend` takes, without its bookkeeping (a frame of a
+        smooth path rarely needs more). The result once a pose meets the goal; else the last pose (not reachable)
+        for the descent to go on from; None if a step leaves the bounds or makes the error grow (the descent
+        handles those from `start`). The caller has checked that `start` lies within the bounds."""
+        if r_goal is None:
+            return self._quick_position(q0, start, p_goal, dt, redundant)
+        J = self._cache_J if start is self._cache_q else self._evaluate(start)
+        placement = self._placement
+        w_rot = self.cfg.orientation_weight
+        tol_m2, tol_rad2, clamp2 = self._tol_m2, self._tol_rad2, self._clamp2
+        q, weight, posture, last_cost, it = start, None, None, math.inf, 0
+        while True:
+            e = p_goal - placement.translation
+            err2 = e.dot(e)
+            e_rot = pin.log3(r_goal.dot(placement.rotation.T))
+            rot2 = e_rot.dot(e_rot)
+            if err2 <= tol_m2 and rot2 <= tol_rad2:
+                return IKResult(q, True, math.sqrt(err2), math.sqrt(rot2), it)
+            cost = err2 + w_rot * w_rot * rot2
+            if cost >= last_cost:
+                return None
+            if it == QUICK_STEPS:
+                return IKResult(q, False, math.sqrt(err2), math.sqrt(rot2), it)
+            last_cost, size2 = cost, err2
+            if err2 > clamp2:  # (see _descend)
+                e *= math.sqrt(clamp2 / err2)
+                size2 = clamp2
+            A = J * self._row_weights
+            e = np.concatenate((e, w_rot * e_rot))
+            size2 += w_rot * w_rot * rot2
+            if it == 0 and redundant:
+                weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
+            q = q + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
+            posture = None
+            if not self._inside(q, q0, dt):
+                return None
+            J = self._evaluate(q)
+            it += 1
+
+    def _quick_position(
+        self, q0: np.ndarray, start: np.ndarray, p_goal: np.ndarray, dt: float | None, redundant: bool
+    ) -> IKResult | None:
+        """`_quick` for a position goal, in Python floats (on 3 rows and 6-7 joints a numpy call costs more than
+        the arithmetic it does). The first step aims off: it leaves a residual (the kinematics' curvature over the
+        step), and on a smooth path that is nearly the last frame's, so aiming past the goal by it saves a step.
+        (6D goals do not aim off: on the 7-joint arm it missed more frames on the wide paths.)"""
+        J = self._cache_J if start is self._cache_q else self._evaluate(start)
+        placement = self._placement
+        g0, g1, g2 = p_goal.tolist()
+        tol_m2, clamp2 = self._tol_m2, self._clamp2
+        q, weight, last, it, learn = start, None, math.inf, 0, False
+        aim, self._aim = self._aim, None
+        while True:
+            t0, t1, t2 = placement.translation.tolist()
+            e0, e1, e2 = g0 - t0, g1 - t1, g2 - t2
+            err2 = e0 * e0 + e1 * e1 + e2 * e2
+            if it == 1 and learn:  # what the first step left over, had it not aimed off: the next frame's aim
+                self._aim = (e0, e1, e2) if aim is None else (e0 + aim[0], e1 + aim[1], e2 + aim[2])
+            if err2 <= tol_m2:
+                return IKResult(q, True, math.sqrt(err2), 0.0, it)
+            if err2 >= last:
+                return None
+            if it == QUICK_STEPS:
+                return IKResult(q, False, math.sqrt(err2), 0.0, it)
+            last, size2 = err2, err2
+            if err2 > clamp2:  # (see _descend)
+                scale = math.sqrt(clamp2 / err2)
+                e0, e1, e2, size2 = e0 * scale, e1 * scale, e2 * scale, clamp2
+            if it == 0:
+                learn = size2 == err2  # (a clamped first step: a far goal, nothing to learn from)
+                if learn and aim is not None:
+                    e0, e1, e2 = e0 + aim[0], e1 + aim[1], e2 + aim[2]
+            first = redundant and it == 0
+            dq, weight = self._position_step(J, (e0, e1, e2), q, self.cfg.damping + self._lm * size2, first, weight, dt)
+            if dq is None:
+                return None
+            stepped = self._stepped(q, q0, dq, dt)
+            if stepped is None:
+                return None
+            q = np.array(stepped)
+            J = self._evaluate(q)
+            it += 1
+
+    def _carried(self, q0: np.ndarray, dt: float | None) -> np.ndarray | None:
+        """q0 plus the motion that led to it, or None if that leaves the bounds (see `_stepped`)."""
+        carried = [x + x - y for x, y in zip(q0.tolist(), self._previous.tolist())]
+        if dt is None:
+            inside = _within_list(carried, self._limit_box)
+        else:
+            inside = True
+            for x, x0, r, low, high in zip(carried, q0.tolist(), self._reach, *self._limit_box):
+                if x < low or x > high or x - x0 > r or x0 - x > r:
+                    inside = False
+                    break
+        return np.array(carried) if inside else None
+
+    def _stepped(self, q: np.ndarray, q0: np.ndarray, dq: list, dt: float | None) -> list | None:
+        """q + dq as Python floats, or None if that leaves the joint limits or (with dt) the velocity box around q0."""
+        out = []
+        if dt is None:
+            for x, d, low, high in zip(q.tolist(), dq, *self._limit_box):
+                x += d
+                if x < low or x > high:
+                    return None
+                out.append(x)
+            return out
+        for x, d, x0, r, low, high in zip(q.tolist(), dq, q0.tolist(), self._reach, *self._limit_box):
+            x += d
+            if x < low or x > high or x - x0 > r or x0 - x > r:
+                return None
+            out.append(x)
+        return out
 
     def _retry_within_reach(
         self, missed: IKResult, p_goal: np.ndarray, r_goal: np.ndarray | None, box: tuple[list, list]
@@ -430,8 +580,10 @@ class Solver:
         max_iter: int,
         cold: bool = False,
         box: tuple[list, list] | None = None,
+        posture_step: bool = True,
     ) -> IKResult:
-        """Damped least-squares iterations from q, every iterate within `box` (default: the joint limits)."""
+        """Damped least-squares iterations from q, every iterate within `box` (default: the joint limits); the
+        posture acts on the first step unless `posture_step` is False (the first step was taken already)."""
         capped = box is None or box is self._limit_box  # (else the velocity box bounds every step)
         if box is None:
             box = self._limit_box
@@ -490,6 +642,8 @@ class Solver:
                 # push acts on the first step only: a goal that holds still leaves the arm still, and the
                 # later iterations converge on the task alone.
                 weight, posture = self._limits(q)
+                if not posture_step:
+                    posture = None
             # Damping grows with the error (Levenberg-Marquardt style): large steps stay stable far from
             # the goal and near singularities, and vanishes at convergence so the goal is met exactly.
             damping = cfg.damping + self._lm * size2
@@ -506,6 +660,83 @@ class Solver:
         err_m = math.sqrt(e @ e)
         err_rad = float(np.linalg.norm(pin.log3(r_goal @ placement.rotation.T))) if six_d else 0.0
         return IKResult(q, err_m <= cfg.tolerance_m and err_rad <= cfg.tolerance_rad, err_m, err_rad, it)
+
+    def _position_step(
+        self,
+        J: np.ndarray,
+        e: tuple[float, float, float],
+        q: np.ndarray,
+        damping: float,
+        first: bool,
+        weight: list | None,
+        dt: float | None,
+    ) -> tuple[list | None, list | None]:
+        """`_step` for a position goal (3 rows) in Python floats, the limit weights and posture (`_limits`) worked
+        out in the same pass over the joints: on 6-7 joints a dozen numpy calls cost about twice this. With
+        `first` the weights and posture come from q (redundant arms, first step), else `weight` is kept and there
+        is no posture; without dt the step is bounded as in `_step`. Returns (dq, weights), or (None, weight) if the
+        damped matrix is not numerically SPD."""
+        r0, r1, r2 = J[:3].tolist()
+        e0, e1, e2 = e
+        m00 = m11 = m22 = damping
+        m01 = m02 = m12 = 0.0
+        push = None
+        if first:
+            joints = q.tolist()
+            if not _within_list(joints, self._near_box):
+                weight, push = [], []
+                for qi, a, b, c, (mid, inv_half, gain, cap) in zip(joints, r0, r1, r2, self._limit_terms):
+                    u = (qi - mid) * inv_half
+                    w = 1.0 - u * u
+                    w = 1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24))  # (as in _limits)
+                    p = gain * u * u * u
+                    p = cap if p > cap else -cap if p < -cap else p
+                    weight.append(w)
+                    push.append(p)
+                    wa, wb, wc = w * a, w * b, w * c
+                    m00, m01, m02 = m00 + wa * a, m01 + wa * b, m02 + wa * c
+                    m11, m12, m22 = m11 + wb * b, m12 + wb * c, m22 + wc * c
+                    e0, e1, e2 = e0 - a * p, e1 - b * p, e2 - c * p
+        elif weight is not None:
+            for a, b, c, w in zip(r0, r1, r2, weight):
+                wa, wb, wc = w * a, w * b, w * c
+                m00, m01, m02 = m00 + wa * a, m01 + wa * b, m02 + wa * c
+                m11, m12, m22 = m11 + wb * b, m12 + wb * c, m22 + wc * c
+        if weight is None:
+            for a, b, c in zip(r0, r1, r2):
+                m00, m01, m02 = m00 + a * a, m01 + a * b, m02 + a * c
+                m11, m12, m22 = m11 + b * b, m12 + b * c, m22 + c * c
+        # (Cholesky of the 3x3 matrix, then the two triangular solves)
+        if m00 <= 0.0:
+            return None, weight
+        l00 = math.sqrt(m00)
+        l10, l20 = m01 / l00, m02 / l00
+        d11 = m11 - l10 * l10
+        if d11 <= 0.0:
+            return None, weight
+        l11 = math.sqrt(d11)
+        l21 = (m12 - l20 * l10) / l11
+        d22 = m22 - l20 * l20 - l21 * l21
+        if d22 <= 0.0:
+            return None, weight
+        l22 = math.sqrt(d22)
+        y0 = e0 / l00
+        y1 = (e1 - l10 * y0) / l11
+        x2 = (e2 - l20 * y0 - l21 * y1) / l22 / l22
+        x1 = (y1 - l21 * x2) / l11
+        x0 = (y0 - l10 * x1 - l20 * x2) / l00
+        if weight is None:
+            dq = [a * x0 + b * x1 + c * x2 for a, b, c in zip(r0, r1, r2)]
+        elif push is None:
+            dq = [w * (a * x0 + b * x1 + c * x2) for a, b, c, w in zip(r0, r1, r2, weight)]
+        else:
+            dq = [w * (a * x0 + b * x1 + c * x2) + p for a, b, c, w, p in zip(r0, r1, r2, weight, push)]
+        if dt is None:
+            size2 = sum(d * d for d in dq)
+            if size2 > self._max_step2:
+                scale = math.sqrt(self._max_step2 / size2)
+                dq = [d * scale for d in dq]
+        return dq, weight
 
     def _box(
         self,
@@ -540,17 +771,19 @@ class Solver:
         POSTURE_SPEED of the velocity limit. Neither (None, None) while every joint is within NEAR_LIMIT half ranges
         of mid-range.
         """
-        if _within(q, self._near_box):
+        joints = q.tolist()
+        if _within_list(joints, self._near_box):
             return None, None
-        # (Python floats: on 6-7 joints a dozen numpy calls cost ~3x this loop)
+        # (Python floats: on 6-7 joints a dozen numpy calls cost ~3x this loop; one array for both halves)
         weight, posture = [], []
-        for qi, (mid, inv_half, gain, cap) in zip(q.tolist(), self._limit_terms):
+        for qi, (mid, inv_half, gain, cap) in zip(joints, self._limit_terms):
             u = (qi - mid) * inv_half
             w = 1.0 - u * u
             weight.append(1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24)))
             push = gain * u * u * u
             posture.append(cap if push > cap else -cap if push < -cap else push)
-        return np.array(weight), (np.array(posture) if self._posture_gain > 0 else None)
+        both = np.array(weight + posture)
+        return both[: self._nq], (both[self._nq :] if self._posture_gain > 0 else None)
 
     def _step(
         self,
@@ -567,10 +800,9 @@ class Solver:
         rhs = e if posture is None else e - A.dot(posture)
         AW = A if weight is None else A * weight
         M = AW.dot(A.T)
-        for i in range(len(e)):
-            M[i, i] += damping
+        M += damping * self._eyes[len(e)]
         if _dposv is not None:
-            _, x, info = _dposv(M, rhs)
+            _, x, info = _dposv(M.T, rhs, overwrite_a=1)  # (M.T: the Fortran-ordered view LAPACK takes uncopied)
             if info != 0:  # pragma: no cover - not numerically SPD
                 x = np.linalg.solve(M, rhs)
         else:  # pragma: no cover - no scipy
@@ -592,7 +824,11 @@ def _clip(q: np.ndarray, box: tuple[list, list]) -> np.ndarray:
 
 def _within(q: np.ndarray, box: tuple[list, list]) -> bool:
     """Whether q lies within the box (bounds as Python floats: a loop is cheaper than numpy on 6-7 joints)."""
-    for x, lo, hi in zip(q.tolist(), *box):
+    return _within_list(q.tolist(), box)
+
+
+def _within_list(q: list[float], box: tuple[list, list]) -> bool:
+    for x, lo, hi in zip(q, *box):
         if x < lo or x > hi:
             return False
     return True
