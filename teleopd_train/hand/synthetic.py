@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import asdict
 
 import cv2
@@ -52,11 +53,14 @@ K = 62.0  # px·m at Kinect v1's 580 px
 HALF_M = K / 580.0  # the crop's metric half-window; the stored window is 1.5× it
 KINDS = ("open", "fist", "thumb_straight", "half")
 HELD = ("", "handle", "box", "under_palm")
+MAX_TRIES = 500  # hidden-hand draws in a row after which a subject is redrawn
 
 
-def subject_of(seed: int, i: int, variety: bool = False, model: str = "capsule") -> tuple[Subject, str]:
-    """Subject i of a dataset seed (independent of how many samples are drawn) and its family."""
-    rng = np.random.default_rng([seed, i, 0])
+def subject_of(seed: int, i: int, variety: bool = False, model: str = "capsule",
+               redraw: int = 0) -> tuple[Subject, str]:
+    """Subject i of a dataset seed (independent of how many samples are drawn) and its family;
+    `redraw` > 0: the replacement drawn for a subject whose hand can never be seen."""
+    rng = np.random.default_rng([seed, i, 0] + ([redraw] if redraw else []))
     if variety:
         return varied_subject(rng, i, model)
     return Subject.sample(rng, subject_id=i), "adult"
@@ -113,6 +117,24 @@ def hand_sample(rng: np.random.Generator, subject: Subject, closed: bool, sensor
     }
 
 
+def _subject_samples(seed: int, i: int, redraw: int, per_subject: int, sensor: Sensor, size: int, variety: bool,
+                     renderer: str) -> tuple[str, list] | None:
+    """Subject i's family and samples (balanced open/closed), or None if one sample finds the hand hidden
+    MAX_TRIES times in a row. A subject that is never redrawn gets exactly the samples it always had."""
+    subject, family = subject_of(seed, i, variety, renderer, redraw)
+    rng = np.random.default_rng([seed, i, 1] + ([redraw] if redraw else []))
+    samples = []
+    for j in range(per_subject):
+        closed = j % 2 == 1  # balanced within every subject
+        for _ in range(MAX_TRIES):
+            if (s := hand_sample(rng, subject, closed, sensor, size, variety)) is not None:
+                samples.append(s)
+                break
+        else:
+            return None
+    return family, samples
+
+
 def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_subjects: int | None = None,
              sensor: Sensor | None = None, progress: bool = True, variety: bool = False,
              renderer: str = "capsule") -> dict[str, np.ndarray]:
@@ -128,18 +150,17 @@ def generate(subjects: int, per_subject: int, seed: int, size: int = 96, test_su
     bar = tqdm(total=n, desc="hand crops", unit="img", disable=not progress, smoothing=0.05)
     families = []
     for i in range(subjects):
-        subject, family = subject_of(seed, i, variety, renderer)
+        redraw = 0
+        while (got := _subject_samples(seed, i, redraw, per_subject, sensor, size, variety, renderer)) is None:
+            redraw += 1  # e.g. a child's hand inside a wide sleeve: hidden in every pose
+            print(f"seed {seed} subject {i}: hand hidden in {MAX_TRIES} draws in a row, subject redrawn ({redraw})",
+                  file=sys.stderr)
+        family, samples = got
         families.append(family)
-        rng = np.random.default_rng([seed, i, 1])
-        for j in range(per_subject):
-            closed = j % 2 == 1  # balanced within every subject
-            while (s := hand_sample(rng, subject, closed, sensor, size, variety)) is None:
-                pass
-            crops[len(rows)] = s[0]
-            s[1]["subject"] = i
-            s[1]["family"] = FAMILIES.index(family)
-            s[1]["split"] = int(i >= subjects - test_subjects)
-            rows.append(s[1])
+        for crop, meta in samples:
+            crops[len(rows)] = crop
+            meta.update(subject=i, family=FAMILIES.index(family), split=int(i >= subjects - test_subjects))
+            rows.append(meta)
             bar.update()
     bar.close()
     out: dict[str, np.ndarray] = {"crops": crops}
