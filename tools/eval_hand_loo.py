@@ -157,10 +157,11 @@ def main(argv: list[str] | None = None) -> int:
         "held_out_profile": gather(files, lambda d: d["renderer"] != hr and d["profile"] == hp, None),
         "held_out_both": gather(files, lambda d: d["renderer"] == hr and d["profile"] == hp, None),
     }
-    trained = {"train_crops": int(len(y)), "epochs": args.epochs, "randomized_copies": args.randomize}
+    trained = {"train_crops": int(len(y)), "epochs": args.epochs, "randomized_copies": args.randomize,
+               "trained_on": [d["path"] for d in files if trained_on(d)] + args.extra}
     if args.model:
         loaded = HandClassifier.load(args.model)
-        # how the scored model was trained: the figures its training run wrote into its metadata
+        # how the scored model was trained (its files may differ from --data): what its training run wrote
         metrics = json.loads(loaded.metadata.get("metrics", "{}"))
         trained = {k: metrics.get(k, trained[k]) for k in trained}
         if (loaded.representation, loaded.orient) != (args.representation, args.orient):
@@ -187,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {"arch": arch.label(), "weights": count_weights(model), "representation": args.representation,
               "orient": args.orient, **trained, "hold_renderer": hr, "hold_profile": hp,
               "temperature": temperature, "fg_range": fg, "uncertain_below": args.uncertain_below,
-              "data": args.data, "trained_on": [d["path"] for d in files if trained_on(d)] + args.extra,
+              "data": args.data,
               "compare": compare.path, "model": args.model, "sets": {}}
     for name, (xs, ys) in sets.items():
         if not len(ys):
