@@ -50,17 +50,17 @@ def main(argv: list[str] | None = None) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(7, 3.9))
+        fig, ax = plt.subplots(figsize=(max(7.0, 1.4 * len(table) + 1), 4.4))
         width = 0.8 / len(table)
         for i, (name, row) in enumerate(table.items()):
             xs = [k + (i - (len(table) - 1) / 2) * width for k in range(len(SETS))]
             bars = ax.bar(xs, [row[s] for s in SETS], width, label=name)
-            ax.bar_label(bars, fmt="%.1f", fontsize=6)
+            ax.bar_label(bars, fmt="%.1f", fontsize=6, rotation=90, padding=2)
         ax.axhline(95, color="k", ls=":", lw=1, label="target 95 %")
         ax.set_xticks(range(len(SETS)), [s.replace("_", " ") for s in SETS], fontsize=8)
         ax.set_ylim(50, 100)
         ax.set_ylabel("per-frame accuracy, pooled over both folds (%)", fontsize=8)
-        ax.legend(fontsize=7, ncol=len(table) + 1, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
+        ax.legend(fontsize=7, ncol=(len(table) + 2) // 2, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
         fig.tight_layout()
         fig.savefig(args.png, dpi=110)
     return 0
