@@ -259,6 +259,34 @@ RECORDS: dict[str, Checker] = {
 }
 
 
+def _skeleton_fast(raw: dict) -> dict | None:
+    """A well-formed SkeletonFrame checked and copied without the general checkers' per-field calls and path
+    strings (it is decoded before every JointCommand); None for anything else, which the general check then
+    judges and names. Accepts exactly what that check accepts, with the same result."""
+    sensor_id, seq, stamp_ns, bodies = raw.get("sensor_id"), raw.get("seq"), raw.get("stamp_ns"), raw.get("bodies")
+    if not (type(sensor_id) is str and 0 < len(sensor_id) <= MAX_STR and type(seq) is int and 0 <= seq < 2**64
+            and type(stamp_ns) is int and -(2**63) <= stamp_ns < 2**63 and type(bodies) is list
+            and len(bodies) <= MAX_BODIES):
+        return None
+    out = []
+    for body in bodies:
+        if type(body) is not dict:
+            return None
+        body_id, joints = body.get("body_id"), body.get("joints")
+        if (type(body_id) is not int or not 0 <= body_id < 2**31 or type(joints) is not dict
+                or len(joints) != len(JOINT_NAMES) or body.get("confidence") is not None):
+            return None
+        checked = {}
+        for name in JOINT_NAMES:
+            x = joints.get(name)
+            if not (type(x) is list and len(x) == 3 and type(x[0]) is float and type(x[1]) is float
+                    and type(x[2]) is float and _isfinite(x[0]) and _isfinite(x[1]) and _isfinite(x[2])):
+                return None
+            checked[name] = x
+        out.append({"body_id": body_id, "joints": checked})
+    return {"sensor_id": sensor_id, "seq": seq, "stamp_ns": stamp_ns, "bodies": out}
+
+
 def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -> dict[str, Any]:
     """Parse and validate a payload; raise MessageError naming the bad field.
 
@@ -280,7 +308,7 @@ def decode(payload: bytes | bytearray | memoryview, expect: str | None = None) -
         raise MessageError("schema", f"schema: got {schema}, expected {expect} on this key")
     if raw.get("v") != VERSION or type(raw.get("v")) is not int:
         raise MessageError("version", f"v: unsupported version {raw.get('v')!r} of {schema} (supported: {VERSION})")
-    msg = RECORDS[schema](raw, "")
+    msg = (schema == "teleop.SkeletonFrame" and _skeleton_fast(raw)) or RECORDS[schema](raw, "")
     msg["schema"], msg["v"] = schema, VERSION
     if schema == "teleop.RobotState":
         _same_length(msg, ("positions", "velocities", "efforts"))

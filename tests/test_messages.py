@@ -169,3 +169,47 @@ def test_every_message_type_has_a_schema_file():
 
 def test_encoding_string():
     assert messages.encoding("teleop.DepthFrame") == "application/msgpack;teleop.DepthFrame/1"
+
+
+def _paths(x, prefix=()):
+    """Every path into a decoded message (dict keys, list indices), the root included."""
+    yield prefix
+    items = x.items() if type(x) is dict else enumerate(x) if type(x) is list else ()
+    for k, v in items:
+        yield from _paths(v, (*prefix, k))
+
+
+ODD_VALUES = st.one_of(st.none(), st.booleans(), st.integers(-2**65, 2**65), st.floats(allow_nan=True),
+                       st.text(max_size=3), st.binary(max_size=3), st.just([]), st.just({}),
+                       st.lists(st.floats(allow_nan=True), max_size=4),
+                       st.dictionaries(st.sampled_from(["x", "head", "body_id"]), st.integers(), max_size=2))
+
+
+@settings(max_examples=1500, deadline=None)
+@given(skeleton_frames(), st.data())
+def test_skeleton_fast_path_agrees_with_the_general_check(msg, data):
+    """The SkeletonFrame fast path accepts only what the general check accepts, with the same result."""
+    assert messages._skeleton_fast(msgpack.unpackb(messages.encode(msg))) is not None  # it takes the valid ones
+    raw = msgpack.unpackb(messages.encode(msg))
+    for _ in range(data.draw(st.integers(0, 3))):
+        path = data.draw(st.sampled_from(list(_paths(raw))))
+        if not path:
+            continue
+        parent = raw
+        for k in path[:-1]:
+            parent = parent[k]
+        if data.draw(st.booleans()) and type(parent) is dict:
+            parent.pop(path[-1])
+        else:
+            parent[path[-1]] = data.draw(ODD_VALUES)
+    if type(raw.get("bodies")) is list and raw["bodies"] and type(raw["bodies"][0]) is dict and data.draw(
+            st.booleans()):
+        raw["bodies"][0][data.draw(st.sampled_from(["confidence", "extra"]))] = data.draw(
+            st.one_of(st.none(), st.just({"head": 0.5})))
+    fast = messages._skeleton_fast(raw)
+    try:
+        general = messages.RECORDS["teleop.SkeletonFrame"](raw, "")
+    except messages.MessageError:
+        assert fast is None
+    else:
+        assert fast is None or fast == general
