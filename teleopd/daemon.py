@@ -32,6 +32,11 @@ from .stages import build_recognition, build_stages
 log = logging.getLogger("teleopd")
 
 PAIRER_KEEP = 4  # depth frames kept for pairing
+# After a frame's JointCommand is put, its depth frame is decoded and handed to recognition this much later: the
+# decode and the copy to the recognition process (~0.5 ms of CPU) would otherwise compete on a 2-core host with the
+# command's own send and receipt in the next few hundred microseconds (they took the p90 of put -> received from
+# 0.3 to 0.8 ms). asyncio's selector sleeps whole milliseconds; recognition takes several anyway.
+DEPTH_AFTER_COMMAND_S = 0.001
 RESTART_PAUSE_S = 0.2  # between a binding's failure and its restart: a failing restart cannot spin the loop
 
 # Output name (as stages emit it) -> (key function, schema, is a robot command).
@@ -235,6 +240,8 @@ class BindingRuntime:
                 if self._offloaded:
                     if not self._unpaired:
                         self._idle()
+                    if self._unpaired:
+                        await asyncio.sleep(DEPTH_AFTER_COMMAND_S)
                     while self._unpaired:
                         frame, skeleton, before = self._unpaired.popleft()
                         depth = await self._await_depth(skeleton, before)
