@@ -2,9 +2,9 @@
 JointCommand received by a subscriber in another process than the daemon (goal: p50 <= 1.5x and p99 <= 2x the floor).
 
 Beside it, in the same run and interleaved round by round, the bare Zenoh floor: the same payloads sent over
-the same kind of links to a trivial Python subscriber process that echoes each skeleton payload back with the
-daemon's command QoS. The difference is the daemon's own share. The per-stage breakdown is the daemon's
-Status `bindings[0].latency_ms` read at the end.
+the same kind of links to a plain Zenoh + msgpack peer process that decodes both payloads of a frame and then
+echoes its skeleton payload back with the daemon's command QoS. The difference is the daemon's own share. The
+per-stage breakdown is the daemon's Status `bindings[0].latency_ms` read at the end.
 
 Topology: this process holds the sensor session and the consumer session (separate Zenoh sessions, each
 connected to the daemon and to the echo process); the daemon and the echo process are subprocesses. The
@@ -161,7 +161,7 @@ def markdown(r: dict, command: str) -> str:
     rows = [
         f"| daemon (sensor put → JointCommand received) | {d['n']} | {d['p50']:.2f} | {d['p99']:.2f} | "
         f"{d['max']:.2f} |",
-        f"| bare Zenoh floor (same payloads, trivial echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | "
+        f"| bare Zenoh floor (same payloads, msgpack echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | "
         f"{f['max']:.2f} |",
     ]
     g = r["daemon_with_garbage_ms"]
@@ -205,7 +205,7 @@ def report(r: dict) -> str:
         f"{d['n']} frames (daemon) / {f['n']} (floor):",
         f"  daemon: p50 {d['p50']:.2f} ms  p99 {d['p99']:.2f} ms  max {d['max']:.2f} ms   (goal: 1.5x / 2x the floor)",
         f"  floor : p50 {f['p50']:.2f} ms  p99 {f['p99']:.2f} ms  max {f['max']:.2f} ms"
-        "   (bare Zenoh echo, same payloads)",
+        "   (bare Zenoh + msgpack echo, same payloads)",
     ]
     if r["ratio_p50"] is not None:
         lines.append(

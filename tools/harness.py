@@ -381,31 +381,50 @@ def tree_rss_mb(pid: int) -> float:
     return (anon_kb + sum(file_kb.values())) / 1024
 
 
-# --- the bare-Zenoh floor: a trivial subscriber that echoes the skeleton payload back ---
+# --- the bare-Zenoh floor: a plain msgpack peer that echoes the skeleton payload once both are decoded ---
 
 
 def run_echo(listen: str, shared_memory: bool = True) -> None:
-    """Subscribe to floor/sensor/*/{depth,skeleton}; put every skeleton payload back on floor/robot/<id>/joints
-    with the daemon's command QoS. Runs until SIGTERM."""
+    """Subscribe to floor/sensor/*/{depth,skeleton}, msgpack-decode both, and once a frame's depth and skeleton
+    are both decoded put the skeleton payload back on floor/robot/<id>/joints with the daemon's command QoS.
+    Runs until SIGTERM."""
     sess = loopback.open_session(listen=listen, shared_memory=shared_memory)
     pubs: dict[str, zenoh.Publisher] = {}
+    depth_seq: dict[str, int] = {}  # sensor -> seq of its newest decoded depth frame
+    waiting: dict[str, tuple[int, bytes]] = {}  # sensor -> a decoded skeleton whose depth frame is still to come
     lock = threading.Lock()
 
+    def reply(sensor_id: str, payload: bytes) -> None:
+        pub = pubs.get(sensor_id)
+        if pub is None:
+            robot_id = "arm" + sensor_id.removeprefix("kinect")
+            # The daemon's command QoS (teleopd.bus.Publisher with command=True), DROP included.
+            pub = pubs[sensor_id] = sess.declare_publisher(
+                f"{FLOOR_PREFIX}/robot/{robot_id}/joints", priority=zenoh.Priority.REAL_TIME,
+                congestion_control=zenoh.CongestionControl.DROP, reliability=zenoh.Reliability.RELIABLE,
+                express=True)
+        pub.put(payload)
+
     def on_skeleton(sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        seq = msgpack.unpackb(payload)["seq"]
         sensor_id = str(sample.key_expr).split("/")[2]
         with lock:
-            pub = pubs.get(sensor_id)
-            if pub is None:
-                robot_id = "arm" + sensor_id.removeprefix("kinect")
-                # The daemon's command QoS (teleopd.bus.Publisher with command=True), DROP included.
-                pub = pubs[sensor_id] = sess.declare_publisher(
-                    f"{FLOOR_PREFIX}/robot/{robot_id}/joints", priority=zenoh.Priority.REAL_TIME,
-                    congestion_control=zenoh.CongestionControl.DROP, reliability=zenoh.Reliability.RELIABLE,
-                    express=True)
-        pub.put(sample.payload.to_bytes())
+            if depth_seq.get(sensor_id) != seq:  # its depth frame comes after it
+                waiting[sensor_id] = (seq, payload)
+                return
+            reply(sensor_id, payload)
+
+    def on_depth(sample: zenoh.Sample) -> None:
+        seq = msgpack.unpackb(sample.payload.to_bytes())["seq"]
+        sensor_id = str(sample.key_expr).split("/")[2]
+        with lock:
+            depth_seq[sensor_id] = seq
+            if waiting.get(sensor_id, (None,))[0] == seq:
+                reply(sensor_id, waiting.pop(sensor_id)[1])
 
     subs = [sess.declare_subscriber(f"{FLOOR_PREFIX}/sensor/*/skeleton", on_skeleton),
-            sess.declare_subscriber(f"{FLOOR_PREFIX}/sensor/*/depth", lambda s: s.payload.to_bytes())]
+            sess.declare_subscriber(f"{FLOOR_PREFIX}/sensor/*/depth", on_depth)]
     token = sess.liveliness().declare_token(f"{FLOOR_PREFIX}/echo")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
