@@ -112,19 +112,19 @@ class LatestSlot:
         self.received = 0
         self.overwritten = 0
 
-    def offer(self, msg: dict, recv_ns: int) -> None:
-        """Called from Zenoh's thread."""
+    def offer(self, msg: dict, recv_ns: int, wake: bool = True) -> None:
+        """Called from Zenoh's thread; wake False: the caller takes the value itself right after."""
         with self._lock:
             self.received += 1
             pending = self._value is not None
             if pending:
                 self.overwritten += 1  # the loop is woken already for the one it replaces
             self._value = (msg, recv_ns)
-        if not pending:
+        if wake and not pending:
             self._loop.call_soon_threadsafe(self._notify)
 
     def take(self) -> tuple[dict, int] | None:
-        """Consume the newest value, if any (loop thread)."""
+        """Consume the newest value, if any (loop thread, or the thread that offered it with wake False)."""
         with self._lock:
             value, self._value = self._value, None
             self._event.clear()

@@ -85,6 +85,9 @@ class BindingRuntime:
         prefix = self._prefix = config.zenoh.prefix
         self.failures = StageFailures(config.guard)
         self.skeletons = LatestSlot(loop, notify=self._on_skeleton)
+        # The stages' state and the binding's counters: the command path runs in Zenoh's thread (see
+        # _deliver_skeleton), everything else that touches them on the loop. Reentrant: a failure's idle tick.
+        self._lock = threading.RLock()
         self._wake = asyncio.Event()  # the binding's task: a skeleton, a frame to pair, or a failure
         self._running = False  # the binding's task runs (not while it restarts)
         # Frames whose command went out and whose depth is still to be paired for recognition (newest last).
@@ -116,7 +119,7 @@ class BindingRuntime:
         self._depth_key = keys.depth(prefix, binding.sensor_id)
         self._subs = [
             subscribe_decoded(session, keys.skeleton(prefix, binding.sensor_id), "teleop.SkeletonFrame",
-                              counters, self.skeletons.offer, **plausible),
+                              counters, self._deliver_skeleton, **plausible),
             session.declare_subscriber(self._depth_key, self._offer_depth),
         ]
         self._counters = counters
@@ -197,21 +200,42 @@ class BindingRuntime:
             depth = self.pairer.match(skeleton, same_seq_only=True)
         return depth or self.pairer.match(skeleton)
 
+    def _deliver_skeleton(self, skeleton: dict, recv_ns: int) -> None:
+        """In Zenoh's thread, as soon as a skeleton is validated. With recognition offloaded and the binding running,
+        its command path runs right here, under the binding's lock: the hop to the loop (its wake-up, ~0.1 ms of
+        every command) comes after the JointCommand is out, for the depth pairing and recognition. Otherwise the
+        slot wakes the loop, which runs the frame."""
+        if self._running and self._offloaded:
+            with self._lock:
+                if self._running:  # (not while the binding restarts: the loop takes it then)
+                    self.skeletons.offer(skeleton, recv_ns, wake=False)  # counted, and any older one overwritten
+                    if self._command_now():
+                        self._loop.call_soon_threadsafe(self._wake.set)
+                    return
+        self.skeletons.offer(skeleton, recv_ns)
+
     def _on_skeleton(self) -> None:
-        """On the loop, as soon as a skeleton comes into the empty slot. With recognition offloaded its command
-        path runs right here (no task hop; the command path needs no depth), and the binding's task pairs the
-        depth for recognition after the JointCommand is out."""
+        """On the loop, as soon as a skeleton comes into the empty slot (the binding's task runs it unless
+        recognition is offloaded)."""
         if not (self._running and self._offloaded):
             self._wake.set()
             return
+        with self._lock:
+            if self._command_now():
+                self._wake.set()
+
+    def _command_now(self) -> bool:
+        """The command path of the skeleton in the slot (recognition offloaded; the command path needs no depth);
+        the binding's task then pairs the depth for recognition after the JointCommand is out. Whether that task
+        has something to do (a frame to recognize, a failure)."""
         item = self.skeletons.take()
         if item is None:
-            return
+            return False
         skeleton, recv_ns = item
         reason = self._reject(skeleton)
         if reason:
             self.rejected[reason] += 1
-            return
+            return False
         try:
             frame = self._command(skeleton, None, recv_ns)
         except RuntimeError as e:  # too many failures in a row: the binding's task restarts it
@@ -221,7 +245,7 @@ class BindingRuntime:
             if len(self._unpaired) == self._unpaired.maxlen:
                 self.recognition_overwritten += 1
             self._unpaired.append((frame, skeleton, self.processed - 1))
-        self._wake.set()
+        return True
 
     async def run(self, idle_period_s: float) -> None:
         """Process the newest skeleton (+ depth) as it arrives; tick stages when input is quiet."""
@@ -239,7 +263,8 @@ class BindingRuntime:
                     raise fatal
                 if self._offloaded:
                     if not self._unpaired:
-                        self._idle()
+                        with self._lock:
+                            self._idle()
                     if self._unpaired:
                         await asyncio.sleep(DEPTH_AFTER_COMMAND_S)
                     while self._unpaired:
@@ -247,18 +272,22 @@ class BindingRuntime:
                         depth = await self._await_depth(skeleton, before)
                         if depth is not None:
                             frame.depth, frame.intrinsics = depth["depth"], depth["intrinsics"]
-                        self._recognize(frame)
+                        with self._lock:
+                            self._recognize(frame)
                     continue
-                item = self.skeletons.take()
-                if item is None:
-                    self._idle()
-                    continue
-                skeleton, recv_ns = item
-                reason = self._reject(skeleton)
-                if reason:
-                    self.rejected[reason] += 1
-                    continue
-                self._command(skeleton, await self._await_depth(skeleton, self.processed), recv_ns)
+                with self._lock:
+                    item = self.skeletons.take()
+                    if item is None:
+                        self._idle()
+                        continue
+                    skeleton, recv_ns = item
+                    reason = self._reject(skeleton)
+                    if reason:
+                        self.rejected[reason] += 1
+                        continue
+                depth = await self._await_depth(skeleton, self.processed)
+                with self._lock:
+                    self._command(skeleton, depth, recv_ns)
         finally:
             self._running = False
 
@@ -349,6 +378,10 @@ class BindingRuntime:
 
     def _recognized_remote(self, future: asyncio.Future, pipeline: Pipeline, frame: Frame) -> None:
         """Back from the child: publish its messages, apply its gesture actions, then the parent's stages after it."""
+        with self._lock:
+            self._recognized_remote_locked(future, pipeline, frame)
+
+    def _recognized_remote_locked(self, future: asyncio.Future, pipeline: Pipeline, frame: Frame) -> None:
         self._in_flight = None
         if future.cancelled():  # the daemon is stopping
             return
@@ -396,6 +429,10 @@ class BindingRuntime:
 
     def _recognized(self, future: Future, pipeline: Pipeline, frame: Frame) -> None:
         """Back on the loop: count the outcome, then start the waiting frame."""
+        with self._lock:
+            self._recognized_locked(future, pipeline, frame)
+
+    def _recognized_locked(self, future: Future, pipeline: Pipeline, frame: Frame) -> None:
         self._in_flight = None
         if future.cancelled():  # the worker shut down with the daemon
             return
@@ -445,15 +482,17 @@ class BindingRuntime:
         """Fresh stage state (models stay cached); the arm keeps its commanded motion so the robot never jumps."""
         old = {stage.name: stage for stage in self.pipeline.stages}
         stages = await self._loop.run_in_executor(None, build_stages, self.cfg, self._remote is not None)
-        for stage in stages:
-            carry_over = getattr(stage, "carry_over", None)
-            if carry_over is not None and stage.name in old:
-                carry_over(old[stage.name])
-        self.pipeline = Pipeline(stages)
-        if self._remote is not None:
-            self._remote.reset(self.index)
+        with self._lock:  # a command path already under way in Zenoh's thread finishes on the old stages first
+            for stage in stages:
+                carry_over = getattr(stage, "carry_over", None)
+                if carry_over is not None and stage.name in old:
+                    carry_over(old[stage.name])
+            self.pipeline = Pipeline(stages)
+            if self._remote is not None:
+                self._remote.reset(self.index)
         self._declare_stage_entities()
-        self.failures.restarted()
+        with self._lock:
+            self.failures.restarted()
 
     @property
     def loading(self) -> bool:
@@ -462,10 +501,11 @@ class BindingRuntime:
 
     def install(self, built: dict[str, Stage]) -> None:
         """Put the recognition stages built in the background in place of their stand-ins."""
-        stages = self.pipeline.stages
-        for i, stage in enumerate(stages):
-            if getattr(stage, "loading", False) and stage.name in built:
-                stages[i] = built[stage.name]  # one list item: a frame in the worker sees the old or the new
+        with self._lock:
+            stages = self.pipeline.stages
+            for i, stage in enumerate(stages):
+                if getattr(stage, "loading", False) and stage.name in built:
+                    stages[i] = built[stage.name]  # one list item: a frame in the worker sees the old or the new
 
     def _publish(self, outputs: list[tuple[str, dict]]) -> None:
         for name, msg in outputs:
@@ -477,6 +517,10 @@ class BindingRuntime:
             self.ros2.publish(outputs)  # after every teleop message is out; counts its failures, never raises
 
     def status(self) -> dict:
+        with self._lock:  # (from Zenoh's thread or the loop)
+            return self._status()
+
+    def _status(self) -> dict:
         state = {}
         for stage in self.pipeline.stages:
             try:
