@@ -11,6 +11,7 @@ connected to the daemon and to the echo process); the daemon and the echo proces
 latency clock is CLOCK_MONOTONIC, shared by all processes on the machine.
 
     .venv/bin/python tools/bench_e2e.py [--seconds 10] [--rounds 3] [--no-shared-memory] [--json out.json]
+                                        [--update-benchmarks]
 """
 
 from __future__ import annotations
@@ -45,6 +46,9 @@ def main(argv: list[str] | None = None) -> dict:
                         help="Zenoh shared memory between the processes, for sensor, daemon, echo and consumer alike")
     parser.add_argument("--json", help="write the result here")
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
+    parser.add_argument("--update-benchmarks", action="store_true",
+                        help="rewrite this run's block of docs/BENCHMARKS.md '## End to end' (<!-- bench:e2e -->, "
+                             "or <!-- bench:e2e-noshm --> with --no-shared-memory); the prose around it is not touched")
     args = parser.parse_args(argv)
 
     stages_off, notes = harness.stage_toml(args.disable)
@@ -136,11 +140,26 @@ def main(argv: list[str] | None = None) -> dict:
     print(report(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
+    shown = " ".join(["tools/bench_e2e.py", *(argv if argv is not None else sys.argv[1:])])
+    shown = re.sub(r" --(markdown|json) \S+| --update-benchmarks", "", shown)
     if args.markdown:
-        shown = " ".join(["tools/bench_e2e.py", *(argv if argv is not None else sys.argv[1:])])
-        shown = re.sub(r" --markdown \S+", "", shown)
         Path(args.markdown).write_text(markdown(result, shown))
+    if args.update_benchmarks:
+        update_block(DOC, "e2e" if shm else "e2e-noshm", markdown(result, shown))
     return result
+
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
+
+
+def update_block(doc: Path, name: str, body: str) -> None:
+    """Replace the text between `<!-- bench:name -->` and `<!-- /bench:name -->` in `doc` (read-modify-write)."""
+    start, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
+    text = doc.read_text()
+    pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
+    if not pattern.search(text):
+        raise SystemExit(f"{doc}: no {start} ... {end} block to update")
+    doc.write_text(pattern.sub(lambda _: f"{start}\n{body.rstrip()}\n\n{end}", text, count=1))
 
 
 def _f(x: float | None) -> str:
