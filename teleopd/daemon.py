@@ -32,11 +32,16 @@ from .stages import build_recognition, build_stages
 log = logging.getLogger("teleopd")
 
 PAIRER_KEEP = 4  # depth frames kept for pairing
-# After a frame's JointCommand is put, its depth frame is decoded and handed to recognition this much later: the
-# decode and the copy to the recognition process (~0.5 ms of CPU) would otherwise compete on a 2-core host with the
-# command's own send and receipt in the next few hundred microseconds (they took the p90 of put -> received from
+# After a frame's JointCommand is put, its depth frame is decoded and handed to recognition at least this much later:
+# the decode and the copy to the recognition process (~0.5 ms of CPU) would otherwise compete on a 2-core host with
+# the command's own send and receipt in the next few hundred microseconds (they took the p90 of put -> received from
 # 0.3 to 0.8 ms). asyncio's selector sleeps whole milliseconds; recognition takes several anyway.
 DEPTH_AFTER_COMMAND_S = 0.001
+# Nor is the loop woken right after the put (its wake-up cost the command ~0.13 ms of put -> received, and waking
+# it as the frame comes slows the command path as much): it sets itself a timer for the next frame, one interval
+# between the last two commands plus this margin after the last one, and the command path wakes it only if that
+# timer has gone off already (a late frame, or the first).
+PAIR_MARGIN_S = 0.003
 RESTART_PAUSE_S = 0.2  # between a binding's failure and its restart: a failing restart cannot spin the loop
 
 # Output name (as stages emit it) -> (key function, schema, is a robot command).
@@ -98,6 +103,8 @@ class BindingRuntime:
         self._depth_in: deque[zenoh.ZBytes] = deque()  # payloads from Zenoh's thread, decoded and paired on the loop
         self._depth_dropped = 0  # queued depth frames a newer one pushed out before the loop took them
         self._want_depth = False  # the loop waits for a depth frame: wake it when one comes
+        self._pair_timer = False  # a loop timer will wake the binding's task for the next frame
+        self._command_done_s = self._previous_done_s = 0.0  # when the last two command paths were done
         self.depth_received = 0
         self._last_depth_s: float | None = None
         self.processed = 0
@@ -209,7 +216,7 @@ class BindingRuntime:
             with self._lock:
                 if self._running:  # (not while the binding restarts: the loop takes it then)
                     self.skeletons.offer(skeleton, recv_ns, wake=False)  # counted, and any older one overwritten
-                    if self._command_now():
+                    if self._command_now() and not self._pair_timer:  # else the loop's timer for this frame does
                         self._loop.call_soon_threadsafe(self._wake.set)
                     return
         self.skeletons.offer(skeleton, recv_ns)
@@ -245,7 +252,19 @@ class BindingRuntime:
             if len(self._unpaired) == self._unpaired.maxlen:
                 self.recognition_overwritten += 1
             self._unpaired.append((frame, skeleton, self.processed - 1))
+            self._previous_done_s, self._command_done_s = self._command_done_s, time.monotonic()
         return True
+
+    def _set_pair_timer(self) -> None:
+        """On the loop, once the frames waiting for their depth are handed on: wake the task for the next one."""
+        interval = self._command_done_s - self._previous_done_s
+        if not self._pair_timer and 0 < interval < 1.0:
+            self._pair_timer = True
+            self._loop.call_at(self._command_done_s + interval + PAIR_MARGIN_S, self._pair_timer_fired)
+
+    def _pair_timer_fired(self) -> None:
+        self._pair_timer = False  # (before the task looks: a command done after this wakes it itself)
+        self._wake.set()
 
     async def run(self, idle_period_s: float) -> None:
         """Process the newest skeleton (+ depth) as it arrives; tick stages when input is quiet."""
@@ -265,8 +284,9 @@ class BindingRuntime:
                     if not self._unpaired:
                         with self._lock:
                             self._idle()
-                    if self._unpaired:
-                        await asyncio.sleep(DEPTH_AFTER_COMMAND_S)
+                    wait_s = self._command_done_s + DEPTH_AFTER_COMMAND_S - time.monotonic()
+                    if self._unpaired and wait_s > 0:
+                        await asyncio.sleep(wait_s)
                     while self._unpaired:
                         frame, skeleton, before = self._unpaired.popleft()
                         depth = await self._await_depth(skeleton, before)
@@ -274,6 +294,7 @@ class BindingRuntime:
                             frame.depth, frame.intrinsics = depth["depth"], depth["intrinsics"]
                         with self._lock:
                             self._recognize(frame)
+                    self._set_pair_timer()
                     continue
                 with self._lock:
                     item = self.skeletons.take()
