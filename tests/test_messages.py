@@ -179,8 +179,9 @@ def _paths(x, prefix=()):
         yield from _paths(v, (*prefix, k))
 
 
+# Fresh containers (st.builds, not st.just): a mutation below may write into a value drawn earlier.
 ODD_VALUES = st.one_of(st.none(), st.booleans(), st.integers(-2**65, 2**65), st.floats(allow_nan=True),
-                       st.text(max_size=3), st.binary(max_size=3), st.just([]), st.just({}),
+                       st.text(max_size=3), st.binary(max_size=3), st.builds(list), st.builds(dict),
                        st.lists(st.floats(allow_nan=True), max_size=4),
                        st.dictionaries(st.sampled_from(["x", "head", "body_id"]), st.integers(), max_size=2))
 
@@ -205,7 +206,7 @@ def test_skeleton_fast_path_agrees_with_the_general_check(msg, data):
     if type(raw.get("bodies")) is list and raw["bodies"] and type(raw["bodies"][0]) is dict and data.draw(
             st.booleans()):
         raw["bodies"][0][data.draw(st.sampled_from(["confidence", "extra"]))] = data.draw(
-            st.one_of(st.none(), st.just({"head": 0.5})))
+            st.one_of(st.none(), st.builds(dict, head=st.just(0.5))))
     fast = messages._skeleton_fast(raw)
     try:
         general = messages.RECORDS["teleop.SkeletonFrame"](raw, "")
