@@ -256,11 +256,13 @@ class BindingRuntime:
         return True
 
     def _set_pair_timer(self) -> None:
-        """On the loop, once the frames waiting for their depth are handed on: wake the task for the next one."""
+        """On the loop, once frames waiting for their depth were handed on: wake the task for the next one (never
+        again until a frame comes: a timer gone off finding none is not set again, the command path wakes the task)."""
         interval = self._command_done_s - self._previous_done_s
-        if not self._pair_timer and 0 < interval < 1.0:
+        due = self._command_done_s + interval + PAIR_MARGIN_S
+        if not self._pair_timer and 0 < interval < 1.0 and due > time.monotonic():
             self._pair_timer = True
-            self._loop.call_at(self._command_done_s + interval + PAIR_MARGIN_S, self._pair_timer_fired)
+            self._loop.call_at(due, self._pair_timer_fired)
 
     def _pair_timer_fired(self) -> None:
         self._pair_timer = False  # (before the task looks: a command done after this wakes it itself)
@@ -287,6 +289,7 @@ class BindingRuntime:
                     wait_s = self._command_done_s + DEPTH_AFTER_COMMAND_S - time.monotonic()
                     if self._unpaired and wait_s > 0:
                         await asyncio.sleep(wait_s)
+                    handed = False
                     while self._unpaired:
                         frame, skeleton, before = self._unpaired.popleft()
                         depth = await self._await_depth(skeleton, before)
@@ -294,7 +297,9 @@ class BindingRuntime:
                             frame.depth, frame.intrinsics = depth["depth"], depth["intrinsics"]
                         with self._lock:
                             self._recognize(frame)
-                    self._set_pair_timer()
+                        handed = True
+                    if handed:
+                        self._set_pair_timer()
                     continue
                 with self._lock:
                     item = self.skeletons.take()
