@@ -19,9 +19,6 @@ from .config import ZenohConfig
 
 log = logging.getLogger("teleopd.bus")
 
-ZENOH_REAL_TIME_QUEUE = 2  # Zenoh's default batches per link for REAL_TIME messages (the commands)
-REAL_TIME_QUEUE = 16  # the daemon's
-
 
 def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     """The connection options of Zenoh's own tools."""
@@ -67,11 +64,6 @@ def zenoh_config(cfg: ZenohConfig, shm_pool: bool = True) -> zenoh.Config:
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(cfg.shared_memory))
     if not shm_pool:
         conf.insert_json5("transport/shared_memory/transport_optimization/enabled", "false")
-    if json.loads(conf.get_json("transport/link/tx/queue/size/real_time")) == ZENOH_REAL_TIME_QUEUE:
-        # Commands are express (a batch each) and DROP: with Zenoh's 2 batches per link, 16 bindings' commands
-        # put from Zenoh's callback thread lost 4-5 % of them in 2 of 4 capacity runs at load 2.4-4 (none in 2 runs
-        # with 16). A queue size the config file sets is kept.
-        conf.insert_json5("transport/link/tx/queue/size/real_time", str(REAL_TIME_QUEUE))
     return conf
 
 
