@@ -32,6 +32,16 @@ from .stages import build_recognition, build_stages
 log = logging.getLogger("teleopd")
 
 PAIRER_KEEP = 4  # depth frames kept for pairing
+# After a frame's JointCommand is put, its depth frame is decoded and handed to recognition at least this much later:
+# the decode and the copy to the recognition process (~0.5 ms of CPU) would otherwise compete on a 2-core host with
+# the command's own send and receipt in the next few hundred microseconds (they took the p90 of put -> received from
+# 0.3 to 0.8 ms). asyncio's selector sleeps whole milliseconds; recognition takes several anyway.
+DEPTH_AFTER_COMMAND_S = 0.001
+# Nor is the loop woken right after the put (its wake-up cost the command ~0.13 ms of put -> received, and waking
+# it as the frame comes slows the command path as much): it sets itself a timer for the next frame, one interval
+# between the last two commands plus this margin after the last one, and the command path wakes it only if that
+# timer has gone off already (a late frame, or the first).
+PAIR_MARGIN_S = 0.003
 RESTART_PAUSE_S = 0.2  # between a binding's failure and its restart: a failing restart cannot spin the loop
 
 # Output name (as stages emit it) -> (key function, schema, is a robot command).
@@ -80,6 +90,9 @@ class BindingRuntime:
         prefix = self._prefix = config.zenoh.prefix
         self.failures = StageFailures(config.guard)
         self.skeletons = LatestSlot(loop, notify=self._on_skeleton)
+        # The stages' state and the binding's counters: the command path runs in Zenoh's thread (see
+        # _deliver_skeleton), everything else that touches them on the loop. Reentrant: a failure's idle tick.
+        self._lock = threading.RLock()
         self._wake = asyncio.Event()  # the binding's task: a skeleton, a frame to pair, or a failure
         self._running = False  # the binding's task runs (not while it restarts)
         # Frames whose command went out and whose depth is still to be paired for recognition (newest last).
@@ -90,6 +103,8 @@ class BindingRuntime:
         self._depth_in: deque[zenoh.ZBytes] = deque()  # payloads from Zenoh's thread, decoded and paired on the loop
         self._depth_dropped = 0  # queued depth frames a newer one pushed out before the loop took them
         self._want_depth = False  # the loop waits for a depth frame: wake it when one comes
+        self._pair_timer = False  # a loop timer will wake the binding's task for the next frame
+        self._command_done_s = self._previous_done_s = 0.0  # when the last two command paths were done
         self.depth_received = 0
         self._last_depth_s: float | None = None
         self.processed = 0
@@ -111,7 +126,7 @@ class BindingRuntime:
         self._depth_key = keys.depth(prefix, binding.sensor_id)
         self._subs = [
             subscribe_decoded(session, keys.skeleton(prefix, binding.sensor_id), "teleop.SkeletonFrame",
-                              counters, self.skeletons.offer, **plausible),
+                              counters, self._deliver_skeleton, **plausible),
             session.declare_subscriber(self._depth_key, self._offer_depth),
         ]
         self._counters = counters
@@ -192,21 +207,42 @@ class BindingRuntime:
             depth = self.pairer.match(skeleton, same_seq_only=True)
         return depth or self.pairer.match(skeleton)
 
+    def _deliver_skeleton(self, skeleton: dict, recv_ns: int) -> None:
+        """In Zenoh's thread, as soon as a skeleton is validated. With recognition offloaded and the binding running,
+        its command path runs right here, under the binding's lock: the hop to the loop (its wake-up, ~0.1 ms of
+        every command) comes after the JointCommand is out, for the depth pairing and recognition. Otherwise the
+        slot wakes the loop, which runs the frame."""
+        if self._running and self._offloaded:
+            with self._lock:
+                if self._running:  # (not while the binding restarts: the loop takes it then)
+                    self.skeletons.offer(skeleton, recv_ns, wake=False)  # counted, and any older one overwritten
+                    if self._command_now() and not self._pair_timer:  # else the loop's timer for this frame does
+                        self._loop.call_soon_threadsafe(self._wake.set)
+                    return
+        self.skeletons.offer(skeleton, recv_ns)
+
     def _on_skeleton(self) -> None:
-        """On the loop, as soon as a skeleton comes into the empty slot. With recognition offloaded its command
-        path runs right here (no task hop; the command path needs no depth), and the binding's task pairs the
-        depth for recognition after the JointCommand is out."""
+        """On the loop, as soon as a skeleton comes into the empty slot (the binding's task runs it unless
+        recognition is offloaded)."""
         if not (self._running and self._offloaded):
             self._wake.set()
             return
+        with self._lock:
+            if self._command_now():
+                self._wake.set()
+
+    def _command_now(self) -> bool:
+        """The command path of the skeleton in the slot (recognition offloaded; the command path needs no depth);
+        the binding's task then pairs the depth for recognition after the JointCommand is out. Whether that task
+        has something to do (a frame to recognize, a failure)."""
         item = self.skeletons.take()
         if item is None:
-            return
+            return False
         skeleton, recv_ns = item
         reason = self._reject(skeleton)
         if reason:
             self.rejected[reason] += 1
-            return
+            return False
         try:
             frame = self._command(skeleton, None, recv_ns)
         except RuntimeError as e:  # too many failures in a row: the binding's task restarts it
@@ -216,6 +252,20 @@ class BindingRuntime:
             if len(self._unpaired) == self._unpaired.maxlen:
                 self.recognition_overwritten += 1
             self._unpaired.append((frame, skeleton, self.processed - 1))
+            self._previous_done_s, self._command_done_s = self._command_done_s, time.monotonic()
+        return True
+
+    def _set_pair_timer(self) -> None:
+        """On the loop, once frames waiting for their depth were handed on: wake the task for the next one (never
+        again until a frame comes: a timer gone off finding none is not set again, the command path wakes the task)."""
+        interval = self._command_done_s - self._previous_done_s
+        due = self._command_done_s + interval + PAIR_MARGIN_S
+        if not self._pair_timer and 0 < interval < 1.0 and due > time.monotonic():
+            self._pair_timer = True
+            self._loop.call_at(due, self._pair_timer_fired)
+
+    def _pair_timer_fired(self) -> None:
+        self._pair_timer = False  # (before the task looks: a command done after this wakes it itself)
         self._wake.set()
 
     async def run(self, idle_period_s: float) -> None:
@@ -234,24 +284,36 @@ class BindingRuntime:
                     raise fatal
                 if self._offloaded:
                     if not self._unpaired:
-                        self._idle()
+                        with self._lock:
+                            self._idle()
+                    wait_s = self._command_done_s + DEPTH_AFTER_COMMAND_S - time.monotonic()
+                    if self._unpaired and wait_s > 0:
+                        await asyncio.sleep(wait_s)
+                    handed = False
                     while self._unpaired:
                         frame, skeleton, before = self._unpaired.popleft()
                         depth = await self._await_depth(skeleton, before)
                         if depth is not None:
                             frame.depth, frame.intrinsics = depth["depth"], depth["intrinsics"]
-                        self._recognize(frame)
+                        with self._lock:
+                            self._recognize(frame)
+                        handed = True
+                    if handed:
+                        self._set_pair_timer()
                     continue
-                item = self.skeletons.take()
-                if item is None:
-                    self._idle()
-                    continue
-                skeleton, recv_ns = item
-                reason = self._reject(skeleton)
-                if reason:
-                    self.rejected[reason] += 1
-                    continue
-                self._command(skeleton, await self._await_depth(skeleton, self.processed), recv_ns)
+                with self._lock:
+                    item = self.skeletons.take()
+                    if item is None:
+                        self._idle()
+                        continue
+                    skeleton, recv_ns = item
+                    reason = self._reject(skeleton)
+                    if reason:
+                        self.rejected[reason] += 1
+                        continue
+                depth = await self._await_depth(skeleton, self.processed)
+                with self._lock:
+                    self._command(skeleton, depth, recv_ns)
         finally:
             self._running = False
 
@@ -342,6 +404,10 @@ class BindingRuntime:
 
     def _recognized_remote(self, future: asyncio.Future, pipeline: Pipeline, frame: Frame) -> None:
         """Back from the child: publish its messages, apply its gesture actions, then the parent's stages after it."""
+        with self._lock:
+            self._recognized_remote_locked(future, pipeline, frame)
+
+    def _recognized_remote_locked(self, future: asyncio.Future, pipeline: Pipeline, frame: Frame) -> None:
         self._in_flight = None
         if future.cancelled():  # the daemon is stopping
             return
@@ -389,6 +455,10 @@ class BindingRuntime:
 
     def _recognized(self, future: Future, pipeline: Pipeline, frame: Frame) -> None:
         """Back on the loop: count the outcome, then start the waiting frame."""
+        with self._lock:
+            self._recognized_locked(future, pipeline, frame)
+
+    def _recognized_locked(self, future: Future, pipeline: Pipeline, frame: Frame) -> None:
         self._in_flight = None
         if future.cancelled():  # the worker shut down with the daemon
             return
@@ -438,15 +508,17 @@ class BindingRuntime:
         """Fresh stage state (models stay cached); the arm keeps its commanded motion so the robot never jumps."""
         old = {stage.name: stage for stage in self.pipeline.stages}
         stages = await self._loop.run_in_executor(None, build_stages, self.cfg, self._remote is not None)
-        for stage in stages:
-            carry_over = getattr(stage, "carry_over", None)
-            if carry_over is not None and stage.name in old:
-                carry_over(old[stage.name])
-        self.pipeline = Pipeline(stages)
-        if self._remote is not None:
-            self._remote.reset(self.index)
+        with self._lock:  # a command path already under way in Zenoh's thread finishes on the old stages first
+            for stage in stages:
+                carry_over = getattr(stage, "carry_over", None)
+                if carry_over is not None and stage.name in old:
+                    carry_over(old[stage.name])
+            self.pipeline = Pipeline(stages)
+            if self._remote is not None:
+                self._remote.reset(self.index)
         self._declare_stage_entities()
-        self.failures.restarted()
+        with self._lock:
+            self.failures.restarted()
 
     @property
     def loading(self) -> bool:
@@ -455,10 +527,11 @@ class BindingRuntime:
 
     def install(self, built: dict[str, Stage]) -> None:
         """Put the recognition stages built in the background in place of their stand-ins."""
-        stages = self.pipeline.stages
-        for i, stage in enumerate(stages):
-            if getattr(stage, "loading", False) and stage.name in built:
-                stages[i] = built[stage.name]  # one list item: a frame in the worker sees the old or the new
+        with self._lock:
+            stages = self.pipeline.stages
+            for i, stage in enumerate(stages):
+                if getattr(stage, "loading", False) and stage.name in built:
+                    stages[i] = built[stage.name]  # one list item: a frame in the worker sees the old or the new
 
     def _publish(self, outputs: list[tuple[str, dict]]) -> None:
         for name, msg in outputs:
@@ -470,6 +543,10 @@ class BindingRuntime:
             self.ros2.publish(outputs)  # after every teleop message is out; counts its failures, never raises
 
     def status(self) -> dict:
+        with self._lock:  # (from Zenoh's thread or the loop)
+            return self._status()
+
+    def _status(self) -> dict:
         state = {}
         for stage in self.pipeline.stages:
             try:

@@ -2,15 +2,16 @@
 JointCommand received by a subscriber in another process than the daemon (goal: p50 <= 1.5x and p99 <= 2x the floor).
 
 Beside it, in the same run and interleaved round by round, the bare Zenoh floor: the same payloads sent over
-the same kind of links to a trivial Python subscriber process that echoes each skeleton payload back with the
-daemon's command QoS. The difference is the daemon's own share. The per-stage breakdown is the daemon's
-Status `bindings[0].latency_ms` read at the end.
+the same kind of links to a plain Zenoh + msgpack peer process that decodes both payloads of a frame and then
+echoes its skeleton payload back with the daemon's command QoS. The difference is the daemon's own share. The
+per-stage breakdown is the daemon's Status `bindings[0].latency_ms` read at the end.
 
 Topology: this process holds the sensor session and the consumer session (separate Zenoh sessions, each
 connected to the daemon and to the echo process); the daemon and the echo process are subprocesses. The
 latency clock is CLOCK_MONOTONIC, shared by all processes on the machine.
 
     .venv/bin/python tools/bench_e2e.py [--seconds 10] [--rounds 3] [--no-shared-memory] [--json out.json]
+                                        [--update-benchmarks]
 """
 
 from __future__ import annotations
@@ -45,6 +46,9 @@ def main(argv: list[str] | None = None) -> dict:
                         help="Zenoh shared memory between the processes, for sensor, daemon, echo and consumer alike")
     parser.add_argument("--json", help="write the result here")
     parser.add_argument("--markdown", help="write the docs/BENCHMARKS.md section body here")
+    parser.add_argument("--update-benchmarks", action="store_true",
+                        help="rewrite this run's block of docs/BENCHMARKS.md '## End to end' (<!-- bench:e2e -->, "
+                             "or <!-- bench:e2e-noshm --> with --no-shared-memory); the prose around it is not touched")
     args = parser.parse_args(argv)
 
     stages_off, notes = harness.stage_toml(args.disable)
@@ -136,11 +140,26 @@ def main(argv: list[str] | None = None) -> dict:
     print(report(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
+    shown = " ".join(["tools/bench_e2e.py", *(argv if argv is not None else sys.argv[1:])])
+    shown = re.sub(r" --(markdown|json) \S+| --update-benchmarks", "", shown)
     if args.markdown:
-        shown = " ".join(["tools/bench_e2e.py", *(argv if argv is not None else sys.argv[1:])])
-        shown = re.sub(r" --markdown \S+", "", shown)
         Path(args.markdown).write_text(markdown(result, shown))
+    if args.update_benchmarks:
+        update_block(DOC, "e2e" if shm else "e2e-noshm", markdown(result, shown))
     return result
+
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
+
+
+def update_block(doc: Path, name: str, body: str) -> None:
+    """Replace the text between `<!-- bench:name -->` and `<!-- /bench:name -->` in `doc` (read-modify-write)."""
+    start, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
+    text = doc.read_text()
+    pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
+    if not pattern.search(text):
+        raise SystemExit(f"{doc}: no {start} ... {end} block to update")
+    doc.write_text(pattern.sub(lambda _: f"{start}\n{body.rstrip()}\n\n{end}", text, count=1))
 
 
 def _f(x: float | None) -> str:
@@ -161,7 +180,7 @@ def markdown(r: dict, command: str) -> str:
     rows = [
         f"| daemon (sensor put → JointCommand received) | {d['n']} | {d['p50']:.2f} | {d['p99']:.2f} | "
         f"{d['max']:.2f} |",
-        f"| bare Zenoh floor (same payloads, trivial echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | "
+        f"| bare Zenoh floor (same payloads, msgpack echo process) | {f['n']} | {f['p50']:.2f} | {f['p99']:.2f} | "
         f"{f['max']:.2f} |",
     ]
     g = r["daemon_with_garbage_ms"]
@@ -205,7 +224,7 @@ def report(r: dict) -> str:
         f"{d['n']} frames (daemon) / {f['n']} (floor):",
         f"  daemon: p50 {d['p50']:.2f} ms  p99 {d['p99']:.2f} ms  max {d['max']:.2f} ms   (goal: 1.5x / 2x the floor)",
         f"  floor : p50 {f['p50']:.2f} ms  p99 {f['p99']:.2f} ms  max {f['max']:.2f} ms"
-        "   (bare Zenoh echo, same payloads)",
+        "   (bare Zenoh + msgpack echo, same payloads)",
     ]
     if r["ratio_p50"] is not None:
         lines.append(
