@@ -259,6 +259,9 @@ RECORDS: dict[str, Checker] = {
 }
 
 
+_JOINT_SET = frozenset(JOINT_NAMES)
+
+
 def _skeleton_fast(raw: dict) -> dict | None:
     """A well-formed SkeletonFrame checked and copied without the general checkers' per-field calls and path
     strings (it is decoded before every JointCommand); None for anything else, which the general check then
@@ -272,9 +275,9 @@ def _skeleton_fast(raw: dict) -> dict | None:
     for body in bodies:
         if type(body) is not dict:
             return None
-        body_id, joints = body.get("body_id"), body.get("joints")
+        body_id, joints, confidence = body.get("body_id"), body.get("joints"), body.get("confidence")
         if (type(body_id) is not int or not 0 <= body_id < 2**31 or type(joints) is not dict
-                or len(joints) != len(JOINT_NAMES) or body.get("confidence") is not None):
+                or len(joints) != len(JOINT_NAMES)):
             return None
         checked = {}
         for name in JOINT_NAMES:
@@ -283,7 +286,15 @@ def _skeleton_fast(raw: dict) -> dict | None:
                     and type(x[2]) is float and _isfinite(x[0]) and _isfinite(x[1]) and _isfinite(x[2])):
                 return None
             checked[name] = x
-        out.append({"body_id": body_id, "joints": checked})
+        checked_body = {"body_id": body_id, "joints": checked}
+        if confidence is not None:  # what the sensor hosts send: joint name -> float in [0, 1]
+            if type(confidence) is not dict or len(confidence) > len(JOINT_NAMES):
+                return None
+            for name, c in confidence.items():
+                if name not in _JOINT_SET or type(c) is not float or not 0.0 <= c <= 1.0:
+                    return None
+            checked_body["confidence"] = dict(confidence)
+        out.append(checked_body)
     return {"sensor_id": sensor_id, "seq": seq, "stamp_ns": stamp_ns, "bodies": out}
 
 

@@ -206,7 +206,9 @@ def test_skeleton_fast_path_agrees_with_the_general_check(msg, data):
     if type(raw.get("bodies")) is list and raw["bodies"] and type(raw["bodies"][0]) is dict and data.draw(
             st.booleans()):
         raw["bodies"][0][data.draw(st.sampled_from(["confidence", "extra"]))] = data.draw(
-            st.one_of(st.none(), st.builds(dict, head=st.just(0.5))))
+            st.one_of(st.none(), st.dictionaries(st.sampled_from([*messages.JOINT_NAMES, "x"]),
+                                                 st.one_of(st.floats(allow_nan=True), st.integers(-1, 2)),
+                                                 max_size=21)))
     fast = messages._skeleton_fast(raw)
     try:
         general = messages.RECORDS["teleop.SkeletonFrame"](raw, "")
@@ -214,3 +216,14 @@ def test_skeleton_fast_path_agrees_with_the_general_check(msg, data):
         assert fast is None
     else:
         assert fast is None or fast == general
+
+
+def test_skeleton_fast_path_takes_frames_with_confidence():
+    """The sensor hosts send per-joint confidence: those frames take the fast path too, with the same result."""
+    from teleopd.sim.stick import STANDING
+
+    msg = messages.skeleton_frame("kinect0", 1, 1, {1: STANDING})
+    msg["bodies"][0]["confidence"] = {"head": 0.5, "hand_right": 0.0, "spine": 1.0}
+    raw = msgpack.unpackb(messages.encode(msg))
+    fast = messages._skeleton_fast(raw)
+    assert fast is not None and fast == messages.RECORDS["teleop.SkeletonFrame"](raw, "")
