@@ -44,9 +44,7 @@ def test_ingest_status_config_and_clean_shutdown(daemon):
     s = client_session(d.endpoint)
     try:
         d.wait_ready(s)
-        statuses = []
-        sub = s.declare_subscriber("teleop/daemon/teleopd0/status",
-                                   lambda sample: statuses.append(messages.decode(sample.payload.to_bytes())))
+        statuses, sub = _collect(s, "teleop/daemon/teleopd0/status")
         for seq in range(1, 21):
             s.put("teleop/sensor/kinect0/depth", messages.encode(depth(seq)))
             s.put("teleop/sensor/kinect0/skeleton", messages.encode(skeleton(seq)))
@@ -127,6 +125,19 @@ def _put(s, key: str, msg: dict) -> None:
     s.put(key, messages.encode(msg), congestion_control=zenoh.CongestionControl.BLOCK)
 
 
+def _collect(s, key: str) -> tuple[list[dict], zenoh.Subscriber]:
+    """Every message decoded from `key`, in arrival order, and the subscriber that gathers them."""
+    got: list[dict] = []
+    return got, s.declare_subscriber(key, lambda sample: got.append(messages.decode(sample.payload.to_bytes())))
+
+
+def _wait_for_seq(commands: list[dict], seq: int, timeout: float = 10.0) -> None:
+    """Until the command answering sensor frame `seq` has arrived (or the timeout)."""
+    deadline = time.monotonic() + timeout
+    while not any(c["source"]["seq"] == seq for c in commands) and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
 def _send_absurd_then_valid(s, first_seq: int) -> tuple[list[int], int]:
     """Each absurd skeleton (with its depth frame) a few times over, then one valid pair; returns their seqs."""
     seqs, seq = [], first_seq
@@ -149,9 +160,7 @@ def test_absurd_skeletons_are_rejected_at_the_edge(daemon):
     s = client_session(d.endpoint)
     try:
         d.wait_ready(s)
-        commands = []
-        sub = s.declare_subscriber("teleop/robot/arm0/*",
-                                   lambda sample: commands.append(messages.decode(sample.payload.to_bytes())))
+        commands, sub = _collect(s, "teleop/robot/arm0/*")
         absurd, last = _send_absurd_then_valid(s, 0)
         status = wait_status(s, lambda st: st["bindings"][0]["last_seq"] == last)
         assert status["counters"]["implausible"] == {"joint_range": len(absurd)}
@@ -171,9 +180,7 @@ def test_an_absurd_bystander_is_withheld_and_the_operator_keeps_control(daemon):
     s = client_session(d.endpoint)
     try:
         d.wait_ready(s)
-        commands = []
-        sub = s.declare_subscriber("teleop/robot/arm0/joints",
-                                   lambda sample: commands.append(messages.decode(sample.payload.to_bytes())))
+        commands, sub = _collect(s, "teleop/robot/arm0/joints")
         ghost = ABSURD_BODIES["xy_scaled_1e6"]
         n = 12
         for seq in range(1, n + 1):
@@ -184,9 +191,7 @@ def test_an_absurd_bystander_is_withheld_and_the_operator_keeps_control(daemon):
         status = wait_status(s, lambda st: st["bindings"][0]["last_seq"] == n)
         assert status["counters"]["implausible"] == {"joint_range": n}
         assert status["bindings"][0]["skeletons_in"] == n  # the frames themselves went on
-        deadline = time.monotonic() + 10
-        while not any(c["source"]["seq"] == n for c in commands) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        _wait_for_seq(commands, n)
         last = [c for c in commands if c["source"]["seq"] == n]
         assert last and last[0]["state"] == "tracking" and last[0]["body_id"] == 1
         sub.undeclare()
@@ -201,9 +206,7 @@ def test_an_operator_below_the_confidence_floor_holds_without_following_the_hand
     s = client_session(d.endpoint)
     try:
         d.wait_ready(s)
-        commands = []
-        sub = s.declare_subscriber("teleop/robot/arm0/joints",
-                                   lambda sample: commands.append(messages.decode(sample.payload.to_bytes())))
+        commands, sub = _collect(s, "teleop/robot/arm0/joints")
         moved = dict(STANDING, hand_right=(-0.40, -0.30, 1.45), wrist_right=(-0.38, -0.28, 1.52))
         sure = {name: 0.9 for name in messages.JOINT_NAMES}
         phases = [(STANDING, sure)] * 5 + [(moved, dict(sure, hand_right=0.0))] * 10 + [(moved, sure)] * 5
@@ -215,9 +218,7 @@ def test_an_operator_below_the_confidence_floor_holds_without_following_the_hand
             time.sleep(0.04)
         status = wait_status(s, lambda st: st["bindings"][0]["last_seq"] == len(phases))
         assert status["bindings"][0]["operator_held"] == {"low_confidence": 10}
-        deadline = time.monotonic() + 10
-        while not any(c["source"]["seq"] == len(phases) for c in commands) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        _wait_for_seq(commands, len(phases))
         sub.undeclare()
         by_seq = {c["source"]["seq"]: c for c in commands if c["source"]["seq"] > 0}
         held = [by_seq[seq] for seq in range(6, 16) if seq in by_seq]
@@ -240,9 +241,7 @@ def test_absurd_skeletons_without_bounds_never_end_the_daemon(daemon):
     s = client_session(d.endpoint)
     try:
         d.wait_ready(s)
-        commands = []
-        sub = s.declare_subscriber("teleop/robot/arm0/joints",
-                                   lambda sample: commands.append(messages.decode(sample.payload.to_bytes())))
+        commands, sub = _collect(s, "teleop/robot/arm0/joints")
         _, last = _send_absurd_then_valid(s, 0)
         wait_status(s, lambda st: st["bindings"][0]["last_seq"] == last)
         sub.undeclare()

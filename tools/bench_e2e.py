@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+import bench_all
 import harness
 from teleopd import loopback
 
@@ -145,21 +146,8 @@ def main(argv: list[str] | None = None) -> dict:
     if args.markdown:
         Path(args.markdown).write_text(markdown(result, shown))
     if args.update_benchmarks:
-        update_block(DOC, "e2e" if shm else "e2e-noshm", markdown(result, shown))
+        bench_all.update_doc("e2e" if shm else "e2e-noshm", "End to end", markdown(result, shown))
     return result
-
-
-DOC = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
-
-
-def update_block(doc: Path, name: str, body: str) -> None:
-    """Replace the text between `<!-- bench:name -->` and `<!-- /bench:name -->` in `doc` (read-modify-write)."""
-    start, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
-    text = doc.read_text()
-    pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
-    if not pattern.search(text):
-        raise SystemExit(f"{doc}: no {start} ... {end} block to update")
-    doc.write_text(pattern.sub(lambda _: f"{start}\n{body.rstrip()}\n\n{end}", text, count=1))
 
 
 def _f(x: float | None) -> str:

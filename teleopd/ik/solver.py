@@ -279,11 +279,11 @@ class Solver:
             hi.append(high if x + r > high else x + r)
         return lo, hi
 
-    def _inside(self, q: np.ndarray, q0: np.ndarray, dt: float | None) -> bool:
+    def _inside(self, q: list[float], q0: np.ndarray, dt: float | None) -> bool:
         """Whether q lies within the joint limits and (with dt) the velocity box around q0."""
         if dt is None:
-            return _within(q, self._limit_box)
-        for x, x0, r, low, high in zip(q.tolist(), q0.tolist(), self._reach, *self._limit_box):
+            return _within_list(q, self._limit_box)
+        for x, x0, r, low, high in zip(q, q0.tolist(), self._reach, *self._limit_box):
             if x < low or x > high or x - x0 > r or x0 - x > r:
                 return False
         return True
@@ -331,7 +331,7 @@ class Solver:
                 weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
             q = q + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
             posture = None
-            if not self._inside(q, q0, dt):
+            if not self._inside(q.tolist(), q0, dt):
                 return None
             J = self._evaluate(q)
             it += 1
@@ -381,17 +381,9 @@ class Solver:
             it += 1
 
     def _carried(self, q0: np.ndarray, dt: float | None) -> np.ndarray | None:
-        """q0 plus the motion that led to it, or None if that leaves the bounds (see `_stepped`)."""
+        """q0 plus the motion that led to it, or None if that leaves the bounds (see `_inside`)."""
         carried = [x + x - y for x, y in zip(q0.tolist(), self._previous.tolist())]
-        if dt is None:
-            inside = _within_list(carried, self._limit_box)
-        else:
-            inside = True
-            for x, x0, r, low, high in zip(carried, q0.tolist(), self._reach, *self._limit_box):
-                if x < low or x > high or x - x0 > r or x0 - x > r:
-                    inside = False
-                    break
-        return np.array(carried) if inside else None
+        return np.array(carried) if self._inside(carried, q0, dt) else None
 
     def _stepped(self, q: np.ndarray, q0: np.ndarray, dq: list, dt: float | None) -> list | None:
         """q + dq as Python floats, or None if that leaves the joint limits or (with dt) the velocity box around q0."""
