@@ -1,7 +1,7 @@
 """Leave-one-renderer-out / leave-one-sensor-profile-out hand accuracy, split by subject; calibration.
 
     .venv/bin/python tools/eval_hand_loo.py --data data/var_*.npz --hold-renderer ellipsoid \
-        --hold-profile azure_kinect_nfov --epochs 12 --json docs/results/hand_loo_ellipsoid_azure.json
+        --hold-profile azure_kinect_nfov --epochs 12 --json data/loo_ellipsoid_azure.json
     .venv/bin/python tools/eval_hand_loo.py --data data/var_*.npz --epochs 12 \
         --out teleopd/hand/weights/hand_default.safetensors          # no hold-out: the model to ship
 
