@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -46,6 +47,17 @@ def run_sim(scenario: str, seed: int, endpoint: str, timeout: float, profile: st
          "--sensor-profile", profile, "-e", endpoint, "--log-level", "warning"],
         cwd=ROOT, capture_output=True, text=True, timeout=timeout)
     assert sim.returncode == 0, sim.stderr
+
+
+def wait_for(predicate, timeout: float = 20.0, what: str = "condition"):
+    """Poll until predicate() is truthy and return it (a bound on waiting, not a timing assertion)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
 
 
 def query_one(session: zenoh.Session, selector: str, timeout: float = 5.0) -> dict:

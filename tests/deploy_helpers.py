@@ -95,15 +95,6 @@ def tls_endpoint() -> str:
     return f"tls/127.0.0.1:{free_port()}"
 
 
-def wait_for(predicate, timeout: float = 20.0, what: str = "condition"):
-    """Poll until predicate() is truthy and return it (a bound on waiting, not a timing assertion)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 class ConfiguredDaemon(loopback.DaemonProcess):

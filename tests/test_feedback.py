@@ -140,8 +140,7 @@ def test_ros2_joint_states_feed_the_monitor_over_zenoh():
     from teleopd.feedback import subscribe_joint_states
     from teleopd.ros2.messages import joint_state, typestore
 
-    from .conftest import client_session, free_port
-    from .deploy_helpers import wait_for
+    from .conftest import client_session, free_port, wait_for
 
     arm = stage()
     q = arm.robot.neutral + 0.1

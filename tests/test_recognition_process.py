@@ -19,7 +19,7 @@ from teleopd.pipeline import Frame, bodies_from_skeleton
 from teleopd.recognition import RecognitionProcess
 from teleopd.sim.stick import depth, skeleton
 
-from .conftest import client_session, query_one
+from .conftest import client_session, query_one, wait_for
 
 pytestmark = pytest.mark.slow  # starts processes (the daemon and its recognition process)
 
@@ -99,16 +99,6 @@ def overwritten(bus: Bus) -> int:
     return status(bus.session)["bindings"][0]["frames_overwritten"]
 
 
-def wait_until(predicate, timeout: float = 60.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def test_recognition_runs_in_a_child_of_the_daemon_and_its_results_reach_the_bus(daemon):
     """By default the hand and gesture stages run in a child process of the daemon; HandState from the model
     (not the loading stand-in) and a GripperCommand for every recognized frame reach the bus."""
@@ -153,7 +143,7 @@ def test_a_stalled_recognition_process_never_delays_a_joint_command(daemon):
         finally:
             os.kill(child, signal.SIGCONT)
         seqs = bus.send(1.0)
-        wait_until(lambda: bus.messages("hand", seqs), 20, "HandState after the child resumed")
+        wait_for(lambda: bus.messages("hand", seqs), 20, "HandState after the child resumed")
         assert status(bus.session)["counters"]["recognition_process_restarts"] == 0
     finally:
         bus.close()
@@ -173,7 +163,7 @@ def test_a_killed_recognition_process_is_counted_and_started_again_while_the_arm
         os.kill(child, signal.SIGKILL)
         seqs = bus.send(1.0)
         assert_every_frame_commanded(bus, seqs, before)
-        counters = wait_until(lambda: (c := status(bus.session)["counters"])["recognition_process_state"] == "ready"
+        counters = wait_for(lambda: (c := status(bus.session)["counters"])["recognition_process_state"] == "ready"
                               and c["recognition_process_pid"] != child and c, 90, "a new recognition process")
         assert counters["recognition_process_restarts"] == 1
         assert counters["recognition_process_exits"] == [-signal.SIGKILL]
@@ -182,7 +172,7 @@ def test_a_killed_recognition_process_is_counted_and_started_again_while_the_arm
         assert during and all(m["command"] == held for m in during)
         assert status(bus.session)["bindings"][0]["stage_errors"].get("recognition.ChildDied", 0) <= 1  # in flight
         seqs = bus.send(1.5)
-        hands = wait_until(lambda: [h for h in bus.messages("hand", seqs) if h.get("reason") != "loading"], 20,
+        hands = wait_for(lambda: [h for h in bus.messages("hand", seqs) if h.get("reason") != "loading"], 20,
                            "HandState from the new child")
         assert hands[0]["raw"] in ("open", "closed", "unknown")
         assert d.proc.poll() is None
@@ -203,7 +193,7 @@ def test_the_recognition_process_ends_with_the_daemon(daemon):
             s.close()
         d.stop(sig)
         assert d.proc.returncode == (0 if sig == signal.SIGTERM else -signal.SIGKILL), d.tail()
-        wait_until(lambda pid=child: not alive(pid), 10, f"the child to end after the daemon's {sig.name}")
+        wait_for(lambda pid=child: not alive(pid), 10, f"the child to end after the daemon's {sig.name}")
 
 
 def test_the_child_recognizes_what_the_stages_recognize_in_process():
@@ -301,7 +291,7 @@ def test_a_recognition_process_that_answers_nothing_is_killed_and_started_again(
         os.kill(child, signal.SIGSTOP)
         seqs = bus.send(HUNG_S + 3.0)
         assert_every_frame_commanded(bus, seqs, before)
-        counters = wait_until(lambda: (c := status(bus.session)["counters"])["recognition_process_restarts"] == 1
+        counters = wait_for(lambda: (c := status(bus.session)["counters"])["recognition_process_restarts"] == 1
                               and c, 30, "the hung child to be replaced")
         assert counters["recognition_process_exits"] == [-signal.SIGKILL] and not alive(child)
         assert "answered no frame" in d.log.read_text()

@@ -18,8 +18,7 @@ import pytest
 from teleopd import messages
 from teleopd.sim.stick import STANDING, skeleton
 
-from .conftest import ROOT, client_session, stop_process
-from .deploy_helpers import wait_for
+from .conftest import ROOT, client_session, stop_process, wait_for
 from .test_daemon import RUNTIME_ONLY
 
 pytestmark = pytest.mark.slow

@@ -14,8 +14,7 @@ from teleopd.config import ZenohConfig
 from teleopd.robothost.host import RobotHost
 from teleopd.robothost.setpoint import CommandRejected, JointMap, Setpoints
 
-from .conftest import client_session, free_port
-from .deploy_helpers import wait_for
+from .conftest import client_session, free_port, wait_for
 
 
 def test_setpoint_never_moves_faster_than_the_cap():

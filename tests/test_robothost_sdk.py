@@ -22,8 +22,7 @@ from teleopd.config import ZenohConfig
 from teleopd.robothost.driver import DriverError
 from teleopd.robothost.host import RobotHost
 
-from .conftest import client_session, free_port
-from .deploy_helpers import wait_for
+from .conftest import client_session, free_port, wait_for
 
 rtde_control = pytest.importorskip("rtde_control")
 rtde_receive = pytest.importorskip("rtde_receive")

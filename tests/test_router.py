@@ -9,8 +9,8 @@ import pytest
 
 from teleopd.router import router_config
 
-from .conftest import free_port
-from .deploy_helpers import RouterProcess, local_config, open_node, wait_for
+from .conftest import free_port, wait_for
+from .deploy_helpers import RouterProcess, local_config, open_node
 
 
 def test_config_defaults_and_overrides(tmp_path):

@@ -18,7 +18,7 @@ import pytest
 from teleopd import messages
 from teleopd.sim.stick import skeleton
 
-from .conftest import ROOT, query_one, stop_process
+from .conftest import ROOT, query_one, stop_process, wait_for
 from .deploy_helpers import (
     ConfiguredDaemon,
     RouterProcess,
@@ -27,7 +27,6 @@ from .deploy_helpers import (
     make_cell,
     open_node,
     tls_endpoint,
-    wait_for,
 )
 
 pytestmark = pytest.mark.slow  # starts processes (daemon, tools, routers or the simulator)
