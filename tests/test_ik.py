@@ -543,3 +543,31 @@ def test_aiming_off_makes_one_step_per_frame_on_a_smooth_position_path():
             q = res.q
         one_step[aim] = np.mean(np.array(steps[1:]) <= 1)
     assert one_step[True] > 0.95 and one_step[False] < 0.8
+
+
+def test_a_goal_in_and_out_of_reach_does_not_restart_the_search_every_time():
+    """Shipped arm, no dt (as the daemon solves): the goal at the edge of the workspace, a few frames just beyond
+    it and one back within, over and over. A frame within reach neither drops the search under way nor ends the
+    wait after a failed one, so the searches stay as few as for a goal held beyond reach; and a descent on the
+    goal beyond reach gives up once it stops making progress instead of creeping toward it for the whole budget."""
+    robot = _load("default")
+    solver = Solver(robot)
+    # (at the base's height the arm reaches 0.512 m out)
+    inside, beyond = np.array([0.49, 0.0, 0.0]), np.array([0.525, 0.0, 0.0])
+    assert not solver.solve(beyond, None).reachable and solver.solve(inside, None).reachable
+    descend, seeds, warm = solver._descend, [], []
+
+    def counted(*args, **kwargs):
+        result = descend(*args, **kwargs)
+        (seeds if kwargs.get("cold", False) else warm).append(result.iterations)
+        return result
+
+    solver._descend = counted
+    q, reached = solver.solve(inside, None).q, 0
+    for frame in range(300):
+        res = solver.solve(inside if frame % 5 == 4 else beyond, q)
+        reached += res.reachable
+        q = res.q
+    assert reached == 60
+    assert len(seeds) <= 6 * (NEAREST_SEEDS + SWITCH_RANDOM_SEEDS)  # (waits of 15, 30, 60, 120 frames; 60 episodes)
+    assert np.median(warm) <= 6

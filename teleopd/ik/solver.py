@@ -9,10 +9,10 @@ Tracking (a warm solve from the solver's own last solution) carries the last mot
 (predictor-corrector), so a path through a singularity leaves it on the branch it was moving along instead of
 bouncing back onto the mirrored one. A tracking solve first takes up to QUICK_STEPS of the same steps without the
 descent's bookkeeping (`_quick`; position goals in Python floats, their first step aimed off by the residual the
-last frame's first step left), which is all most frames of a smooth path need. On redundant tasks (7-DOF 6D,
-6-DOF position-only) the null space is used only to keep joints away from their limits (weighted least norm plus
-a push p that vanishes mid-range), never to pull toward a fixed posture, so a goal that holds still leaves the
-arm still.
+last frame's first step left; 6D goals' errors in Python floats), which is all most frames of a smooth path
+need. On redundant tasks (7-DOF 6D, 6-DOF position-only) the null space is used only to keep joints away from
+their limits (weighted least norm plus a push p that vanishes mid-range), never to pull toward a fixed posture,
+so a goal that holds still leaves the arm still.
 A warm solve (with `dt`) that misses the goal retries from random postures within the frame's reach. When
 tracking is stuck all the same, by more than SWITCH_AFTER_M (typically a joint at its limit on a posture from
 which the goal continues only through it), the solution nearest in time at the velocity limits is looked for
@@ -20,7 +20,10 @@ among the cold-start seeds (`branch_switch`; a few seeds a frame, so that no sol
 and the arm moves over to it along a straight joint-space line at the velocity limits (with `dt`; without, the
 solve returns it and the caller's limiter paces the move). That solution follows the goal meanwhile; tracking
 resumes on arrival, or once a solution lies within reach. A search that finds nothing waits longer each time
-while the goal stays where it failed.
+while the goal stays where it failed; a frame within reach neither drops a search under way nor ends the wait (a
+goal at the edge of the workspace is in and out of reach from frame to frame). A descent gives up once a few
+iterations have not cut its error by a tenth (`STALL2`): a goal just beyond reach is not crept toward for the whole
+iteration budget.
 Cold solves try the neutral posture, the nearest poses of a precomputed library, then random restarts.
 A Solver keeps Pinocchio data and tracking state and is not thread-safe: one per robot binding.
 """
@@ -97,6 +100,10 @@ REACH_SEEDS = 8
 NEAR_LIMIT = 0.3
 # A tracking solve first takes up to this many plain steps without the descent's bookkeeping (see `_quick`).
 QUICK_STEPS = 3
+# A descent gives up once `patience` iterations in a row have not cut its error to this fraction (squared: of the
+# cost): a reachable goal is converged on faster, and creeping toward the edge of the workspace on a goal just
+# beyond it (0.5-1 % an iteration) cost a dozen iterations a frame for a closest pose a fraction of a mm closer.
+STALL2 = 0.9**2
 
 
 class IKResult(NamedTuple):
@@ -153,6 +160,7 @@ class Solver:
         self._reach_dt: float | None = None  # the last dt given, and velocity x dt
         self._reach: list[float] = []
         self._tol_m2, self._tol_rad2 = self.cfg.tolerance_m**2, self.cfg.tolerance_rad**2
+        self._tol_d2 = 8.0 * math.sin(0.5 * self.cfg.tolerance_rad) ** 2  # (see _quick)
         self._position_only = robot.position_only
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
@@ -165,11 +173,12 @@ class Solver:
         self._limit_box = self.lower.tolist(), self.upper.tolist()
         self.q: np.ndarray | None = None  # where `track` starts from: its last solution, or `reset`'s q
         self._branch: np.ndarray | None = None  # the solution tracking is moving over to (see `_switch`)
-        self._stuck = 0  # frames tracking has missed the goal (negative: waiting to search again)
+        self._frame = 0  # warm solves continuing from the last solution
+        self._resume_at = 0  # ...the one from which a search may start again (see `_switch`)
         self._seeds: list[np.ndarray] = []  # seeds of the search under way, not yet descended (see `_switch`)
         self._found: np.ndarray | None = None  # ...its solution nearest in time so far
         self._failed: np.ndarray | None = None  # the goal of the last search that found nothing
-        self._wait = SWITCH_RETRY_FRAMES  # ...and the frames waited after it
+        self._wait = SWITCH_RETRY_FRAMES  # ...and the frames waited after it (every frame counts, tracked or not)
         self.switches = 0  # times tracking moved over to another solution
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
@@ -213,6 +222,7 @@ class Solver:
         continuing = q_warm is last  # (identity: the caller passes back the array this solver returned)
         if continuing:
             q0 = last
+            self._frame += 1
         else:
             self._tracking()
             self._failed, self._aim = None, None
@@ -243,7 +253,10 @@ class Solver:
         if not result.reachable and continuing and dt is not None:
             result = self._retry_within_reach(result, target_pos, target_rot, box)
         if result.reachable:
-            self._tracking()  # (on the way over to another solution, too: tracking again)
+            if self._branch is not None:
+                self._tracking()  # arrived on the way over to another solution: tracking again
+            # (else a search under way and the wait after a failed one carry on: a goal at the edge of the
+            # workspace, in and out of reach from frame to frame, would otherwise start a search every time)
         elif self._branch is not None:
             if self._seeds:  # (with dt the move starts at the first find; a nearer one found on the way takes over)
                 self._found = self._branch
@@ -306,30 +319,49 @@ class Solver:
         J = self._cache_J if start is self._cache_q else self._evaluate(start)
         placement = self._placement
         w_rot = self.cfg.orientation_weight
-        tol_m2, tol_rad2, clamp2 = self._tol_m2, self._tol_rad2, self._clamp2
+        w_rot2 = w_rot * w_rot
+        tol_m2, tol_d2, clamp2 = self._tol_m2, self._tol_d2, self._clamp2
+        g0, g1, g2 = p_goal.tolist()
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = r_goal.tolist()
         q, weight, posture, last_cost, it = start, None, None, math.inf, 0
         while True:
-            e = p_goal - placement.translation
-            err2 = e.dot(e)
-            e_rot = pin.log3(r_goal.dot(placement.rotation.T))
-            rot2 = e_rot.dot(e_rot)
-            if err2 <= tol_m2 and rot2 <= tol_rad2:
-                return IKResult(q, True, math.sqrt(err2), math.sqrt(rot2), it)
-            cost = err2 + w_rot * w_rot * rot2
+            # (Python floats: on 3 + 9 numbers the error costs less than the numpy calls and log3 would)
+            (r00, r01, r02, t0), (r10, r11, r12, t1), (r20, r21, r22, t2), _ = placement.homogeneous.tolist()
+            e0, e1, e2 = g0 - t0, g1 - t1, g2 - t2
+            err2 = e0 * e0 + e1 * e1 + e2 * e2
+            # |R_goal - R|_F^2 = 8 sin^2(angle / 2), the angle of R_goal R^T (log3's norm), without cancellation
+            d2 = (
+                (a00 - r00) ** 2 + (a01 - r01) ** 2 + (a02 - r02) ** 2 + (a10 - r10) ** 2 + (a11 - r11) ** 2
+                + (a12 - r12) ** 2 + (a20 - r20) ** 2 + (a21 - r21) ** 2 + (a22 - r22) ** 2
+            )
+            rot = 2.0 * math.asin(min(1.0, math.sqrt(0.125 * d2)))
+            if err2 <= tol_m2 and d2 <= tol_d2:
+                return IKResult(q, True, math.sqrt(err2), rot, it)
+            rot2 = rot * rot
+            cost = err2 + w_rot2 * rot2
             if cost >= last_cost:
                 return None
             if it == QUICK_STEPS:
-                return IKResult(q, False, math.sqrt(err2), math.sqrt(rot2), it)
+                return IKResult(q, False, math.sqrt(err2), rot, it)
             last_cost, size2 = cost, err2
             if err2 > clamp2:  # (see _descend)
-                e *= math.sqrt(clamp2 / err2)
-                size2 = clamp2
-            A = J * self._row_weights
-            e = np.concatenate((e, w_rot * e_rot))
-            size2 += w_rot * w_rot * rot2
+                scale = math.sqrt(clamp2 / err2)
+                e0, e1, e2, size2 = e0 * scale, e1 * scale, e2 * scale, clamp2
+            if rot < 2.0:
+                # log3(R_goal R^T) = angle / sin(angle) x its skew part (m21 - m12, m02 - m20, m10 - m01) / 2
+                v0 = 0.5 * (a20 * r10 + a21 * r11 + a22 * r12 - a10 * r20 - a11 * r21 - a12 * r22)
+                v1 = 0.5 * (a00 * r20 + a01 * r21 + a02 * r22 - a20 * r00 - a21 * r01 - a22 * r02)
+                v2 = 0.5 * (a10 * r00 + a11 * r01 + a12 * r02 - a00 * r10 - a01 * r11 - a02 * r12)
+                sine = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+                k = w_rot * rot / sine if sine > 0.0 else w_rot
+                e = np.array((e0, e1, e2, k * v0, k * v1, k * v2))
+            else:  # (near a half turn the skew part vanishes: log3 handles it)
+                e = np.concatenate(((e0, e1, e2), w_rot * pin.log3(r_goal.dot(placement.rotation.T))))
+            size2 += w_rot2 * rot2
             if it == 0 and redundant:
                 weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
-            q = q + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
+            damping = self.cfg.damping + self._lm * size2
+            q = q + self._step(J * self._row_weights, e, posture, damping, weight, dt is None)
             posture = None
             if not self._inside(q.tolist(), q0, dt):
                 return None
@@ -434,8 +466,7 @@ class Solver:
     ) -> IKResult:
         """Tracking missed the goal: search on for the solution nearest in time; move over to the first found (with
         dt), or jump to the nearest once the search is done (no dt)."""
-        self._stuck += 1
-        if self._stuck < 0 or p_goal.dot(p_goal) > self._far2:
+        if self._frame < self._resume_at or p_goal.dot(p_goal) > self._far2:
             return stuck  # (a search found nothing a moment ago, or the goal is beyond the arm's reach)
         if stuck.error_m + self.cfg.orientation_weight * stuck.error_rad < SWITCH_AFTER_M:
             return stuck  # a small lag (e.g. near a singularity) that tracking makes up on its own
@@ -449,7 +480,7 @@ class Solver:
         if found is None:
             near = self._failed is not None and np.linalg.norm(p_goal - self._failed) < SWITCH_BACKOFF_M
             self._wait = min(2 * self._wait, SWITCH_RETRY_MAX) if near else SWITCH_RETRY_FRAMES
-            self._failed, self._stuck = p_goal.copy(), -self._wait
+            self._failed, self._resume_at = p_goal.copy(), self._frame + self._wait
             return stuck
         self._failed = None
         self.switches += 1
@@ -473,7 +504,7 @@ class Solver:
 
     def _tracking(self) -> None:
         """Back to plain tracking: no move over under way, no search."""
-        self._branch, self._stuck, self._seeds, self._found = None, 0, [], None
+        self._branch, self._resume_at, self._seeds, self._found = None, 0, [], None
 
     def _move_over(
         self,
@@ -588,7 +619,8 @@ class Solver:
         redundant = self._nq > (6 if six_d else 3)
         clamp2 = self._error_clamp**2
         abort_at = 5 if cold else -1
-        best_q, best_cost, best_it, first_cost = q, math.inf, 0, math.inf
+        best_q, best_cost, first_cost = q, math.inf, math.inf
+        progress_cost, progress_it = math.inf, 0  # the cost at the last iteration that cut the error by STALL
         weight = None
         # Why the cache: the previous solve ended by evaluating this very q; a warm start from its result
         # (the tracking case) skips one Pinocchio call, often all the calls but the one after the step.
@@ -609,9 +641,11 @@ class Solver:
             if it == 0:
                 first_cost = cost
             if cost < best_cost:
-                best_q, best_cost, best_it = q, cost, it
-            elif it - best_it >= self._patience:
-                break  # no progress for a while: the goal is out of reach, keep the closest pose
+                best_q, best_cost = q, cost
+                if cost < STALL2 * progress_cost:
+                    progress_cost, progress_it = cost, it
+            if it - progress_it >= self._patience:
+                break  # no real progress for a while: the goal is out of reach, keep the closest pose
             if it >= max_iter or (it == abort_at and cost > 0.01 * first_cost):
                 break  # (a cold seed that has not cut its error tenfold in 5 iterations rarely converges)
             it += 1
