@@ -414,8 +414,20 @@ class Solver:
 
     def _carried(self, q0: np.ndarray, dt: float | None) -> np.ndarray | None:
         """q0 plus the motion that led to it, or None if that leaves the bounds (see `_inside`)."""
-        carried = [x + x - y for x, y in zip(q0.tolist(), self._previous.tolist())]
-        return np.array(carried) if self._inside(carried, q0, dt) else None
+        carried = []
+        if dt is None:
+            for x, y, low, high in zip(q0.tolist(), self._previous.tolist(), *self._limit_box):
+                c = x + x - y
+                if c < low or c > high:
+                    return None
+                carried.append(c)
+        else:  # (the motion carried on is x - y: within the velocity box iff |x - y| <= reach)
+            for x, y, r, low, high in zip(q0.tolist(), self._previous.tolist(), self._reach, *self._limit_box):
+                c = x + x - y
+                if c < low or c > high or x - y > r or y - x > r:
+                    return None
+                carried.append(c)
+        return np.array(carried)
 
     def _stepped(self, q: np.ndarray, q0: np.ndarray, dq: list, dt: float | None) -> list | None:
         """q + dq as Python floats, or None if that leaves the joint limits or (with dt) the velocity box around q0."""
