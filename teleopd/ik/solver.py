@@ -147,6 +147,7 @@ class Solver:
             zip(
                 (0.5 * (self.upper + self.lower)).tolist(),
                 (1.0 / half).tolist(),
+                (2.0 / half).tolist(),
                 (-self._posture_gain * half).tolist(),
                 (POSTURE_SPEED * robot.velocity / 30.0).tolist(),
             )
@@ -165,7 +166,6 @@ class Solver:
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
         self._eyes = {3: np.eye(3), 6: np.eye(6)}
-        self._ones9 = np.ones(9)
         self._aim: tuple[float, float, float] | None = None  # the residual position tracking aims off by
         self._placement = self.data.oMf[self.frame_id]  # (a view: it follows every evaluation)
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
@@ -209,9 +209,9 @@ class Solver:
             target_rot = self.default_rot
         if self._position_only:
             target_rot = None
-        # (x.x and a sum are finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
-        if not math.isfinite(target_pos.dot(target_pos)) or (
-            target_rot is not None and not math.isfinite(target_rot.reshape(9).dot(self._ones9))
+        # (a sum is finite iff every entry is, short of overflow: cheaper than np.isfinite(x).all() on 3-9 numbers)
+        if not math.isfinite(sum(target_pos.tolist())) or (
+            target_rot is not None and not math.isfinite(sum(target_rot.reshape(9).tolist()))
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
@@ -723,11 +723,12 @@ class Solver:
             joints = q.tolist()
             if not _within_list(joints, self._near_box):
                 weight, push = [], []
-                for qi, a, b, c, (mid, inv_half, gain, cap) in zip(joints, r0, r1, r2, self._limit_terms):
-                    u = (qi - mid) * inv_half
-                    w = 1.0 - u * u
-                    w = 1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24))  # (as in _limits)
-                    p = gain * u * u * u
+                for qi, a, b, c, (mid, inv_half, two, gain, cap) in zip(joints, r0, r1, r2, self._limit_terms):
+                    u = (qi - mid) * inv_half  # (as in _limits)
+                    u2 = u * u
+                    w = 1.0 - u2
+                    w = 1.0 / (1.0 + (u if u > 0.0 else -u) * two / (w * w + 1e-24))
+                    p = gain * u2 * u
                     p = cap if p > cap else -cap if p < -cap else p
                     weight.append(w)
                     push.append(p)
@@ -814,11 +815,12 @@ class Solver:
             return None, None
         # (Python floats: on 6-7 joints a dozen numpy calls cost ~3x this loop; one array for both halves)
         weight, posture = [], []
-        for qi, (mid, inv_half, gain, cap) in zip(joints, self._limit_terms):
+        for qi, (mid, inv_half, two, gain, cap) in zip(joints, self._limit_terms):
             u = (qi - mid) * inv_half
-            w = 1.0 - u * u
-            weight.append(1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24)))
-            push = gain * u * u * u
+            u2 = u * u
+            w = 1.0 - u2
+            weight.append(1.0 / (1.0 + (u if u > 0.0 else -u) * two / (w * w + 1e-24)))
+            push = gain * u2 * u
             posture.append(cap if push > cap else -cap if push < -cap else push)
         both = np.array(weight + posture)
         return both[: self._nq], (both[self._nq :] if self._posture_gain > 0 else None)
