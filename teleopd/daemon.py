@@ -297,6 +297,7 @@ class BindingRuntime:
                             frame.depth, frame.intrinsics = depth["depth"], depth["intrinsics"]
                         with self._lock:
                             self._recognize(frame)
+                            self._background()
                         handed = True
                     if handed:
                         self._set_pair_timer()
@@ -353,6 +354,8 @@ class BindingRuntime:
         self.processed += 1
         self.last_seq, self.last_stamp_ns, self.last_recv_ns = frame.seq, frame.stamp_ns, recv_ns
         self.e2e.add((time.monotonic_ns() - recv_ns) / 1e6)
+        if not offload:
+            self._background()  # (offloaded, the loop runs it as it hands the frame to recognition)
         return frame
 
     def _run_stages(self, frame: Frame, start: int = 0, stop: int | None = None) -> bool:
@@ -488,6 +491,19 @@ class BindingRuntime:
         if self.failures.must_restart:
             raise RuntimeError(f"{self.failures.consecutive} consecutive frames failed (last: {e.kind})") from e
         self._idle()  # frames that all fail are stale input to the arm: it holds, it is never left silent
+
+    def _background(self) -> None:
+        """The stages' work left for after a frame's commands are out (the IK's share of a search for another
+        solution): not in the few hundred microseconds in which the JointCommand travels."""
+        for stage in self.pipeline.stages:
+            background = getattr(stage, "background", None)
+            if background is not None:
+                try:
+                    background()
+                except Exception as e:
+                    self.failures.failed(StageError(stage.name, e).kind)
+                    log.warning(f"binding {self.cfg.sensor_id}->{self.cfg.robot_id}: background work of stage "
+                                f"{stage.name} raised [kind={stage.name}.{type(e).__name__}]")
 
     def _idle(self) -> None:
         self._take_depth()  # depth frames without skeletons are still counted (and kept for pairing)

@@ -571,3 +571,34 @@ def test_a_goal_in_and_out_of_reach_does_not_restart_the_search_every_time():
     assert reached == 60
     assert len(seeds) <= 6 * (NEAREST_SEEDS + SWITCH_RANDOM_SEEDS)  # (waits of 15, 30, 60, 120 frames; 60 episodes)
     assert np.median(warm) <= 6
+
+
+@pytest.mark.parametrize("dt, caller_searches", [(None, True), (1 / 30, True), (None, False)])
+def test_a_deferred_search_runs_in_search_and_moves_over_as_an_inline_one(dt, caller_searches):
+    """With defer_search (the daemon's arm stage) no solve spends an iteration on the search for another solution
+    while the caller runs `search()` after each: the goal circling past the base joint's limit is tracked again
+    on the other branch all the same. A caller that never runs it gets the search from the next solve instead."""
+    robot = _load("default")
+    solver = Solver(robot)
+    solver.defer_search = True
+    descend, solving, in_solve = solver._descend, [False], [0]
+
+    def counted(*args, **kwargs):
+        result = descend(*args, **kwargs)
+        if kwargs.get("cold", False) and solving[0]:  # (the search's descents, within a solve)
+            in_solve[0] += result.iterations + 1
+        return result
+
+    solver._descend = counted
+    q, goals = _around_the_base(robot, 150, 60)
+    reached = []
+    for p in goals:
+        solving[0] = True
+        res = solver.solve(p, q, None, dt=dt)
+        solving[0] = False
+        reached.append(res.reachable)
+        q = res.q
+        if caller_searches:
+            solver.search()
+    assert solver.switches >= 1 and all(reached[-30:])
+    assert (in_solve[0] == 0) == caller_searches

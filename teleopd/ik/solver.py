@@ -180,6 +180,10 @@ class Solver:
         self._failed: np.ndarray | None = None  # the goal of the last search that found nothing
         self._wait = SWITCH_RETRY_FRAMES  # ...and the frames waited after it (every frame counts, tracked or not)
         self.switches = 0  # times tracking moved over to another solution
+        # True: a warm solve leaves its share of the search for another solution to `search()`, which the caller
+        # runs once it has used the solution (off its latency-critical path); else the next solve runs it first.
+        self.defer_search = False
+        self._pending: tuple | None = None  # (goal, q0, jump) of the search share left to `search()`
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
@@ -221,6 +225,8 @@ class Solver:
         last = self._last
         continuing = q_warm is last  # (identity: the caller passes back the array this solver returned)
         if continuing:
+            if self._pending is not None:
+                self.search()  # (the caller did not)
             q0 = last
             self._frame += 1
         else:
@@ -259,8 +265,11 @@ class Solver:
             # workspace, in and out of reach from frame to frame, would otherwise start a search every time)
         elif self._branch is not None:
             if self._seeds:  # (with dt the move starts at the first find; a nearer one found on the way takes over)
-                self._found = self._branch
-                self._branch = self._search(target_pos, target_rot, q0)
+                if self.defer_search:
+                    self._pending = (target_pos, target_rot, q0, None)
+                else:
+                    self._found = self._branch
+                    self._branch = self._search(target_pos, target_rot, q0)
             result = self._move_over(q0, target_pos, target_rot, dt is None, box)
         elif continuing and self.cfg.branch_switch:
             result = self._switch(result, q0, target_pos, target_rot, dt is None, box)
@@ -482,21 +491,44 @@ class Solver:
             return stuck  # (a search found nothing a moment ago, or the goal is beyond the arm's reach)
         if stuck.error_m + self.cfg.orientation_weight * stuck.error_rad < SWITCH_AFTER_M:
             return stuck  # a small lag (e.g. near a singularity) that tracking makes up on its own
-        if not self._seeds:
+        if self.defer_search:
+            self._pending = (p_goal, r_goal, q0, jump)
+            return stuck
+        return stuck if self._search_share(p_goal, r_goal, q0, jump) is None else self._move_over(
+            q0, p_goal, r_goal, jump, box)
+
+    def search(self) -> None:
+        """Run the share of the search for another solution that the last solve left (with `defer_search`); the next
+        solve moves over to what it found."""
+        if self._pending is None:
+            return
+        p_goal, r_goal, q0, jump = self._pending
+        self._pending = None
+        if jump is None:  # (moving over already: a nearer solution found on the way takes over)
+            self._found = self._branch
+            self._branch = self._search(p_goal, r_goal, q0)
+        else:
+            self._search_share(p_goal, r_goal, q0, jump)
+
+    def _search_share(
+        self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray, jump: bool
+    ) -> np.ndarray | None:
+        """One frame's share of the search: the solution to move over to once it is chosen, else None."""
+        if not self._seeds:  # (a new search: choosing its seeds takes ~0.3 ms, the library's nearest poses)
             self._seeds = self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
             self._seeds += [self._rng.uniform(self.lower, self.upper) for _ in range(SWITCH_RANDOM_SEEDS)]
         found = self._search(p_goal, r_goal, q0)
         if self._seeds and (jump or found is None):
-            return stuck  # (searching on next frame; without dt the caller would head for every find in turn)
+            return None  # (searching on next frame; without dt the caller would head for every find in turn)
         self._branch = found
         if found is None:
             near = self._failed is not None and np.linalg.norm(p_goal - self._failed) < SWITCH_BACKOFF_M
             self._wait = min(2 * self._wait, SWITCH_RETRY_MAX) if near else SWITCH_RETRY_FRAMES
             self._failed, self._resume_at = p_goal.copy(), self._frame + self._wait
-            return stuck
+            return None
         self._failed = None
         self.switches += 1
-        return self._move_over(q0, p_goal, r_goal, jump, box)
+        return found
 
     def _search(self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray) -> np.ndarray | None:
         """Descents from the next seeds, SWITCH_ITERATIONS' worth: of the solutions found so far (each of the goal
@@ -516,7 +548,7 @@ class Solver:
 
     def _tracking(self) -> None:
         """Back to plain tracking: no move over under way, no search."""
-        self._branch, self._resume_at, self._seeds, self._found = None, 0, [], None
+        self._branch, self._resume_at, self._seeds, self._found, self._pending = None, 0, [], None, None
 
     def _move_over(
         self,

@@ -27,6 +27,7 @@ class ArmStage:
         self.binding = binding
         self.robot = Robot.from_config(binding.robot)
         self.solver = Solver(self.robot, binding.ik)
+        self.solver.defer_search = True  # (its search for another solution runs in `background`, after the put)
         self.limiter = MotionLimiter(self.robot, binding.safety)
         self.side = binding.hand.side
         self.mode = binding.mapping.mode
@@ -136,6 +137,11 @@ class ArmStage:
                 result = cold
         self.ik = result
         return result.q
+
+    def background(self) -> None:
+        """Work left off the command path, for after this frame's JointCommand is out: the IK's share of a search for
+        another solution (up to ~1 ms while tracking is stuck, e.g. on a goal beyond reach)."""
+        self.solver.search()
 
     def apply(self, action: str) -> None:
         """A gesture's bound action; it shows in the JointCommands made from now on. None of them moves the arm."""
