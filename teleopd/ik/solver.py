@@ -183,7 +183,7 @@ class Solver:
         # True: a warm solve leaves its share of the search for another solution to `search()`, which the caller
         # runs once it has used the solution (off its latency-critical path); else the next solve runs it first.
         self.defer_search = False
-        self._pending: tuple | None = None  # (goal, q0, jump) of the search share left to `search()`
+        self._pending: tuple | None = None  # (goal, q0, jump) of the share left to `search()`; jump None: moving over
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
