@@ -140,6 +140,7 @@ class Solver:
         self._query = np.zeros(12)
         self._far2 = (1.1**2) * float(self._library[2].max())  # squared distance from the base origin
         self._row_weights = np.array([1.0, 1.0, 1.0, *(3 * [self.cfg.orientation_weight])])[:, None]
+        self._row_damping = np.diag(self._row_weights[:, 0] ** -2)  # (see _step6)
         # Posture of redundant arms: the null-space push away from the limits (see _limits).
         half = 0.5 * (self.upper - self.lower)
         self._posture_gain = self.cfg.posture_gain
@@ -362,15 +363,14 @@ class Solver:
                 v1 = 0.5 * (a00 * r20 + a01 * r21 + a02 * r22 - a20 * r00 - a21 * r01 - a22 * r02)
                 v2 = 0.5 * (a10 * r00 + a11 * r01 + a12 * r02 - a00 * r10 - a01 * r11 - a02 * r12)
                 sine = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-                k = w_rot * rot / sine if sine > 0.0 else w_rot
-                e = np.array((e0, e1, e2, k * v0, k * v1, k * v2))
+                k = rot / sine if sine > 0.0 else 1.0
+                e = np.array((e0, e1, e2, k * v0, k * v1, k * v2))  # (unweighted: see _step6)
             else:  # (near a half turn the skew part vanishes: log3 handles it)
-                e = np.concatenate(((e0, e1, e2), w_rot * pin.log3(r_goal.dot(placement.rotation.T))))
+                e = np.concatenate(((e0, e1, e2), pin.log3(r_goal.dot(placement.rotation.T))))
             size2 += w_rot2 * rot2
             if it == 0 and redundant:
                 weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
-            damping = self.cfg.damping + self._lm * size2
-            q = q + self._step(J * self._row_weights, e, posture, damping, weight, dt is None)
+            q = q + self._step6(J, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
             posture = None
             if not self._inside(q.tolist(), q0, dt):
                 return None
@@ -856,6 +856,37 @@ class Solver:
             posture.append(cap if push > cap else -cap if push < -cap else push)
         both = np.array(weight + posture)
         return both[: self._nq], (both[self._nq :] if self._posture_gain > 0 else None)
+
+    def _step6(
+        self,
+        J: np.ndarray,
+        e: np.ndarray,
+        posture: np.ndarray | None,
+        damping: float,
+        weight: np.ndarray | None,
+        capped: bool,
+    ) -> np.ndarray:
+        """`_step` for a 6D goal from the Jacobian and error without the row weights R = diag(1, 1, 1, w, w, w): with
+        x = R^-1 y, (R J W^-1 J^T R + damping I) x = R (e - J p) is (J W^-1 J^T + damping R^-2) y = e - J p, and the
+        step W^-1 (R J)^T x + p = W^-1 J^T y + p, the same step without weighting J's rows (a numpy call fewer)."""
+        rhs = e if posture is None else e - J.dot(posture)
+        JW = J if weight is None else J * weight
+        M = JW.dot(J.T)
+        M += damping * self._row_damping
+        if _dposv is not None:
+            _, x, info = _dposv(M.T, rhs, overwrite_a=1)  # (M.T: the Fortran-ordered view LAPACK takes uncopied)
+            if info != 0:  # pragma: no cover - not numerically SPD
+                x = np.linalg.solve(M, rhs)
+        else:  # pragma: no cover - no scipy
+            x = np.linalg.solve(M, rhs)
+        dq = JW.T.dot(x)
+        if posture is not None:
+            dq += posture
+        if capped:  # (a velocity box bounds the step already)
+            size2 = dq.dot(dq)
+            if size2 > self._max_step2:
+                dq *= math.sqrt(self._max_step2 / size2)
+        return dq
 
     def _step(
         self,
