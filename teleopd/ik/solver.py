@@ -9,10 +9,10 @@ Tracking (a warm solve from the solver's own last solution) carries the last mot
 (predictor-corrector), so a path through a singularity leaves it on the branch it was moving along instead of
 bouncing back onto the mirrored one. A tracking solve first takes up to QUICK_STEPS of the same steps without the
 descent's bookkeeping (`_quick`; position goals in Python floats, their first step aimed off by the residual the
-last frame's first step left), which is all most frames of a smooth path need. On redundant tasks (7-DOF 6D,
-6-DOF position-only) the null space is used only to keep joints away from their limits (weighted least norm plus
-a push p that vanishes mid-range), never to pull toward a fixed posture, so a goal that holds still leaves the
-arm still.
+last frame's first step left; 6D goals' errors in Python floats), which is all most frames of a smooth path
+need. On redundant tasks (7-DOF 6D, 6-DOF position-only) the null space is used only to keep joints away from
+their limits (weighted least norm plus a push p that vanishes mid-range), never to pull toward a fixed posture,
+so a goal that holds still leaves the arm still.
 A warm solve (with `dt`) that misses the goal retries from random postures within the frame's reach. When
 tracking is stuck all the same, by more than SWITCH_AFTER_M (typically a joint at its limit on a posture from
 which the goal continues only through it), the solution nearest in time at the velocity limits is looked for
@@ -20,7 +20,10 @@ among the cold-start seeds (`branch_switch`; a few seeds a frame, so that no sol
 and the arm moves over to it along a straight joint-space line at the velocity limits (with `dt`; without, the
 solve returns it and the caller's limiter paces the move). That solution follows the goal meanwhile; tracking
 resumes on arrival, or once a solution lies within reach. A search that finds nothing waits longer each time
-while the goal stays where it failed.
+while the goal stays where it failed; a frame within reach neither drops a search under way nor ends the wait (a
+goal at the edge of the workspace is in and out of reach from frame to frame). A descent gives up once a few
+iterations have not cut its error by a tenth (`STALL2`): a goal just beyond reach is not crept toward for the whole
+iteration budget.
 Cold solves try the neutral posture, the nearest poses of a precomputed library, then random restarts.
 A Solver keeps Pinocchio data and tracking state and is not thread-safe: one per robot binding.
 """
@@ -97,6 +100,10 @@ REACH_SEEDS = 8
 NEAR_LIMIT = 0.3
 # A tracking solve first takes up to this many plain steps without the descent's bookkeeping (see `_quick`).
 QUICK_STEPS = 3
+# A descent gives up once `patience` iterations in a row have not cut its error to this fraction (squared: of the
+# cost): a reachable goal is converged on faster, and creeping toward the edge of the workspace on a goal just
+# beyond it (0.5-1 % an iteration) cost a dozen iterations a frame for a closest pose a fraction of a mm closer.
+STALL2 = 0.9**2
 
 
 class IKResult(NamedTuple):
@@ -133,6 +140,7 @@ class Solver:
         self._query = np.zeros(12)
         self._far2 = (1.1**2) * float(self._library[2].max())  # squared distance from the base origin
         self._row_weights = np.array([1.0, 1.0, 1.0, *(3 * [self.cfg.orientation_weight])])[:, None]
+        self._row_damping = np.diag(self._row_weights[:, 0] ** -2)  # (see _step6)
         # Posture of redundant arms: the null-space push away from the limits (see _limits).
         half = 0.5 * (self.upper - self.lower)
         self._posture_gain = self.cfg.posture_gain
@@ -140,6 +148,7 @@ class Solver:
             zip(
                 (0.5 * (self.upper + self.lower)).tolist(),
                 (1.0 / half).tolist(),
+                (2.0 / half).tolist(),
                 (-self._posture_gain * half).tolist(),
                 (POSTURE_SPEED * robot.velocity / 30.0).tolist(),
             )
@@ -153,11 +162,11 @@ class Solver:
         self._reach_dt: float | None = None  # the last dt given, and velocity x dt
         self._reach: list[float] = []
         self._tol_m2, self._tol_rad2 = self.cfg.tolerance_m**2, self.cfg.tolerance_rad**2
+        self._tol_d2 = 8.0 * math.sin(0.5 * self.cfg.tolerance_rad) ** 2  # (see _quick)
         self._position_only = robot.position_only
         self._cache_q: np.ndarray | None = None  # the last q evaluated, and its Jacobian (see _descend)
         self._cache_J: np.ndarray | None = None
         self._eyes = {3: np.eye(3), 6: np.eye(6)}
-        self._ones9 = np.ones(9)
         self._aim: tuple[float, float, float] | None = None  # the residual position tracking aims off by
         self._placement = self.data.oMf[self.frame_id]  # (a view: it follows every evaluation)
         self._last: np.ndarray | None = None  # the last warm solution, and the motion that led to it
@@ -165,12 +174,17 @@ class Solver:
         self._limit_box = self.lower.tolist(), self.upper.tolist()
         self.q: np.ndarray | None = None  # where `track` starts from: its last solution, or `reset`'s q
         self._branch: np.ndarray | None = None  # the solution tracking is moving over to (see `_switch`)
-        self._stuck = 0  # frames tracking has missed the goal (negative: waiting to search again)
+        self._frame = 0  # warm solves continuing from the last solution
+        self._resume_at = 0  # ...the one from which a search may start again (see `_switch`)
         self._seeds: list[np.ndarray] = []  # seeds of the search under way, not yet descended (see `_switch`)
         self._found: np.ndarray | None = None  # ...its solution nearest in time so far
         self._failed: np.ndarray | None = None  # the goal of the last search that found nothing
-        self._wait = SWITCH_RETRY_FRAMES  # ...and the frames waited after it
+        self._wait = SWITCH_RETRY_FRAMES  # ...and the frames waited after it (every frame counts, tracked or not)
         self.switches = 0  # times tracking moved over to another solution
+        # True: a warm solve leaves its share of the search for another solution to `search()`, which the caller
+        # runs once it has used the solution (off its latency-critical path); else the next solve runs it first.
+        self.defer_search = False
+        self._pending: tuple | None = None  # (goal, q0, jump) of the share left to `search()`; jump None: moving over
         # Largest joint-space step per iteration (2-norm, rad): keeps each linearisation honest far away.
         self._max_step2 = 1.0**2
         self._lm = 0.1  # damping added per squared unit of task error
@@ -200,9 +214,9 @@ class Solver:
             target_rot = self.default_rot
         if self._position_only:
             target_rot = None
-        # (x.x and a sum are finite iff every entry is: cheaper than np.isfinite(x).all() on 3-9 numbers)
-        if not math.isfinite(target_pos.dot(target_pos)) or (
-            target_rot is not None and not math.isfinite(target_rot.reshape(9).dot(self._ones9))
+        # (a sum is finite iff every entry is, short of overflow: cheaper than np.isfinite(x).all() on 3-9 numbers)
+        if not math.isfinite(sum(target_pos.tolist())) or (
+            target_rot is not None and not math.isfinite(sum(target_rot.reshape(9).tolist()))
         ):
             raise ValueError("IK target is not finite")
         if q_warm is None:
@@ -212,7 +226,10 @@ class Solver:
         last = self._last
         continuing = q_warm is last  # (identity: the caller passes back the array this solver returned)
         if continuing:
+            if self._pending is not None:
+                self.search()  # (the caller did not)
             q0 = last
+            self._frame += 1
         else:
             self._tracking()
             self._failed, self._aim = None, None
@@ -243,11 +260,17 @@ class Solver:
         if not result.reachable and continuing and dt is not None:
             result = self._retry_within_reach(result, target_pos, target_rot, box)
         if result.reachable:
-            self._tracking()  # (on the way over to another solution, too: tracking again)
+            if self._branch is not None:
+                self._tracking()  # arrived on the way over to another solution: tracking again
+            # (else a search under way and the wait after a failed one carry on: a goal at the edge of the
+            # workspace, in and out of reach from frame to frame, would otherwise start a search every time)
         elif self._branch is not None:
             if self._seeds:  # (with dt the move starts at the first find; a nearer one found on the way takes over)
-                self._found = self._branch
-                self._branch = self._search(target_pos, target_rot, q0)
+                if self.defer_search:
+                    self._pending = (target_pos, target_rot, q0, None)
+                else:
+                    self._found = self._branch
+                    self._branch = self._search(target_pos, target_rot, q0)
             result = self._move_over(q0, target_pos, target_rot, dt is None, box)
         elif continuing and self.cfg.branch_switch:
             result = self._switch(result, q0, target_pos, target_rot, dt is None, box)
@@ -306,30 +329,48 @@ class Solver:
         J = self._cache_J if start is self._cache_q else self._evaluate(start)
         placement = self._placement
         w_rot = self.cfg.orientation_weight
-        tol_m2, tol_rad2, clamp2 = self._tol_m2, self._tol_rad2, self._clamp2
+        w_rot2 = w_rot * w_rot
+        tol_m2, tol_d2, clamp2 = self._tol_m2, self._tol_d2, self._clamp2
+        g0, g1, g2 = p_goal.tolist()
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = r_goal.tolist()
         q, weight, posture, last_cost, it = start, None, None, math.inf, 0
         while True:
-            e = p_goal - placement.translation
-            err2 = e.dot(e)
-            e_rot = pin.log3(r_goal.dot(placement.rotation.T))
-            rot2 = e_rot.dot(e_rot)
-            if err2 <= tol_m2 and rot2 <= tol_rad2:
-                return IKResult(q, True, math.sqrt(err2), math.sqrt(rot2), it)
-            cost = err2 + w_rot * w_rot * rot2
+            # (Python floats: on 3 + 9 numbers the error costs less than the numpy calls and log3 would)
+            (r00, r01, r02, t0), (r10, r11, r12, t1), (r20, r21, r22, t2), _ = placement.homogeneous.tolist()
+            e0, e1, e2 = g0 - t0, g1 - t1, g2 - t2
+            err2 = e0 * e0 + e1 * e1 + e2 * e2
+            # |R_goal - R|_F^2 = 8 sin^2(angle / 2), the angle of R_goal R^T (log3's norm), without cancellation
+            d2 = (
+                (a00 - r00) ** 2 + (a01 - r01) ** 2 + (a02 - r02) ** 2 + (a10 - r10) ** 2 + (a11 - r11) ** 2
+                + (a12 - r12) ** 2 + (a20 - r20) ** 2 + (a21 - r21) ** 2 + (a22 - r22) ** 2
+            )
+            rot = 2.0 * math.asin(min(1.0, math.sqrt(0.125 * d2)))
+            if err2 <= tol_m2 and d2 <= tol_d2:
+                return IKResult(q, True, math.sqrt(err2), rot, it)
+            rot2 = rot * rot
+            cost = err2 + w_rot2 * rot2
             if cost >= last_cost:
                 return None
             if it == QUICK_STEPS:
-                return IKResult(q, False, math.sqrt(err2), math.sqrt(rot2), it)
+                return IKResult(q, False, math.sqrt(err2), rot, it)
             last_cost, size2 = cost, err2
             if err2 > clamp2:  # (see _descend)
-                e *= math.sqrt(clamp2 / err2)
-                size2 = clamp2
-            A = J * self._row_weights
-            e = np.concatenate((e, w_rot * e_rot))
-            size2 += w_rot * w_rot * rot2
+                scale = math.sqrt(clamp2 / err2)
+                e0, e1, e2, size2 = e0 * scale, e1 * scale, e2 * scale, clamp2
+            if rot < 2.0:
+                # log3(R_goal R^T) = angle / sin(angle) x its skew part (m21 - m12, m02 - m20, m10 - m01) / 2
+                v0 = 0.5 * (a20 * r10 + a21 * r11 + a22 * r12 - a10 * r20 - a11 * r21 - a12 * r22)
+                v1 = 0.5 * (a00 * r20 + a01 * r21 + a02 * r22 - a20 * r00 - a21 * r01 - a22 * r02)
+                v2 = 0.5 * (a10 * r00 + a11 * r01 + a12 * r02 - a00 * r10 - a01 * r11 - a02 * r12)
+                sine = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+                k = rot / sine if sine > 0.0 else 1.0
+                e = np.array((e0, e1, e2, k * v0, k * v1, k * v2))  # (unweighted: see _step6)
+            else:  # (near a half turn the skew part vanishes: log3 handles it)
+                e = np.concatenate(((e0, e1, e2), pin.log3(r_goal.dot(placement.rotation.T))))
+            size2 += w_rot2 * rot2
             if it == 0 and redundant:
                 weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
-            q = q + self._step(A, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
+            q = q + self._step6(J, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
             posture = None
             if not self._inside(q.tolist(), q0, dt):
                 return None
@@ -382,8 +423,20 @@ class Solver:
 
     def _carried(self, q0: np.ndarray, dt: float | None) -> np.ndarray | None:
         """q0 plus the motion that led to it, or None if that leaves the bounds (see `_inside`)."""
-        carried = [x + x - y for x, y in zip(q0.tolist(), self._previous.tolist())]
-        return np.array(carried) if self._inside(carried, q0, dt) else None
+        carried = []
+        if dt is None:
+            for x, y, low, high in zip(q0.tolist(), self._previous.tolist(), *self._limit_box):
+                c = x + x - y
+                if c < low or c > high:
+                    return None
+                carried.append(c)
+        else:  # (the motion carried on is x - y: within the velocity box iff |x - y| <= reach)
+            for x, y, r, low, high in zip(q0.tolist(), self._previous.tolist(), self._reach, *self._limit_box):
+                c = x + x - y
+                if c < low or c > high or x - y > r or y - x > r:
+                    return None
+                carried.append(c)
+        return np.array(carried)
 
     def _stepped(self, q: np.ndarray, q0: np.ndarray, dq: list, dt: float | None) -> list | None:
         """q + dq as Python floats, or None if that leaves the joint limits or (with dt) the velocity box around q0."""
@@ -434,26 +487,48 @@ class Solver:
     ) -> IKResult:
         """Tracking missed the goal: search on for the solution nearest in time; move over to the first found (with
         dt), or jump to the nearest once the search is done (no dt)."""
-        self._stuck += 1
-        if self._stuck < 0 or p_goal.dot(p_goal) > self._far2:
+        if self._frame < self._resume_at or p_goal.dot(p_goal) > self._far2:
             return stuck  # (a search found nothing a moment ago, or the goal is beyond the arm's reach)
         if stuck.error_m + self.cfg.orientation_weight * stuck.error_rad < SWITCH_AFTER_M:
             return stuck  # a small lag (e.g. near a singularity) that tracking makes up on its own
-        if not self._seeds:
+        if self.defer_search:
+            self._pending = (p_goal, r_goal, q0, jump)
+            return stuck
+        return stuck if self._search_share(p_goal, r_goal, q0, jump) is None else self._move_over(
+            q0, p_goal, r_goal, jump, box)
+
+    def search(self) -> None:
+        """Run the share of the search for another solution that the last solve left (with `defer_search`); the next
+        solve moves over to what it found."""
+        if self._pending is None:
+            return
+        p_goal, r_goal, q0, jump = self._pending
+        self._pending = None
+        if jump is None:  # (moving over already: a nearer solution found on the way takes over)
+            self._found = self._branch
+            self._branch = self._search(p_goal, r_goal, q0)
+        else:
+            self._search_share(p_goal, r_goal, q0, jump)
+
+    def _search_share(
+        self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray, jump: bool
+    ) -> np.ndarray | None:
+        """One frame's share of the search: the solution to move over to once it is chosen, else None."""
+        if not self._seeds:  # (a new search: choosing its seeds takes ~0.3 ms, the library's nearest poses)
             self._seeds = self._nearest_seeds(p_goal, r_goal, NEAREST_SEEDS)
             self._seeds += [self._rng.uniform(self.lower, self.upper) for _ in range(SWITCH_RANDOM_SEEDS)]
         found = self._search(p_goal, r_goal, q0)
         if self._seeds and (jump or found is None):
-            return stuck  # (searching on next frame; without dt the caller would head for every find in turn)
+            return None  # (searching on next frame; without dt the caller would head for every find in turn)
         self._branch = found
         if found is None:
             near = self._failed is not None and np.linalg.norm(p_goal - self._failed) < SWITCH_BACKOFF_M
             self._wait = min(2 * self._wait, SWITCH_RETRY_MAX) if near else SWITCH_RETRY_FRAMES
-            self._failed, self._stuck = p_goal.copy(), -self._wait
-            return stuck
+            self._failed, self._resume_at = p_goal.copy(), self._frame + self._wait
+            return None
         self._failed = None
         self.switches += 1
-        return self._move_over(q0, p_goal, r_goal, jump, box)
+        return found
 
     def _search(self, p_goal: np.ndarray, r_goal: np.ndarray | None, q0: np.ndarray) -> np.ndarray | None:
         """Descents from the next seeds, SWITCH_ITERATIONS' worth: of the solutions found so far (each of the goal
@@ -473,7 +548,7 @@ class Solver:
 
     def _tracking(self) -> None:
         """Back to plain tracking: no move over under way, no search."""
-        self._branch, self._stuck, self._seeds, self._found = None, 0, [], None
+        self._branch, self._resume_at, self._seeds, self._found, self._pending = None, 0, [], None, None
 
     def _move_over(
         self,
@@ -588,7 +663,8 @@ class Solver:
         redundant = self._nq > (6 if six_d else 3)
         clamp2 = self._error_clamp**2
         abort_at = 5 if cold else -1
-        best_q, best_cost, best_it, first_cost = q, math.inf, 0, math.inf
+        best_q, best_cost, first_cost = q, math.inf, math.inf
+        progress_cost, progress_it = math.inf, 0  # the cost at the last iteration that cut the error by STALL
         weight = None
         # Why the cache: the previous solve ended by evaluating this very q; a warm start from its result
         # (the tracking case) skips one Pinocchio call, often all the calls but the one after the step.
@@ -609,9 +685,11 @@ class Solver:
             if it == 0:
                 first_cost = cost
             if cost < best_cost:
-                best_q, best_cost, best_it = q, cost, it
-            elif it - best_it >= self._patience:
-                break  # no progress for a while: the goal is out of reach, keep the closest pose
+                best_q, best_cost = q, cost
+                if cost < STALL2 * progress_cost:
+                    progress_cost, progress_it = cost, it
+            if it - progress_it >= self._patience:
+                break  # no real progress for a while: the goal is out of reach, keep the closest pose
             if it >= max_iter or (it == abort_at and cost > 0.01 * first_cost):
                 break  # (a cold seed that has not cut its error tenfold in 5 iterations rarely converges)
             it += 1
@@ -677,11 +755,12 @@ class Solver:
             joints = q.tolist()
             if not _within_list(joints, self._near_box):
                 weight, push = [], []
-                for qi, a, b, c, (mid, inv_half, gain, cap) in zip(joints, r0, r1, r2, self._limit_terms):
-                    u = (qi - mid) * inv_half
-                    w = 1.0 - u * u
-                    w = 1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24))  # (as in _limits)
-                    p = gain * u * u * u
+                for qi, a, b, c, (mid, inv_half, two, gain, cap) in zip(joints, r0, r1, r2, self._limit_terms):
+                    u = (qi - mid) * inv_half  # (as in _limits)
+                    u2 = u * u
+                    w = 1.0 - u2
+                    w = 1.0 / (1.0 + (u if u > 0.0 else -u) * two / (w * w + 1e-24))
+                    p = gain * u2 * u
                     p = cap if p > cap else -cap if p < -cap else p
                     weight.append(w)
                     push.append(p)
@@ -768,14 +847,46 @@ class Solver:
             return None, None
         # (Python floats: on 6-7 joints a dozen numpy calls cost ~3x this loop; one array for both halves)
         weight, posture = [], []
-        for qi, (mid, inv_half, gain, cap) in zip(joints, self._limit_terms):
+        for qi, (mid, inv_half, two, gain, cap) in zip(joints, self._limit_terms):
             u = (qi - mid) * inv_half
-            w = 1.0 - u * u
-            weight.append(1.0 / (1.0 + abs(u) * 2.0 * inv_half / (w * w + 1e-24)))
-            push = gain * u * u * u
+            u2 = u * u
+            w = 1.0 - u2
+            weight.append(1.0 / (1.0 + (u if u > 0.0 else -u) * two / (w * w + 1e-24)))
+            push = gain * u2 * u
             posture.append(cap if push > cap else -cap if push < -cap else push)
         both = np.array(weight + posture)
         return both[: self._nq], (both[self._nq :] if self._posture_gain > 0 else None)
+
+    def _step6(
+        self,
+        J: np.ndarray,
+        e: np.ndarray,
+        posture: np.ndarray | None,
+        damping: float,
+        weight: np.ndarray | None,
+        capped: bool,
+    ) -> np.ndarray:
+        """`_step` for a 6D goal from the Jacobian and error without the row weights R = diag(1, 1, 1, w, w, w): with
+        x = R^-1 y, (R J W^-1 J^T R + damping I) x = R (e - J p) is (J W^-1 J^T + damping R^-2) y = e - J p, and the
+        step W^-1 (R J)^T x + p = W^-1 J^T y + p, the same step without weighting J's rows (a numpy call fewer)."""
+        rhs = e if posture is None else e - J.dot(posture)
+        JW = J if weight is None else J * weight
+        M = JW.dot(J.T)
+        M += damping * self._row_damping
+        if _dposv is not None:
+            _, x, info = _dposv(M.T, rhs, overwrite_a=1)  # (M.T: the Fortran-ordered view LAPACK takes uncopied)
+            if info != 0:  # pragma: no cover - not numerically SPD
+                x = np.linalg.solve(M, rhs)
+        else:  # pragma: no cover - no scipy
+            x = np.linalg.solve(M, rhs)
+        dq = JW.T.dot(x)
+        if posture is not None:
+            dq += posture
+        if capped:  # (a velocity box bounds the step already)
+            size2 = dq.dot(dq)
+            if size2 > self._max_step2:
+                dq *= math.sqrt(self._max_step2 / size2)
+        return dq
 
     def _step(
         self,
