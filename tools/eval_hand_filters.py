@@ -1,7 +1,7 @@
 """Paper 1 Table 2 analog: per-frame vs temporal filters on simulated pick-and-place sequences.
 
     .venv/bin/python tools/eval_hand_filters.py                       # render + classify + score (seeds 0-9)
-    .venv/bin/python tools/eval_hand_filters.py --tune-seeds 100-109  # pick the LLR parameters on other seeds
+    .venv/bin/python tools/eval_hand_filters.py --tune-seeds 100-109  # pick the LLR parameters on other seeds (rule 14)
 
 Each sequence is teleopd.sim's `pick_and_place` scenario (~200 frames at 30 fps): it is rendered,
 every frame goes through the daemon's own crop (`crop_hand`, cached in --cache) and the CNN, and
@@ -128,24 +128,32 @@ def score_all(seqs: dict[int, dict], q: int, threshold: float, clip: float) -> d
     return out
 
 
-def tune(seqs: dict[int, dict], max_delay_ms: float) -> tuple[float, float, list]:
-    """LLR (threshold, clip) chosen on tuning sequences by a fixed rule.
+# The LLR grid of the tuning rule: a clip above threshold / 2 lets two confident frames switch.
+GRID_THRESHOLDS = (1.5, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 16, 20)
+GRID_CLIPS = (0.75, 1, 1.5, 2, 3, 4, 5, 6, 8)
 
-    Among settings with no spurious switch (a gripper that opens by itself drops the object) and a
-    mean delay <= max_delay_ms: the highest accuracy; within 0.1 point of it, the highest threshold
-    (most evidence per switch, the most robust to a CNN that is wrong for a few frames in a row).
+
+def tune(seqs: dict[int, dict], max_delay_ms: float) -> tuple[tuple[float, float] | None, list]:
+    """LLR (threshold, clip) chosen on tuning sequences by a fixed rule (docs/results/hand.md, rule 14).
+
+    Admissible: no spurious switch (a gripper that opens by itself drops the object) and a mean switch
+    delay from the truth label flip (the target's delay) <= max_delay_ms. Among those the highest
+    strict accuracy; within 0.1 point of it, the highest threshold (most evidence per switch), then the
+    smallest clip (least said by one frame). None when no setting is admissible: the caller keeps its own.
     """
     grid = []
-    for t, c in itertools.product((1.5, 2, 3, 4, 5, 6, 8, 10), (0.75, 1, 1.5, 2, 3, 4)):
+    for t, c in itertools.product(GRID_THRESHOLDS, GRID_CLIPS):
         rows = score_all(seqs, 15, t, c)[f"LLR (T={t:g}, clip={c:g}) strict"]
         acc = float(np.mean([r.accuracy for r in rows]))
-        delay = float(np.nanmean([r.mean_delay_ms for r in rows]))
-        spur = float(np.mean([r.spurious_per_min for r in rows]))
+        delay = float(np.mean([d for r in rows for d in r.label_delays_ms]))
+        spur = sum(r.spurious_switches for r in rows) / sum(r.minutes for r in rows)
         grid.append((t, c, acc, delay, spur))
-    ok = [g for g in grid if g[3] <= max_delay_ms and g[4] == 0] or [g for g in grid if g[3] <= max_delay_ms] or grid
+    ok = [g for g in grid if g[3] <= max_delay_ms and g[4] == 0]
+    if not ok:
+        return None, grid
     top = max(g[2] for g in ok)
-    best = max((g for g in ok if g[2] >= top - 0.001), key=lambda g: (g[0], -g[3]))
-    return best[0], best[1], grid
+    best = max((g for g in ok if g[2] >= top - 0.001), key=lambda g: (g[0], -g[1]))
+    return (best[0], best[1]), grid
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -156,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--q", type=int, default=15)
     ap.add_argument("--threshold", type=float, default=HandConfig().llr_threshold)
     ap.add_argument("--clip", type=float, default=HandConfig().llr_clip)
-    ap.add_argument("--max-delay-ms", type=float, default=150.0)
+    ap.add_argument("--max-delay-ms", type=float, default=100.0,
+                    help="tuning: admissible mean switch delay from the truth label flip")
     ap.add_argument(
         "--cache", default="", help="rendered crops of the sequences (default data/hand_pnp_eval[_PROFILE].npz)"
     )
@@ -171,13 +180,22 @@ def main(argv: list[str] | None = None) -> int:
                               uncertain_below=args.uncertain_below)
     suffix = "" if args.sensor_profile == "kinect_v1" else f"_{args.sensor_profile}"
     cache = Path(args.cache or f"data/hand_pnp_eval{suffix}.npz")
+    tuning = {}
     if args.tune_seeds:
         tseqs = load_sequences(parse_seeds(args.tune_seeds), cache, args.model, cfg, args.sensor_profile)
-        args.threshold, args.clip, grid = tune(tseqs, args.max_delay_ms)
-        print(f"tuning on seeds {args.tune_seeds}: (threshold, clip, accuracy, delay ms, spurious/min)")
-        for g in sorted(grid, key=lambda g: -g[2])[:8]:
+        chosen, grid = tune(tseqs, args.max_delay_ms)
+        print(f"tuning on seeds {args.tune_seeds}: (threshold, clip, accuracy, delay from the label flip, "
+              "spurious/min), admissible first")
+        for g in sorted(grid, key=lambda g: (g[4] > 0 or g[3] > args.max_delay_ms, -g[2]))[:8]:
             print(f"  T={g[0]:g} clip={g[1]:g}: {100 * g[2]:.2f}%  {g[3]:.0f} ms  {g[4]:.2f}/min")
-        print(f"chosen: threshold={args.threshold:g} clip={args.clip:g}\n")
+        if chosen:
+            args.threshold, args.clip = chosen
+            print(f"chosen: threshold={args.threshold:g} clip={args.clip:g}\n")
+        else:
+            print(f"no admissible setting: kept threshold={args.threshold:g} clip={args.clip:g}\n")
+        tuning = {"tune_seeds": args.tune_seeds, "max_delay_ms": args.max_delay_ms, "admissible": chosen is not None,
+                  "grid": [dict(zip(("threshold", "clip", "accuracy", "label_delay_ms", "spurious_per_min"), g))
+                           for g in grid]}
     seeds = parse_seeds(args.seeds)
     seqs = load_sequences(seeds, cache, args.model, cfg, args.sensor_profile)
     scores = score_all(seqs, args.q, args.threshold, args.clip)
@@ -205,7 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     print("| filter | mean switch delay (from first clear frame) | (from the truth label flip) | missed switches "
           "| spurious switches / min |")
     print("|---|---|---|---|---|")
-    result = {"seeds": seeds, "threshold": args.threshold, "clip": args.clip, "q": args.q, "filters": {}}
+    result = {"seeds": seeds, "threshold": args.threshold, "clip": args.clip, "q": args.q, "model": args.model,
+              "tuning": tuning, "filters": {}}
     for n in names:
         rows = scores[n]
         delays = [d for r in rows for d in r.delays_ms]
