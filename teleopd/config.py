@@ -60,8 +60,8 @@ class HandConfig:
     model: str = ""  # path to .safetensors; "" = the shipped model
     filter: Literal["consecutive", "llr"] = "llr"
     consecutive_q: int = 15  # paper 1's Q
-    llr_threshold: float = 10.0  # |cumulative log-likelihood ratio| needed to switch (tuned: docs/results/hand.md)
-    llr_clip: float = 4.0  # per-frame evidence cap: one confident error (< threshold) can never switch
+    llr_threshold: float = 9.0  # |cumulative log-likelihood ratio| needed to switch (docs/results/hand.md, rule 14)
+    llr_clip: float = 6.0  # per-frame evidence cap (< threshold: one confident error can never switch; two can)
     publish_crop: Literal["auto", "always", "never"] = "auto"  # auto: only while someone subscribes
     # Abstain ("unknown", reason "uncertain", the gripper keeps its state) when the calibrated
     # probability of the more likely state is below this, or the crop is outside the model's
