@@ -64,14 +64,14 @@ class LlrFilter:
     - `threshold` trades delay for robustness: about (threshold / clip) confident frames, more
       when the CNN is unsure (p near 0.5 adds little), and isolated errors are absorbed by the
       floor at 0 as soon as correct frames follow.
-    The defaults (threshold 9, clip 6; HandConfig) were chosen on tuning sequences (pick-and-place
+    The daemon's defaults (threshold 9, clip 6; HandConfig) were chosen on tuning sequences (pick-and-place
     seeds 100-109, never the evaluation seeds) by a fixed rule, see tools/eval_hand_filters.py: two
     confident frames (p >= 0.989 each) switch, weaker evidence takes more frames,
     against Q = 15 frames (500 ms) for the consecutive filter; one wrong frame, however confident,
     can never switch (6 < 9).
     """
 
-    def __init__(self, threshold: float = 9.0, clip: float = 6.0, state: int = OPEN) -> None:
+    def __init__(self, threshold: float = 6.0, clip: float = 3.0, state: int = OPEN) -> None:
         if threshold <= 0 or clip <= 0:
             raise ValueError(f"LlrFilter: threshold and clip must be > 0, got {threshold}, {clip}")
         self.threshold = threshold
@@ -121,7 +121,7 @@ def log_odds(p: float, clip: float) -> float:
     return max(-clip, min(clip, math.log(p / (1.0 - p))))
 
 
-def make_filter(kind: str, *, q: int = 15, threshold: float = 9.0, clip: float = 6.0) -> HandFilter:
+def make_filter(kind: str, *, q: int = 15, threshold: float = 6.0, clip: float = 3.0) -> HandFilter:
     """Filter by name: "consecutive" (paper 1), "llr" (ours) or "none" (per-frame)."""
     if kind == "consecutive":
         return ConsecutiveFilter(q)
