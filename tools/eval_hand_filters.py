@@ -134,15 +134,18 @@ GRID_CLIPS = (0.75, 1, 1.5, 2, 3, 4, 5, 6, 8)
 
 
 def tune(seqs: dict[int, dict], max_delay_ms: float) -> tuple[tuple[float, float] | None, list]:
-    """LLR (threshold, clip) chosen on tuning sequences by a fixed rule (docs/results/hand.md, rule 14).
+    """LLR (threshold, clip) chosen on tuning sequences by a fixed rule (docs/results/hand.md, rules 14, 18).
 
-    Admissible: no spurious switch (a gripper that opens by itself drops the object) and a mean switch
-    delay from the truth label flip (the target's delay) <= max_delay_ms. Among those the highest
-    strict accuracy; within 0.1 point of it, the highest threshold (most evidence per switch), then the
-    smallest clip (least said by one frame). None when no setting is admissible: the caller keeps its own.
+    Only clip < threshold: one frame, however confident, never switches. Admissible: no spurious
+    switch (a gripper that opens by itself drops the object) and a mean switch delay from the truth
+    label flip (the target's delay) <= max_delay_ms. Among those the highest strict accuracy; within
+    0.1 point of it, the highest threshold (most evidence per switch), then the smallest clip (least
+    said by one frame). None when no setting is admissible: the caller keeps its own.
     """
     grid = []
     for t, c in itertools.product(GRID_THRESHOLDS, GRID_CLIPS):
+        if c >= t:  # one frame could switch alone (rule 18)
+            continue
         rows = score_all(seqs, 15, t, c)[f"LLR (T={t:g}, clip={c:g}) strict"]
         acc = float(np.mean([r.accuracy for r in rows]))
         delay = float(np.mean([d for r in rows for d in r.label_delays_ms]))
