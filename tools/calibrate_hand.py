@@ -5,8 +5,9 @@
 
 The temperature minimizes the negative log-likelihood on the test split (people never trained on)
 of --data; the foreground range is the [0.5 %, 99.5 %] quantiles of --data's train-split crops.
-The tensors are unchanged. ECE before/after scaling is printed for every --eval file (all crops
-of files other than --data, the test split of --data itself) and drawn as a reliability diagram.
+The tensors are unchanged; the ONNX graph beside the file is exported again. ECE before/after
+scaling is printed for every --eval file (all crops of files other than --data, the test split of
+--data itself) and drawn as a reliability diagram.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from teleopd.config import HandConfig
+from teleopd.export import export
 from teleopd.hand.classifier import HandClassifier
 from teleopd_train.hand import calibration, dataset
 
@@ -68,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     meta.update(temperature=repr(temperature), fg_range=json.dumps(list(fg)),
                 calibration=json.dumps({"fit_on": [Path(p).name for p in args.data], "crops": int(len(y))}))
     save_file(tensors, str(args.out or src), metadata=meta)
-    print(f"wrote {args.out or src}")
+    # the ONNX graph the daemon runs names the weights file's digest, which the metadata just changed
+    print(f"wrote {args.out or src} and {export(args.out or src)}")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))
     if args.png:
