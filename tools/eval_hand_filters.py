@@ -28,7 +28,7 @@ from teleopd.config import HandConfig
 from teleopd.hand.classifier import HandClassifier
 from teleopd.hand.crop import ORIENTS, SIDE, crop_hand, crop_settings
 from teleopd.hand.filters import ConsecutiveFilter, LlrFilter, PerFrameFilter, run
-from teleopd_train.hand.scoring import score_sequence
+from teleopd_train.hand.scoring import score_sequence, segments
 
 FPS = 30.0
 
@@ -128,6 +128,33 @@ def score_all(seqs: dict[int, dict], q: int, threshold: float, clip: float) -> d
     return out
 
 
+def delay_split(seqs: dict[int, dict], threshold: float, clip: float) -> dict[str, tuple[float, float, float, int]]:
+    """Where the LLR's switch delay from the label flip comes from, per direction ("closed" = open -> closed).
+
+    Per true change: the CNN's lag (the flip to the first frame whose per-frame label is the new state)
+    and the filter's frames after it, with the abstained frames among them; (delay, cnn, filter,
+    abstained) in ms, mean over the changes, and their count.
+    """
+    rows: dict[str, list] = {"closed": [], "open": []}
+    for d in seqs.values():
+        p = [None if np.isnan(x) else float(x) for x in d["p"]]
+        states = run(LlrFilter(threshold, clip), p)
+        truth = d["truth"]
+        segs = segments(truth, ~d["transition"] & (truth >= 0))
+        for (_, prev_end, _), (_, _, new) in zip(segs, segs[1:]):
+            flip = prev_end + int(np.flatnonzero(truth[prev_end:] == new)[0])
+            hit = np.flatnonzero(states[prev_end:] == new)
+            if not hit.size:
+                continue
+            switch = prev_end + int(hit[0])
+            seen = [i for i in range(prev_end, switch + 1) if p[i] is not None and (p[i] >= 0.5) == bool(new)]
+            cnn = seen[0] if seen else switch
+            abstained = sum(p[i] is None for i in range(cnn, switch + 1))
+            rows["closed" if new == 1 else "open"].append((switch - flip, cnn - flip, switch - cnn, abstained))
+    ms = 1000.0 / FPS
+    return {k: (*(float(v) * ms for v in np.mean(r, axis=0)), len(r)) for k, r in rows.items() if r}
+
+
 # The LLR grid of the tuning rule: a clip above threshold / 2 lets two confident frames switch.
 GRID_THRESHOLDS = (1.5, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 16, 20)
 GRID_CLIPS = (0.75, 1, 1.5, 2, 3, 4, 5, 6, 8)
@@ -176,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uncertain-below", type=float, default=HandConfig().uncertain_below,
                     help="abstain as the stage does (0 = never)")
     ap.add_argument("--json", default="")
+    ap.add_argument("--delay-split", action="store_true", help="also split the LLR's delay: CNN lag + filter")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     # crop as the model was trained (K, T, occluder measures from its metadata)
@@ -238,6 +266,13 @@ def main(argv: list[str] | None = None) -> int:
         result["filters"][n] = {"accuracy": [r.accuracy for r in rows], "delay_ms": float(np.mean(delays)),
                                 "label_delay_ms": float(np.mean(flips)),
                                 "missed": sum(r.missed_switches for r in rows), "spurious_per_min": spur}
+    if args.delay_split:
+        split = delay_split(seqs, args.threshold, args.clip)
+        print("\n| LLR switch to | changes | delay from the label flip | = CNN's first new label | + filter "
+              "| (abstained frames in it) |\n|---|---|---|---|---|---|")
+        for k, (delay, cnn, filt, ab, n) in split.items():
+            print(f"| {k} | {n} | {delay:.0f} ms | {cnn:.0f} ms | {filt:.0f} ms | {ab:.0f} ms |")
+        result["delay_split"] = split
     per_frame = np.concatenate([seqs[s]["p"] for s in seeds])
     abstained = int(sum(seqs[s]["abstained"].sum() for s in seeds))
     print(
