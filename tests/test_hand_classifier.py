@@ -104,6 +104,22 @@ def test_shipped_model_loads_and_matches_its_card():
     clf.check(HandConfig())  # the default config preprocesses as the shipped model expects
 
 
+def test_a_shipped_file_is_named_by_its_bare_name(tmp_path, monkeypatch):
+    """hand.model = "hand_d435_azure.safetensors" is the shipped file, from any working directory; a path is a path."""
+    from teleopd.hand.shipped import D435_AZURE_WEIGHTS
+    from teleopd.stages.loading import check_hand
+
+    monkeypatch.chdir(tmp_path)
+    cfg = HandConfig(model=D435_AZURE_WEIGHTS.name)
+    check_hand(cfg)  # the daemon's check before READY finds it too
+    clf = HandClassifier.load(cfg.model)
+    assert clf.path == str(D435_AZURE_WEIGHTS) and clf.config == HandClassifier.load().config
+    clf.check(HandConfig())  # same preprocessing as the default model
+    assert D435_AZURE_WEIGHTS.name in (DEFAULT_WEIGHTS.parent / "MODEL_CARD.md").read_text()
+    with pytest.raises(HandModelError, match="not found"):
+        HandClassifier.load(f"./{D435_AZURE_WEIGHTS.name}")
+
+
 def test_shipped_model_accuracy_on_fresh_subjects(tmp_path):
     from teleopd_train.hand import dataset
     from teleopd_train.hand.synthetic import generate

@@ -17,16 +17,22 @@ ALLOWANCE_FRAMES = 15  # after a true transition the command may lag (paper 1 sc
 FLOOR = 0.90  # agreement on scored frames; the shipped model's measured figures are in docs/results/hand.md
 
 
+# The model each sensor's bindings are configured with (deploy/teleopd.toml): the default one was trained at
+# Kinect v1 only (about 82 % here at D435 noise, below the floor); the D435 / Azure Kinect file saw their noise.
+MODELS = {"kinect_v1": "", "realsense_d435": "hand_d435_azure.safetensors",
+          "azure_kinect_nfov": "hand_d435_azure.safetensors"}
+
+
 @pytest.mark.parametrize("profile", [
     "kinect_v1",
-    # The shipped model was trained at Kinect v1 only: at D435 noise it reaches ~82 % here
-    # (docs/results/hand.md, Targets), below the floor.
-    pytest.param("realsense_d435", marks=pytest.mark.xfail(reason="shipped model below the floor at D435 noise")),
+    # 87.7 % here with the D435 / Azure Kinect file (81.9 % with the default one), below the floor: the
+    # D435 gripper figure moves by several points between scenario seeds (docs/results/hand.md, rule 21).
+    pytest.param("realsense_d435", marks=pytest.mark.xfail(reason="below the floor at D435 noise")),
     "azure_kinect_nfov",
 ])
 def test_gripper_follows_ground_truth(daemon, profile):
-    """At every sensor profile, the unchanged daemon's gripper command follows the true hand state."""
-    d = daemon("[[bindings]]\n[bindings.gesture]\nenabled = false\n")
+    """At every sensor profile, the daemon's gripper command follows the true hand state."""
+    d = daemon(f'[[bindings]]\n[bindings.hand]\nmodel = "{MODELS[profile]}"\n[bindings.gesture]\nenabled = false\n')
     s = client_session(d.endpoint)
     truth: dict[int, dict] = {}
     gripper: dict[int, str] = {}

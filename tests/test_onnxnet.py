@@ -14,6 +14,7 @@ from teleopd.hand import model as hand_model
 from teleopd.hand.architecture import grid, tensor_shapes
 from teleopd.hand.classifier import DEFAULT_WEIGHTS, HandClassifier, HandModelError, save_weights
 from teleopd.hand.crop import crop_settings
+from teleopd.hand.shipped import D435_AZURE_WEIGHTS
 from teleopd.onnxnet import (
     DIGEST_KEY,
     EXPORT_COMMAND,
@@ -83,8 +84,8 @@ def test_shipped_gesture_graph_gives_the_safetensors_models_probabilities(window
     assert np.abs(got - want).max() <= TOLERANCE
 
 
-@pytest.mark.parametrize("weights", [DEFAULT_WEIGHTS, network.SHIPPED, network.SHIPPED_TELEOP],
-                         ids=["hand", "gesture", "gesture-teleop"])
+@pytest.mark.parametrize("weights", [DEFAULT_WEIGHTS, D435_AZURE_WEIGHTS, network.SHIPPED, network.SHIPPED_TELEOP],
+                         ids=["hand", "hand-d435-azure", "gesture", "gesture-teleop"])
 def test_shipped_graph_carries_its_weights_metadata_and_digest(weights):
     """Each shipped graph's metadata is its safetensors file's (temperature, ranges, architecture, metrics)
     plus that file's SHA-256, read the same by onnx and by the runtime's own reader."""

@@ -14,6 +14,7 @@ from teleopd.config import HandConfig
 from teleopd.hand.architecture import HandNetConfig, tensor_shapes
 from teleopd.hand.crop import SIDE, HandCrop, crop_hand
 from teleopd.hand.settings import ORIENTS, PREPROCESSING, mismatch, trained_settings
+from teleopd.hand.shipped import DEFAULT_WEIGHTS, weights_path
 from teleopd.onnxnet import OnnxModelError, OnnxNet
 from teleopd.stages.loading import ModelFileError, read_header
 
@@ -22,7 +23,6 @@ __all__ = ["CLASSES", "DEFAULT_WEIGHTS", "FORMAT", "HandClassifier", "HandModelE
 
 FORMAT = "teleopd.hand/1"
 CLASSES = ("open", "closed")  # softmax index 1 is p_closed
-DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "hand_default.safetensors"
 
 
 class HandModelError(ValueError):
@@ -108,7 +108,7 @@ class HandClassifier:
     @classmethod
     def load(cls, path: str | Path | None = None, runtime: str = "") -> "HandClassifier":
         """Load a model ("" / None: the shipped one) on `runtime` (teleopd.onnxnet); HandModelError on any mismatch."""
-        path = Path(path) if path else DEFAULT_WEIGHTS
+        path = weights_path(path)
         config, meta = read_weights(path)
         preprocessing = trained_settings(meta)
         try:

@@ -49,9 +49,10 @@ def load(path: str | Path | None = None) -> HandNet:
     """The torch model of a hand weights file ("" / None: the shipped one), checked as the classifier checks it."""
     from safetensors import safe_open
 
-    from teleopd.hand.classifier import DEFAULT_WEIGHTS, read_weights
+    from teleopd.hand.classifier import read_weights
+    from teleopd.hand.shipped import weights_path
 
-    path = Path(path) if path else DEFAULT_WEIGHTS
+    path = weights_path(path)
     config, _ = read_weights(path)
     with safe_open(str(path), framework="pt") as f:
         tensors = {k: f.get_tensor(k) for k in f.keys()}

@@ -17,12 +17,13 @@ from pathlib import Path
 from .. import messages
 from ..config import BindingConfig, GestureConfig, HandConfig
 from ..hand.settings import mismatch, trained_settings
+from ..hand.shipped import DEFAULT_WEIGHTS, weights_path
 from ..onnxnet import OnnxModelError, check_onnx
 from ..pipeline import Frame
 
 __all__ = ["ModelFileError", "LoadingHand", "LoadingGesture", "check_headers", "read_header"]
 
-HAND_DEFAULT = Path(__file__).parents[1] / "hand" / "weights" / "hand_default.safetensors"
+HAND_DEFAULT = DEFAULT_WEIGHTS
 GESTURE_DEFAULT = Path(__file__).parents[1] / "gesture" / "weights" / "mccnn.safetensors"
 HAND_FORMAT = "teleopd.hand/1"  # teleopd.hand.classifier.FORMAT
 GESTURE_ARCHITECTURE = ("teleopd.gesture.MCCNN", "1")  # teleopd.gesture.model.ARCH_NAME, ARCH_VERSION
@@ -62,7 +63,7 @@ def read_header(path: Path) -> tuple[dict[str, str], dict[str, list[int]]]:
 
 def check_hand(cfg: HandConfig) -> None:
     """Refuse a hand model file that HandClassifier.load would refuse for its header or its preprocessing."""
-    path = Path(cfg.model) if cfg.model else HAND_DEFAULT
+    path = weights_path(cfg.model)
     if not path.is_file():
         raise ModelFileError(f"hand.model {path}: hand model weights not found")
     meta, shapes = read_header(path)
