@@ -12,14 +12,15 @@ import argparse
 
 from teleopd.export import export
 from teleopd.gesture.network import SHIPPED as GESTURE
-from teleopd.hand.classifier import DEFAULT_WEIGHTS as HAND
+from teleopd.hand.shipped import D435_AZURE_WEIGHTS as HAND_D435_AZURE
+from teleopd.hand.shipped import DEFAULT_WEIGHTS as HAND
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("weights", nargs="*", help="hand or gesture .safetensors files (default: the shipped two)")
+    ap.add_argument("weights", nargs="*", help="hand or gesture .safetensors files (default: the shipped ones)")
     args = ap.parse_args()
-    for weights in args.weights or [HAND, GESTURE]:
+    for weights in args.weights or [HAND, HAND_D435_AZURE, GESTURE]:
         print(f"{weights} -> {export(weights)}")
 
 
