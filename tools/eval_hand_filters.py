@@ -1,7 +1,7 @@
 """Paper 1 Table 2 analog: per-frame vs temporal filters on simulated pick-and-place sequences.
 
     .venv/bin/python tools/eval_hand_filters.py                       # render + classify + score (seeds 0-9)
-    .venv/bin/python tools/eval_hand_filters.py --tune-seeds 100-109  # pick the LLR parameters on other seeds
+    .venv/bin/python tools/eval_hand_filters.py --tune-seeds 100-109  # pick the LLR parameters on other seeds (rule 14)
 
 Each sequence is teleopd.sim's `pick_and_place` scenario (~200 frames at 30 fps): it is rendered,
 every frame goes through the daemon's own crop (`crop_hand`, cached in --cache) and the CNN, and
@@ -28,7 +28,7 @@ from teleopd.config import HandConfig
 from teleopd.hand.classifier import HandClassifier
 from teleopd.hand.crop import ORIENTS, SIDE, crop_hand, crop_settings
 from teleopd.hand.filters import ConsecutiveFilter, LlrFilter, PerFrameFilter, run
-from teleopd_train.hand.scoring import score_sequence
+from teleopd_train.hand.scoring import score_sequence, segments
 
 FPS = 30.0
 
@@ -128,24 +128,62 @@ def score_all(seqs: dict[int, dict], q: int, threshold: float, clip: float) -> d
     return out
 
 
-def tune(seqs: dict[int, dict], max_delay_ms: float) -> tuple[float, float, list]:
-    """LLR (threshold, clip) chosen on tuning sequences by a fixed rule.
+def delay_split(seqs: dict[int, dict], threshold: float, clip: float) -> dict[str, tuple[float, float, float, int]]:
+    """Where the LLR's switch delay from the label flip comes from, per direction ("closed" = open -> closed).
 
-    Among settings with no spurious switch (a gripper that opens by itself drops the object) and a
-    mean delay <= max_delay_ms: the highest accuracy; within 0.1 point of it, the highest threshold
-    (most evidence per switch, the most robust to a CNN that is wrong for a few frames in a row).
+    Per true change: the CNN's lag (the flip to the first frame whose per-frame label is the new state)
+    and the filter's frames after it, with the abstained frames among them; (delay, cnn, filter,
+    abstained) in ms, mean over the changes, and their count.
+    """
+    rows: dict[str, list] = {"closed": [], "open": []}
+    for d in seqs.values():
+        p = [None if np.isnan(x) else float(x) for x in d["p"]]
+        states = run(LlrFilter(threshold, clip), p)
+        truth = d["truth"]
+        segs = segments(truth, ~d["transition"] & (truth >= 0))
+        for (_, prev_end, _), (_, _, new) in zip(segs, segs[1:]):
+            flip = prev_end + int(np.flatnonzero(truth[prev_end:] == new)[0])
+            hit = np.flatnonzero(states[prev_end:] == new)
+            if not hit.size:
+                continue
+            switch = prev_end + int(hit[0])
+            seen = [i for i in range(prev_end, switch + 1) if p[i] is not None and (p[i] >= 0.5) == bool(new)]
+            cnn = seen[0] if seen else switch
+            abstained = sum(p[i] is None for i in range(cnn, switch + 1))
+            rows["closed" if new == 1 else "open"].append((switch - flip, cnn - flip, switch - cnn, abstained))
+    ms = 1000.0 / FPS
+    return {k: (*(float(v) * ms for v in np.mean(r, axis=0)), len(r)) for k, r in rows.items() if r}
+
+
+# The LLR grid of the tuning rule: a clip above threshold / 2 lets two confident frames switch.
+GRID_THRESHOLDS = (1.5, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 16, 20)
+GRID_CLIPS = (0.75, 1, 1.5, 2, 3, 4, 5, 6, 8)
+
+
+def tune(seqs: dict[int, dict], max_delay_ms: float) -> tuple[tuple[float, float] | None, list]:
+    """LLR (threshold, clip) chosen on tuning sequences by a fixed rule (docs/results/hand.md, rules 14, 18).
+
+    Only clip < threshold: one frame, however confident, never switches. Admissible: no spurious
+    switch (a gripper that opens by itself drops the object) and a mean switch delay from the truth
+    label flip (the target's delay) <= max_delay_ms. Among those the highest strict accuracy; within
+    0.1 point of it, the highest threshold (most evidence per switch), then the smallest clip (least
+    said by one frame). None when no setting is admissible: the caller keeps its own.
     """
     grid = []
-    for t, c in itertools.product((1.5, 2, 3, 4, 5, 6, 8, 10), (0.75, 1, 1.5, 2, 3, 4)):
+    for t, c in itertools.product(GRID_THRESHOLDS, GRID_CLIPS):
+        if c >= t:  # one frame could switch alone (rule 18)
+            continue
         rows = score_all(seqs, 15, t, c)[f"LLR (T={t:g}, clip={c:g}) strict"]
         acc = float(np.mean([r.accuracy for r in rows]))
-        delay = float(np.nanmean([r.mean_delay_ms for r in rows]))
-        spur = float(np.mean([r.spurious_per_min for r in rows]))
+        delay = float(np.mean([d for r in rows for d in r.label_delays_ms]))
+        spur = sum(r.spurious_switches for r in rows) / sum(r.minutes for r in rows)
         grid.append((t, c, acc, delay, spur))
-    ok = [g for g in grid if g[3] <= max_delay_ms and g[4] == 0] or [g for g in grid if g[3] <= max_delay_ms] or grid
+    ok = [g for g in grid if g[3] <= max_delay_ms and g[4] == 0]
+    if not ok:
+        return None, grid
     top = max(g[2] for g in ok)
-    best = max((g for g in ok if g[2] >= top - 0.001), key=lambda g: (g[0], -g[3]))
-    return best[0], best[1], grid
+    best = max((g for g in ok if g[2] >= top - 0.001), key=lambda g: (g[0], -g[1]))
+    return (best[0], best[1]), grid
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -156,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--q", type=int, default=15)
     ap.add_argument("--threshold", type=float, default=HandConfig().llr_threshold)
     ap.add_argument("--clip", type=float, default=HandConfig().llr_clip)
-    ap.add_argument("--max-delay-ms", type=float, default=150.0)
+    ap.add_argument("--max-delay-ms", type=float, default=100.0,
+                    help="tuning: admissible mean switch delay from the truth label flip")
     ap.add_argument(
         "--cache", default="", help="rendered crops of the sequences (default data/hand_pnp_eval[_PROFILE].npz)"
     )
@@ -164,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uncertain-below", type=float, default=HandConfig().uncertain_below,
                     help="abstain as the stage does (0 = never)")
     ap.add_argument("--json", default="")
+    ap.add_argument("--delay-split", action="store_true", help="also split the LLR's delay: CNN lag + filter")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     # crop as the model was trained (K, T, occluder measures from its metadata)
@@ -171,13 +211,22 @@ def main(argv: list[str] | None = None) -> int:
                               uncertain_below=args.uncertain_below)
     suffix = "" if args.sensor_profile == "kinect_v1" else f"_{args.sensor_profile}"
     cache = Path(args.cache or f"data/hand_pnp_eval{suffix}.npz")
+    tuning = {}
     if args.tune_seeds:
         tseqs = load_sequences(parse_seeds(args.tune_seeds), cache, args.model, cfg, args.sensor_profile)
-        args.threshold, args.clip, grid = tune(tseqs, args.max_delay_ms)
-        print(f"tuning on seeds {args.tune_seeds}: (threshold, clip, accuracy, delay ms, spurious/min)")
-        for g in sorted(grid, key=lambda g: -g[2])[:8]:
+        chosen, grid = tune(tseqs, args.max_delay_ms)
+        print(f"tuning on seeds {args.tune_seeds}: (threshold, clip, accuracy, delay from the label flip, "
+              "spurious/min), admissible first")
+        for g in sorted(grid, key=lambda g: (g[4] > 0 or g[3] > args.max_delay_ms, -g[2]))[:8]:
             print(f"  T={g[0]:g} clip={g[1]:g}: {100 * g[2]:.2f}%  {g[3]:.0f} ms  {g[4]:.2f}/min")
-        print(f"chosen: threshold={args.threshold:g} clip={args.clip:g}\n")
+        if chosen:
+            args.threshold, args.clip = chosen
+            print(f"chosen: threshold={args.threshold:g} clip={args.clip:g}\n")
+        else:
+            print(f"no admissible setting: kept threshold={args.threshold:g} clip={args.clip:g}\n")
+        tuning = {"tune_seeds": args.tune_seeds, "max_delay_ms": args.max_delay_ms, "admissible": chosen is not None,
+                  "grid": [dict(zip(("threshold", "clip", "accuracy", "label_delay_ms", "spurious_per_min"), g))
+                           for g in grid]}
     seeds = parse_seeds(args.seeds)
     seqs = load_sequences(seeds, cache, args.model, cfg, args.sensor_profile)
     scores = score_all(seqs, args.q, args.threshold, args.clip)
@@ -205,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     print("| filter | mean switch delay (from first clear frame) | (from the truth label flip) | missed switches "
           "| spurious switches / min |")
     print("|---|---|---|---|---|")
-    result = {"seeds": seeds, "threshold": args.threshold, "clip": args.clip, "q": args.q, "filters": {}}
+    result = {"seeds": seeds, "threshold": args.threshold, "clip": args.clip, "q": args.q, "model": args.model,
+              "tuning": tuning, "filters": {}}
     for n in names:
         rows = scores[n]
         delays = [d for r in rows for d in r.delays_ms]
@@ -216,6 +266,13 @@ def main(argv: list[str] | None = None) -> int:
         result["filters"][n] = {"accuracy": [r.accuracy for r in rows], "delay_ms": float(np.mean(delays)),
                                 "label_delay_ms": float(np.mean(flips)),
                                 "missed": sum(r.missed_switches for r in rows), "spurious_per_min": spur}
+    if args.delay_split:
+        split = delay_split(seqs, args.threshold, args.clip)
+        print("\n| LLR switch to | changes | delay from the label flip | = CNN's first new label | + filter "
+              "| (abstained frames in it) |\n|---|---|---|---|---|---|")
+        for k, (delay, cnn, filt, ab, n) in split.items():
+            print(f"| {k} | {n} | {delay:.0f} ms | {cnn:.0f} ms | {filt:.0f} ms | {ab:.0f} ms |")
+        result["delay_split"] = split
     per_frame = np.concatenate([seqs[s]["p"] for s in seeds])
     abstained = int(sum(seqs[s]["abstained"].sum() for s in seeds))
     print(

@@ -64,10 +64,11 @@ class LlrFilter:
     - `threshold` trades delay for robustness: about (threshold / clip) confident frames, more
       when the CNN is unsure (p near 0.5 adds little), and isolated errors are absorbed by the
       floor at 0 as soon as correct frames follow.
-    The defaults (threshold 6, clip 3; HandConfig) were chosen on tuning sequences (pick-and-place
-    seeds 100-109, never the evaluation seeds) by a fixed rule, see tools/eval_hand_filters.py: a
-    clean change costs 2 confident frames (67 ms at 30 fps) against Q = 15 frames (500 ms) for the
-    consecutive filter, and one wrong frame, however confident, can never switch (3 < 6).
+    The daemon's defaults (threshold 9, clip 6; HandConfig) were chosen on tuning sequences (pick-and-place
+    seeds 100-109, never the evaluation seeds) by a fixed rule, see tools/eval_hand_filters.py: two
+    confident frames (p >= 0.989 each) switch, weaker evidence takes more frames,
+    against Q = 15 frames (500 ms) for the consecutive filter; one wrong frame, however confident,
+    can never switch (6 < 9).
     """
 
     def __init__(self, threshold: float = 6.0, clip: float = 3.0, state: int = OPEN) -> None:
