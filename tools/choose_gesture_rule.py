@@ -25,6 +25,7 @@ from teleopd.gesture import model as gm
 from teleopd.gesture.recognizer import GestureRecognizer
 from teleopd_train.gesture.scoring import MISSED, gesture_outcomes, score_stream
 
+PENALTY_PER_EVENT_MIN = 0.02  # accuracy given up per event a minute while operating, when no rule meets both limits
 TAIL_S = GestureConfig().window_frames / GestureConfig().sample_hz + 0.5  # as eval_gesture_online.py scores
 
 
@@ -113,9 +114,9 @@ def plot_detail(d: dict, title: str, confusion_path: str, events_path: str) -> N
 def choose(rows: list[dict], max_per_min: float, min_accuracy: float = 0.95, shipped: str = "shipped") -> dict:
     """The procedure of docs/results/gesture.md: constrain idle and teleoperation events, maximize accuracy."""
 
-    def ties(r):  # fewer teleoperation events, higher threshold, more windows, shorter refractory, model S
-        th, cons, refr, _, _ = r["rule"]
-        return (r["teleop_events"], -th, -cons, refr, r["model"] != shipped)
+    def ties(r):  # fewer teleoperation events, higher threshold, more windows, shorter refractory, less settling, S
+        th, cons, refr, sf, _ = r["rule"]
+        return (r["teleop_events"], -th, -cons, refr, sf, r["model"] != shipped)
 
     quiet = [r for r in rows if r["idle_events"] == 0]
     feasible = [r for r in quiet if r["teleop_per_min"] <= max_per_min]
@@ -124,7 +125,8 @@ def choose(rows: list[dict], max_per_min: float, min_accuracy: float = 0.95, shi
     accurate = [r for r in quiet if r["accuracy"] >= min_accuracy]
     if accurate:
         return min(accurate, key=ties)
-    return min(quiet, key=lambda r: (-r["accuracy"], *ties(r)))
+    # neither limit reachable: trade accuracy against events while operating, 2 points per event a minute
+    return min(quiet, key=lambda r: (-(r["accuracy"] - PENALTY_PER_EVENT_MIN * r["teleop_per_min"]), *ties(r)))
 
 
 def show(r: dict) -> str:

@@ -365,6 +365,9 @@ def fit(args) -> None:
     if set(val_ids) & set(test_ids):
         raise SystemExit("--val-subjects must not include test subjects (choices are never tuned on them)")
     train_ids = [s for s in _ids(args.subjects) if s not in test_ids and s not in val_ids and have(s)]
+    # more subjects at fewer gestures each: more people and camera set-ups for the same rendering time
+    extra_ids = [s for s in _ids(args.extra_subjects) if s not in test_ids and s not in val_ids
+                 and subject_cache(s, args.extra_per_class, args.variety).exists()] if args.extra_subjects else []
     xte, yte, _, _ = load_subjects(test_ids, args.memory, args.per_class, variety=args.variety)
     if args.early_stand > 0 and args.teleop_share > 0:
         raise SystemExit("--early-stand and --teleop-share both fill the stand budget: use one")
@@ -375,6 +378,13 @@ def fit(args) -> None:
     else:
         x_all, y_all, s_all, _ = load_subjects(train_ids, args.memory, args.per_class, variety=args.variety)
         early_all = None
+    if extra_ids:
+        if early_all is not None:
+            raise SystemExit("--extra-subjects with --early-stand is not supported")
+        x_ex, y_ex, s_ex, _ = load_subjects(extra_ids, args.memory, args.extra_per_class, variety=args.variety)
+        x_all, y_all = np.concatenate([x_all, x_ex]), np.concatenate([y_all, y_ex])
+        s_all = np.concatenate([s_all, s_ex])
+        train_ids = train_ids + extra_ids
     if args.teleop_share > 0:  # teleoperation windows, labelled stand ("no command"), share the same budget
         x_tel = load_teleop(_ids(args.teleop_seeds), args.memory, args.variety)
         print(f"teleoperation windows labelled stand: {len(x_tel)}")
@@ -645,6 +655,8 @@ def main() -> None:
                    help="augmentation: share of windows mirrored, point_left/right swapped (left-handed)")
     f.add_argument("--stand-ratio", type=float, default=1.5, help="stand windows kept, × the mean gesture-class count")
     f.add_argument("--init", default="", help="fine-tune: start from these weights (.safetensors)")
+    f.add_argument("--extra-subjects", default="", help="more training subjects, rendered with --extra-per-class")
+    f.add_argument("--extra-per-class", type=int, default=1, help="gestures per class of the --extra-subjects renders")
     t = sub.add_parser("render-teleop", help="render and cache teleoperation-scenario windows (negatives)")
     t.add_argument("--seeds", default="1000-1039")
     t.add_argument("--variety", action="store_true", help="sensor profiles by seed (recipe)")
