@@ -314,6 +314,17 @@ def _variety(summary: dict) -> str:
     return out
 
 
+def _id_ranges(ids: list[int]) -> str:
+    """Subject ids as ranges: 0-6, 10-47, 2000-2210."""
+    parts: list[list[int]] = []
+    for i in sorted(ids):
+        if parts and i == parts[-1][1] + 1:
+            parts[-1][1] = i
+        else:
+            parts.append([i, i])
+    return ", ".join(f"{a}" if a == b else f"{a}–{b}" for a, b in parts)
+
+
 def write_card(summary: dict, run0: dict, command: str) -> None:
     """weights/MODEL_CARD.md from the numbers of this very fit."""
     f0 = run0["f"]
@@ -328,7 +339,7 @@ The architecture is stored in the file's metadata and checked at load (`Architec
 
 **Trained on**: simulated depth streams only (teleopd.sim: ray-cast {_sensors(summary)} with their noise and
 skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 0.6–1.6× speed,
-0.7–1.3× amplitude), subjects {summary["train_subjects"]} (seeded identities of
+0.7–1.3× amplitude), {len(summary["train_subjects"])} subjects {_id_ranges(summary["train_subjects"])} (seeded identities of
 teleopd.sim.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py{_early(summary.get("early_stand"))}{_variety(summary)}.
 SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") else ""}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
 {_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
