@@ -78,12 +78,12 @@ class GestureConfig:
     sample_hz: float = 15.0  # the motion representation samples the stream at this rate, by frame stamps
     window_frames: int = 30  # sliding window (memory size t) in samples: 2 s at 15 Hz
     stride_frames: int = 1  # classify every this many samples
-    threshold: float = 0.98  # minimum class probability to emit a GestureEvent
-    consecutive: int = 2  # agreeing windows (at 15 Hz) needed before emitting
+    threshold: float = 0.95  # minimum class probability to emit a GestureEvent
+    consecutive: int = 1  # agreeing windows (at 15 Hz) needed before emitting
     refractory_s: float = 1.5  # no repeat of the same label for this long after its event (others may follow at once)
     # An event waits until the user holds still or has finished: a window holding the first half of a
     # gesture can look like another one, and the window's label is final only once the motion settles.
-    settle_frames: int = 1  # newest frame differences that must all be still (0 = emit at once)
+    settle_frames: int = 2  # newest frame differences that must all be still (0 = emit at once)
     settle_motion: float = 0.0015  # "still": mean per-pixel change of the [0, 1] body crop below this
     # gesture label -> action (messages.GESTURE_ACTIONS)
     actions: dict[str, Literal[GESTURE_ACTIONS]] = field(default_factory=lambda: {"stop": "pause", "circle": "resume"})
