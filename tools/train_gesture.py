@@ -314,6 +314,18 @@ def _variety(summary: dict) -> str:
     return out
 
 
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def _spread(summary: dict) -> str:
+    """The macro F over several runs in words (empty for one run)."""
+    if summary["runs"] < 2:
+        return "One run."
+    return (f"Over {summary['runs']} runs (seeds {SEED}..{SEED + summary['runs'] - 1}, same split): macro F "
+            f"{100 * summary['macro_f_mean']:.2f} ± {100 * summary['macro_f_std']:.2f}%.")
+
+
 def _id_ranges(ids: list[int]) -> str:
     """Subject ids as ranges: 0-6, 10-47, 2000-2210."""
     parts: list[list[int]] = []
@@ -341,8 +353,8 @@ The architecture is stored in the file's metadata and checked at load (`Architec
 skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 0.6–1.6× speed,
 0.7–1.3× amplitude), {len(summary["train_subjects"])} subjects {_id_ranges(summary["train_subjects"])} (seeded identities of
 teleopd.sim.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py{_early(summary.get("early_stand"))}{_variety(summary)}.
-SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") else ""}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
-{_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
+SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") and summary["epochs"] > 1 else ""}, momentum {summary["momentum"]}, batch 16, {_plural(summary["epochs"], "epoch")},
+{_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, {_plural(summary.get("threads") or 1, "thread")}; {run0["train_s"] / 60:.1f} min.
 
 **Held-out subjects** {summary["test_subjects"]} (never seen in training), this model (run 0):
 macro F {100 * run0["macro_f"]:.2f}%.
@@ -351,8 +363,7 @@ macro F {100 * run0["macro_f"]:.2f}%.
 |---|---|
 {rows}
 
-Over {summary["runs"]} runs (seeds {SEED}..{SEED + summary["runs"] - 1}, same split): macro F
-{100 * summary["macro_f_mean"]:.2f} ± {100 * summary["macro_f_std"]:.2f}%.
+{_spread(summary)}
 
 **Reproduce**: `{command}` (after `tools/train_gesture.py render`, see its docstring).
 
