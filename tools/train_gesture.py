@@ -314,6 +314,29 @@ def _variety(summary: dict) -> str:
     return out
 
 
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def _spread(summary: dict) -> str:
+    """The macro F over several runs in words (empty for one run)."""
+    if summary["runs"] < 2:
+        return "One run."
+    return (f"Over {summary['runs']} runs (seeds {SEED}..{SEED + summary['runs'] - 1}, same split): macro F "
+            f"{100 * summary['macro_f_mean']:.2f} ± {100 * summary['macro_f_std']:.2f}%.")
+
+
+def _id_ranges(ids: list[int]) -> str:
+    """Subject ids as ranges: 0-6, 10-47, 2000-2210."""
+    parts: list[list[int]] = []
+    for i in sorted(ids):
+        if parts and i == parts[-1][1] + 1:
+            parts[-1][1] = i
+        else:
+            parts.append([i, i])
+    return ", ".join(f"{a}" if a == b else f"{a}–{b}" for a, b in parts)
+
+
 def write_card(summary: dict, run0: dict, command: str) -> None:
     """weights/MODEL_CARD.md from the numbers of this very fit."""
     f0 = run0["f"]
@@ -328,10 +351,10 @@ The architecture is stored in the file's metadata and checked at load (`Architec
 
 **Trained on**: simulated depth streams only (teleopd.sim: ray-cast {_sensors(summary)} with their noise and
 skeleton-tracker error models; gestures of teleopd/sim/gestures.py, right hand, 0.6–1.6× speed,
-0.7–1.3× amplitude), subjects {summary["train_subjects"]} (seeded identities of
+0.7–1.3× amplitude), {len(summary["train_subjects"])} subjects {_id_ranges(summary["train_subjects"])} (seeded identities of
 teleopd.sim.streams.plan_stream, seed {SEED}). Windows: see tools/train_gesture.py{_early(summary.get("early_stand"))}{_variety(summary)}.
-SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") else ""}, momentum {summary["momentum"]}, batch 16, {summary["epochs"]} epochs,
-{_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, 1 thread; {run0["train_s"] / 60:.1f} min.
+SGD, learning rate {summary["lr"]}{" cosine-annealed to 0" if summary.get("cosine") and summary["epochs"] > 1 else ""}, momentum {summary["momentum"]}, batch 16, {_plural(summary["epochs"], "epoch")},
+{_augmentation(summary.get("jitter"))}, torch seed {run0["seed"]}, CPU, {_plural(summary.get("threads") or 1, "thread")}; {run0["train_s"] / 60:.1f} min.
 
 **Held-out subjects** {summary["test_subjects"]} (never seen in training), this model (run 0):
 macro F {100 * run0["macro_f"]:.2f}%.
@@ -340,8 +363,7 @@ macro F {100 * run0["macro_f"]:.2f}%.
 |---|---|
 {rows}
 
-Over {summary["runs"]} runs (seeds {SEED}..{SEED + summary["runs"] - 1}, same split): macro F
-{100 * summary["macro_f_mean"]:.2f} ± {100 * summary["macro_f_std"]:.2f}%.
+{_spread(summary)}
 
 **Reproduce**: `{command}` (after `tools/train_gesture.py render`, see its docstring).
 
@@ -365,6 +387,9 @@ def fit(args) -> None:
     if set(val_ids) & set(test_ids):
         raise SystemExit("--val-subjects must not include test subjects (choices are never tuned on them)")
     train_ids = [s for s in _ids(args.subjects) if s not in test_ids and s not in val_ids and have(s)]
+    # more subjects at fewer gestures each: more people and camera set-ups for the same rendering time
+    extra_ids = [s for s in _ids(args.extra_subjects) if s not in test_ids and s not in val_ids
+                 and subject_cache(s, args.extra_per_class, args.variety).exists()] if args.extra_subjects else []
     xte, yte, _, _ = load_subjects(test_ids, args.memory, args.per_class, variety=args.variety)
     if args.early_stand > 0 and args.teleop_share > 0:
         raise SystemExit("--early-stand and --teleop-share both fill the stand budget: use one")
@@ -375,6 +400,13 @@ def fit(args) -> None:
     else:
         x_all, y_all, s_all, _ = load_subjects(train_ids, args.memory, args.per_class, variety=args.variety)
         early_all = None
+    if extra_ids:
+        if early_all is not None:
+            raise SystemExit("--extra-subjects with --early-stand is not supported")
+        x_ex, y_ex, s_ex, _ = load_subjects(extra_ids, args.memory, args.extra_per_class, variety=args.variety)
+        x_all, y_all = np.concatenate([x_all, x_ex]), np.concatenate([y_all, y_ex])
+        s_all = np.concatenate([s_all, s_ex])
+        train_ids = train_ids + extra_ids
     if args.teleop_share > 0:  # teleoperation windows, labelled stand ("no command"), share the same budget
         x_tel = load_teleop(_ids(args.teleop_seeds), args.memory, args.variety)
         print(f"teleoperation windows labelled stand: {len(x_tel)}")
@@ -645,6 +677,8 @@ def main() -> None:
                    help="augmentation: share of windows mirrored, point_left/right swapped (left-handed)")
     f.add_argument("--stand-ratio", type=float, default=1.5, help="stand windows kept, × the mean gesture-class count")
     f.add_argument("--init", default="", help="fine-tune: start from these weights (.safetensors)")
+    f.add_argument("--extra-subjects", default="", help="more training subjects, rendered with --extra-per-class")
+    f.add_argument("--extra-per-class", type=int, default=1, help="gestures per class of the --extra-subjects renders")
     t = sub.add_parser("render-teleop", help="render and cache teleoperation-scenario windows (negatives)")
     t.add_argument("--seeds", default="1000-1039")
     t.add_argument("--variety", action="store_true", help="sensor profiles by seed (recipe)")
