@@ -69,7 +69,7 @@ def test_llr_beats_consecutive_on_a_noisy_pick_and_place():
     flips = rng.random(truth.size) < 0.04
     p[flips] = 1.0 - p[flips]
     p[90:100] = 0.6
-    states = {k: run(make_filter(k), p) for k in ("none", "consecutive", "llr")}
+    states = {k: run(make_filter(k, q=15, threshold=6.0, clip=3.0), p) for k in ("none", "consecutive", "llr")}
     acc = {k: (s == truth).mean() for k, s in states.items()}
     switches = {k: int(np.count_nonzero(np.diff(s))) for k, s in states.items()}
     assert acc["llr"] > acc["consecutive"] and acc["llr"] >= acc["none"]
@@ -78,7 +78,7 @@ def test_llr_beats_consecutive_on_a_noisy_pick_and_place():
 
 def test_make_filter_rejects_unknown():
     with pytest.raises(ValueError):
-        make_filter("kalman")
+        make_filter("kalman", q=15, threshold=6.0, clip=3.0)
 
 
 def test_scoring_ignores_transitions_and_counts_delay_and_spurious():

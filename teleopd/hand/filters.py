@@ -27,7 +27,7 @@ class HandFilter(Protocol):
 class ConsecutiveFilter:
     """Paper 1 §3.4: switch only after Q consecutive per-frame labels disagree with the current state."""
 
-    def __init__(self, q: int = 15, state: int = OPEN) -> None:
+    def __init__(self, q: int, state: int = OPEN) -> None:
         if q < 1:
             raise ValueError(f"ConsecutiveFilter: q must be >= 1, got {q}")
         self.q = q
@@ -71,7 +71,7 @@ class LlrFilter:
     can never switch (6 < 9).
     """
 
-    def __init__(self, threshold: float = 6.0, clip: float = 3.0, state: int = OPEN) -> None:
+    def __init__(self, threshold: float, clip: float, state: int = OPEN) -> None:
         if threshold <= 0 or clip <= 0:
             raise ValueError(f"LlrFilter: threshold and clip must be > 0, got {threshold}, {clip}")
         self.threshold = threshold
@@ -121,8 +121,8 @@ def log_odds(p: float, clip: float) -> float:
     return max(-clip, min(clip, math.log(p / (1.0 - p))))
 
 
-def make_filter(kind: str, *, q: int = 15, threshold: float = 6.0, clip: float = 3.0) -> HandFilter:
-    """Filter by name: "consecutive" (paper 1), "llr" (ours) or "none" (per-frame)."""
+def make_filter(kind: str, *, q: int, threshold: float, clip: float) -> HandFilter:
+    """Filter by name: "consecutive" (paper 1), "llr" (ours) or "none" (per-frame) (settings: HandConfig)."""
     if kind == "consecutive":
         return ConsecutiveFilter(q)
     if kind == "llr":
