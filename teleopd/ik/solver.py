@@ -140,7 +140,10 @@ class Solver:
         self._query = np.zeros(12)
         self._far2 = (1.1**2) * float(self._library[2].max())  # squared distance from the base origin
         self._row_weights = np.array([1.0, 1.0, 1.0, *(3 * [self.cfg.orientation_weight])])[:, None]
-        self._row_damping = np.diag(self._row_weights[:, 0] ** -2)  # (see _step6)
+        # The quick 6D step solves on J and e without the row weights R = diag(1, 1, 1, w, w, w): with x = R^-1 y,
+        # (R J W^-1 J^T R + d I) x = R (e - J p) is (J W^-1 J^T + d R^-2) y = e - J p, and the step
+        # W^-1 (R J)^T x + p = W^-1 J^T y + p: the same step, a numpy call fewer (the damping takes R^-2).
+        self._row_damping = np.diag(self._row_weights[:, 0] ** -2)
         # Posture of redundant arms: the null-space push away from the limits (see _limits).
         half = 0.5 * (self.upper - self.lower)
         self._posture_gain = self.cfg.posture_gain
@@ -364,13 +367,14 @@ class Solver:
                 v2 = 0.5 * (a10 * r00 + a11 * r01 + a12 * r02 - a00 * r10 - a01 * r11 - a02 * r12)
                 sine = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
                 k = rot / sine if sine > 0.0 else 1.0
-                e = np.array((e0, e1, e2, k * v0, k * v1, k * v2))  # (unweighted: see _step6)
+                e = np.array((e0, e1, e2, k * v0, k * v1, k * v2))  # (unweighted: see _row_damping)
             else:  # (near a half turn the skew part vanishes: log3 handles it)
                 e = np.concatenate(((e0, e1, e2), pin.log3(r_goal.dot(placement.rotation.T))))
             size2 += w_rot2 * rot2
             if it == 0 and redundant:
                 weight, posture = self._limits(q)  # (as in _descend: weights kept, posture on the first step)
-            q = q + self._step6(J, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None)
+            q = q + self._step(J, e, posture, self.cfg.damping + self._lm * size2, weight, dt is None,
+                               ridge=self._row_damping)
             posture = None
             if not self._inside(q.tolist(), q0, dt):
                 return None
@@ -857,37 +861,6 @@ class Solver:
         both = np.array(weight + posture)
         return both[: self._nq], (both[self._nq :] if self._posture_gain > 0 else None)
 
-    def _step6(
-        self,
-        J: np.ndarray,
-        e: np.ndarray,
-        posture: np.ndarray | None,
-        damping: float,
-        weight: np.ndarray | None,
-        capped: bool,
-    ) -> np.ndarray:
-        """`_step` for a 6D goal from the Jacobian and error without the row weights R = diag(1, 1, 1, w, w, w): with
-        x = R^-1 y, (R J W^-1 J^T R + damping I) x = R (e - J p) is (J W^-1 J^T + damping R^-2) y = e - J p, and the
-        step W^-1 (R J)^T x + p = W^-1 J^T y + p, the same step without weighting J's rows (a numpy call fewer)."""
-        rhs = e if posture is None else e - J.dot(posture)
-        JW = J if weight is None else J * weight
-        M = JW.dot(J.T)
-        M += damping * self._row_damping
-        if _dposv is not None:
-            _, x, info = _dposv(M.T, rhs, overwrite_a=1)  # (M.T: the Fortran-ordered view LAPACK takes uncopied)
-            if info != 0:  # pragma: no cover - not numerically SPD
-                x = np.linalg.solve(M, rhs)
-        else:  # pragma: no cover - no scipy
-            x = np.linalg.solve(M, rhs)
-        dq = JW.T.dot(x)
-        if posture is not None:
-            dq += posture
-        if capped:  # (a velocity box bounds the step already)
-            size2 = dq.dot(dq)
-            if size2 > self._max_step2:
-                dq *= math.sqrt(self._max_step2 / size2)
-        return dq
-
     def _step(
         self,
         A: np.ndarray,
@@ -896,14 +869,16 @@ class Solver:
         damping: float,
         weight: np.ndarray | None,
         capped: bool,
+        ridge: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Damped (weighted) least-squares step on the task plus `posture` (a joint step) in its null space."""
+        """Damped (weighted) least-squares step on the task plus `posture` (a joint step) in its null space;
+        `ridge` is the damping's matrix (identity by default)."""
         # W^-1 A^T (A W^-1 A^T + damping I)^-1 (e - A p) + p == W^-1 A+ e + (I - A+ A) p (A+ weighted): one
         # small (3x3 or 6x6) SPD solve, by LAPACK's Cholesky, for task and posture.
         rhs = e if posture is None else e - A.dot(posture)
         AW = A if weight is None else A * weight
         M = AW.dot(A.T)
-        M += damping * self._eyes[len(e)]
+        M += damping * (self._eyes[len(e)] if ridge is None else ridge)
         if _dposv is not None:
             _, x, info = _dposv(M.T, rhs, overwrite_a=1)  # (M.T: the Fortran-ordered view LAPACK takes uncopied)
             if info != 0:  # pragma: no cover - not numerically SPD
