@@ -337,8 +337,11 @@ def _id_ranges(ids: list[int]) -> str:
     return ", ".join(f"{a}" if a == b else f"{a}–{b}" for a, b in parts)
 
 
+OTHER_WEIGHTS = "# Alternative: "  # the card's sections on the other shipped weights, kept as they are
+
+
 def write_card(summary: dict, run0: dict, command: str) -> None:
-    """weights/MODEL_CARD.md from the numbers of this very fit."""
+    """weights/MODEL_CARD.md from the numbers of this very fit (its sections on other weights kept)."""
     f0 = run0["f"]
     rows = "\n".join(f"| {c} | {100 * v:.1f} |" for c, v in zip(gm.CLASSES, f0))
     text = f"""# Gesture model card: `mccnn.safetensors`
@@ -376,7 +379,9 @@ sensor (yaw within ±34°) at 1.6–3.5 m; one user in the crop. Real Kinect dat
 other gesture styles are untested. A misrecognition can only pause/resume/toggle mode (never move
 the arm), see the daemon's gesture actions.
 """  # noqa: E501 (a line here is a line of the model card)
-    (gm.SHIPPED.parent / "MODEL_CARD.md").write_text(text)
+    card = gm.SHIPPED.parent / "MODEL_CARD.md"
+    others = card.read_text().partition(OTHER_WEIGHTS)[2] if card.is_file() else ""
+    card.write_text(text + (f"\n{OTHER_WEIGHTS}{others}" if others else ""))
 
 
 def fit(args) -> None:
