@@ -310,7 +310,7 @@ def _variety(summary: dict) -> str:
         out += (f"; {100 * summary['mirror']:.0f}% of each batch mirrored with point_left/point_right swapped "
                 "(left-handed users)")
     if summary.get("init"):
-        out += f"; fine-tuned from {Path(summary['init']).name} (the previous 45-subject model)"
+        out += f"; fine-tuned from {Path(summary['init']).name} (the file of that name before this fit)"
     return out
 
 
