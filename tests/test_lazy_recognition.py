@@ -115,9 +115,9 @@ def test_a_weights_file_that_is_not_safetensors_fails_the_lazy_start(tmp_path, s
 
 def test_a_weights_file_of_another_architecture_fails_the_lazy_start(tmp_path):
     """The shipped hand weights given as the gesture model: refused by their header's architecture."""
-    from teleopd.stages.loading import HAND_DEFAULT
+    from teleopd.hand.shipped import DEFAULT_WEIGHTS
 
-    binding = BindingConfig(gesture=GestureConfig(model=str(HAND_DEFAULT)))
+    binding = BindingConfig(gesture=GestureConfig(model=str(DEFAULT_WEIGHTS)))
     with pytest.raises(ModelFileError, match="architecture"):
         build_stages(binding, lazy=True)
 

@@ -241,12 +241,12 @@ def test_a_model_the_child_cannot_load_ends_the_daemon_naming_why(daemon, tmp_pa
     does not restart a child that never loaded)."""
     import shutil
 
+    from teleopd.hand.shipped import DEFAULT_WEIGHTS
     from teleopd.onnxnet import _fields, onnx_path
-    from teleopd.stages.loading import HAND_DEFAULT
 
     weights = tmp_path / "hand.safetensors"
-    shutil.copy(HAND_DEFAULT, weights)
-    graph = bytearray(onnx_path(HAND_DEFAULT).read_bytes())
+    shutil.copy(DEFAULT_WEIGHTS, weights)
+    graph = bytearray(onnx_path(DEFAULT_WEIGHTS).read_bytes())
     body = next(bytes(v[:64]) for field, v in _fields(memoryview(bytes(graph))) if field == 7)  # ModelProto.graph
     start = graph.find(body)
     graph[start:start + 64] = b"\xff" * 64  # its first node no longer parses; the file's fields and metadata do

@@ -17,13 +17,12 @@ from pathlib import Path
 from .. import messages
 from ..config import BindingConfig, GestureConfig, HandConfig
 from ..hand.settings import mismatch, trained_settings
-from ..hand.shipped import DEFAULT_WEIGHTS, weights_path
+from ..hand.shipped import weights_path
 from ..onnxnet import OnnxModelError, check_onnx
 from ..pipeline import Frame
 
 __all__ = ["ModelFileError", "LoadingHand", "LoadingGesture", "check_headers", "read_header"]
 
-HAND_DEFAULT = DEFAULT_WEIGHTS
 GESTURE_DEFAULT = Path(__file__).parents[1] / "gesture" / "weights" / "mccnn.safetensors"
 HAND_FORMAT = "teleopd.hand/1"  # teleopd.hand.classifier.FORMAT
 GESTURE_ARCHITECTURE = ("teleopd.gesture.MCCNN", "1")  # teleopd.gesture.model.ARCH_NAME, ARCH_VERSION
